@@ -1,0 +1,27 @@
+"""PPSSA environments: the purely parallel subsumption architecture, the three-robot lifting task
+(PettingZoo parallel env ``ppssa/Lifting-v0``) and, registered for ``gymnasium.make``, the
+architecture-selection meta-environment.
+"""
+
+from __future__ import annotations
+
+import pettingzoo
+
+from ppssa_envs.lifting_task import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
+from ppssa_envs.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
+
+__all__ = [
+    "BEHAVIOR_NAMES",
+    "HAND_DESIGNED",
+    "LiftingParams",
+    "all_orderings",
+    "decode",
+    "encode",
+    "n_orderings",
+    "validate_ordering",
+]
+
+__version__ = "0.1.0"
+
+if "ppssa/Lifting-v0" not in pettingzoo.parallel_registry:
+    pettingzoo.register("parallel", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:parallel_env")
