@@ -5,6 +5,7 @@ architecture-selection meta-environment.
 
 from __future__ import annotations
 
+import gymnasium
 import pettingzoo
 
 from ppssa_envs.lifting_task import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
@@ -25,3 +26,10 @@ __version__ = "0.1.0"
 
 if "ppssa/Lifting-v0" not in pettingzoo.parallel_registry:
     pettingzoo.register("parallel", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:parallel_env")
+
+if "ppssa/ArchitectureSelection-v0" not in gymnasium.registry:
+    gymnasium.register(
+        id="ppssa/ArchitectureSelection-v0",
+        entry_point="ppssa_envs.architecture_selection:ArchitectureSelectionEnv",
+        vector_entry_point="ppssa_envs.architecture_selection:ArchitectureSelectionVectorEnv",
+    )

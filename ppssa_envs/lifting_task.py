@@ -407,7 +407,7 @@ class LiftingTrace:
     ``controlling = next_active = -1`` and zero reward. ``n_steps[b]`` is how many steps ran.
 
     Attributes:
-        orderings: (B, m) the ordering of each episode, top layer first.
+        orderings: (B, 3, m) the ordering of each robot in each episode, top layer first.
         active: (B, H, 3, n) bool, every behaviour's activation at the start of the step.
         controlling, next_active: (B, H, 3) int layer indices (-1 none).
         reward: (B, H, 3) per-robot reward (31)-(35), the lost horizon added on the slip step.
@@ -437,14 +437,19 @@ class LiftingTrace:
 
 
 def _validated_orderings(orderings: Any, batch: int) -> np.ndarray:
+    """Orderings as a ``(batch, robots, m)`` int array (one per robot of every episode)."""
     array = np.asarray(orderings)
     if array.ndim == 1:
-        array = np.broadcast_to(array, (batch, array.shape[0]))
-    if array.ndim != 2 or array.shape[0] != batch:
+        array = array[None, None, :]
+    elif array.ndim == 2:
+        array = array[:, None, :]
+    if array.ndim != 3 or array.shape[0] not in (1, batch) or array.shape[1] not in (1, N_ROBOTS):
         raise ValueError(
-            f"orderings must be one ordering (m,) or one per episode ({batch}, m); got shape {array.shape}"
+            f"orderings must be one ordering (m,), one per episode ({batch}, m) or one per robot "
+            f"({batch}, {N_ROBOTS}, m); got shape {array.shape}"
         )
-    for row in np.unique(array, axis=0):
+    array = np.broadcast_to(array, (batch, N_ROBOTS, array.shape[2]))
+    for row in np.unique(array.reshape(-1, array.shape[2]), axis=0):
         validate_ordering(row, N_BEHAVIORS, names=BEHAVIOR_NAMES)
     return np.ascontiguousarray(array, dtype=np.int64)
 
@@ -458,7 +463,8 @@ def simulate(
     """Run a batch of whole episodes, episode ``b`` under ``orderings[b]`` from ``seeds[b]``.
 
     Args:
-        orderings: ``(m,)`` one ordering for every episode, or ``(B, m)`` one per episode.
+        orderings: ``(m,)`` one ordering for every episode, ``(B, m)`` one per episode, or
+            ``(B, 3, m)`` one per robot of every episode (per-robot architectures).
         seeds: ``(B,)`` episode seeds (see :func:`sample_episodes`).
         params: task parameters (defaults if None).
         record: ``"full"`` keeps the trace and trajectories, ``"trace"`` the trace but not the
@@ -470,8 +476,15 @@ def simulate(
     seeds = _episode_seeds(seeds)
     batch, horizon = seeds.size, params.horizon
     order = _validated_orderings(orderings, batch)
-    ctrl_table, next_table = arbitration_tables(order, N_BEHAVIORS)  # (B, 32) each
-    rows = np.arange(batch)[:, None]
+    # Arbitration as table look-ups: for every (episode, robot) and each of the 2**5 activation
+    # patterns, the controlling layer, its behaviour and the next active layer, flattened so a
+    # step needs one gather each.
+    n_patterns = 2**N_BEHAVIORS
+    unique, inverse = np.unique(order.reshape(-1, order.shape[2]), axis=0, return_inverse=True)
+    ctrl_u, next_u = arbitration_tables(unique, N_BEHAVIORS)  # (U, 32) each
+    behavior_u = np.where(ctrl_u >= 0, np.take_along_axis(unique, np.maximum(ctrl_u, 0), axis=1), 0)
+    base = (inverse.reshape(batch, N_ROBOTS) * n_patterns).astype(np.int64)
+    ctrl_flat, next_flat, behavior_flat = ctrl_u.ravel(), next_u.ravel(), behavior_u.ravel()
     state = initial_state(sample_episodes(seeds, params), params)
     lost_tail = lost_tail_table(params)
     bit_weights = np.left_shift(1, np.arange(N_BEHAVIORS))
@@ -498,9 +511,9 @@ def simulate(
             break
         obs = observe(state)
         active = activations(obs, params)
-        pattern = active.astype(np.int64) @ bit_weights  # (B, 3)
-        controlling = np.take_along_axis(ctrl_table, pattern, axis=1)
-        behavior = np.take_along_axis(order, np.maximum(controlling, 0), axis=1)
+        lookup = base + active.astype(np.int64) @ bit_weights  # (B, 3) index into the tables
+        controlling = ctrl_flat[lookup]
+        behavior = behavior_flat[lookup]
         proposals = commands(obs, params)
         chosen = np.take_along_axis(proposals, behavior[..., None], axis=2)[..., 0]
         v_command = np.where(controlling == NO_LAYER, state.v, chosen)  # nobody active: keep
@@ -511,7 +524,7 @@ def simulate(
             live = running[:, None]
             active_t[:, t] = active & live[..., None]
             ctrl_t[:, t] = np.where(live, controlling, NO_LAYER)
-            next_t[:, t] = np.where(live, np.take_along_axis(next_table, pattern, axis=1), NO_LAYER)
+            next_t[:, t] = np.where(live, next_flat[lookup], NO_LAYER)
         if keep_traj:
             z_t[:, t + 1], v_t[:, t + 1], tilt_t[:, t + 1] = state.z, state.v, state.tilt
         max_tilt = np.maximum(max_tilt, np.where(running, state.tilt, 0.0))

@@ -1,0 +1,137 @@
+"""Tasks the architecture-selection meta-environment can run, behind one small interface.
+
+A task runs a batch of whole episodes, episode ``b`` under ordering ``orderings[b]`` from episode
+seed ``seeds[b]``, and returns an :class:`EpisodeBatch`: the per-step trace (DESIGN §2) plus
+per-episode results. ``TASKS`` maps names (``task="lifting"``) to factories; outside code adds
+one with :func:`register_task`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+from ppssa_envs import lifting_task
+from ppssa_envs.rendering import draw_lifting_frame
+
+__all__ = ["EpisodeBatch", "Task", "LiftingTask", "TASKS", "make_task", "register_task"]
+
+
+@dataclass
+class EpisodeBatch:
+    """A batch of ``B`` finished episodes.
+
+    Attributes:
+        orderings: (B, robots, m) ordering of every robot, top layer first.
+        episode_reward: (B,) the team's mean per-step reward over the horizon, ``V_T`` (4).
+        n_steps: (B,) steps actually run (a failed episode stops early).
+        active: (B, H, robots, n) bool, or None when not recorded.
+        controlling, next_active: (B, H, robots) int layer indices (-1 none), or None.
+        reward: (B, H, robots) per-step per-robot reward.
+        outcome: per-episode arrays reported in ``info`` (``success``, ``failed``, ...).
+        raw: the task's own result object (e.g. :class:`~ppssa_envs.lifting_task.LiftingTrace`).
+    """
+
+    orderings: np.ndarray
+    episode_reward: np.ndarray
+    n_steps: np.ndarray
+    active: np.ndarray | None
+    controlling: np.ndarray | None
+    next_active: np.ndarray | None
+    reward: np.ndarray
+    outcome: dict[str, np.ndarray] = field(default_factory=dict)
+    raw: Any = None
+
+    def __len__(self) -> int:
+        return int(self.episode_reward.shape[0])
+
+    def trace(self, b: int) -> dict[str, np.ndarray]:
+        """The trace of episode ``b`` over the steps it ran: ``active`` (t, r, n), ``controlling``,
+        ``next_active``, ``reward`` (t, r)."""
+        if self.active is None:
+            raise ValueError("this batch was run without recording the trace")
+        t = int(self.n_steps[b])
+        return {
+            "active": self.active[b, :t],
+            "controlling": self.controlling[b, :t],
+            "next_active": self.next_active[b, :t],
+            "reward": self.reward[b, :t],
+        }
+
+
+class Task(Protocol):
+    name: str
+    n_behaviors: int
+    behavior_names: tuple[str, ...]
+    n_robots: int
+
+    def run(self, orderings: np.ndarray, seeds: np.ndarray, record: str = "trace") -> EpisodeBatch: ...
+
+    def config(self) -> dict[str, Any]: ...
+
+
+class LiftingTask:
+    """The three-robot lifting task (:mod:`ppssa_envs.lifting_task`) as a meta-env task.
+
+    Keyword arguments are :class:`~ppssa_envs.lifting_task.LiftingParams` fields (``delta_z``,
+    ``horizon``, ...) or ``params=`` a whole ``LiftingParams``.
+    """
+
+    name = "lifting"
+    n_behaviors = lifting_task.N_BEHAVIORS
+    behavior_names = lifting_task.BEHAVIOR_NAMES
+    n_robots = lifting_task.N_ROBOTS
+    hand_designed = lifting_task.HAND_DESIGNED
+
+    def __init__(self, params: lifting_task.LiftingParams | None = None, **overrides: Any) -> None:
+        params = lifting_task.LiftingParams() if params is None else params
+        self.params = params.replace(**overrides) if overrides else params
+
+    @property
+    def horizon(self) -> int:
+        return self.params.horizon
+
+    def run(self, orderings: np.ndarray, seeds: np.ndarray, record: str = "trace") -> EpisodeBatch:
+        result = lifting_task.simulate(orderings, seeds, self.params, record=record)
+        return EpisodeBatch(
+            orderings=result.orderings,
+            episode_reward=result.episode_reward,
+            n_steps=result.n_steps,
+            active=result.active,
+            controlling=result.controlling,
+            next_active=result.next_active,
+            reward=result.reward,
+            outcome={
+                "success": result.success,
+                "failed": result.failed,
+                "max_tilt": result.max_tilt,
+                "final_heights": result.final_heights,
+            },
+            raw=result,
+        )
+
+    def render(self, batch: EpisodeBatch, b: int) -> np.ndarray:
+        """The last frame of episode ``b`` (needs a batch run with ``record="full"``)."""
+        raw = batch.raw
+        t = int(batch.n_steps[b])
+        return draw_lifting_frame(raw.z[b, t], float(raw.tilt[b, t]), self.params.z_goal,
+                                  self.params.tau0, self.params.tilt_limit, bool(raw.failed[b]))
+
+    def config(self) -> dict[str, Any]:
+        return {"task": self.name, **self.params.to_dict()}
+
+
+TASKS: dict[str, Callable[..., Task]] = {"lifting": LiftingTask}
+
+
+def register_task(name: str, factory: Callable[..., Task]) -> None:
+    """Make ``task=name`` available to the meta-environment."""
+    TASKS[name] = factory
+
+
+def make_task(name: str, **kwargs: Any) -> Task:
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}; known tasks: {sorted(TASKS)}")
+    return TASKS[name](**kwargs)
