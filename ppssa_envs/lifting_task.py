@@ -199,17 +199,20 @@ def _contact_positions(radius: float) -> np.ndarray:
     return radius * np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (3, 2)
 
 
+@lru_cache(maxsize=16)
 def _gradient_matrix(radius: float) -> np.ndarray:
     """``G`` (2, 3) with ``G @ z`` the slope (dz/dx, dz/dy) of the plane through the contacts."""
     xy = _contact_positions(radius)
     design = np.column_stack([xy, np.ones(N_ROBOTS)])  # z = a x + b y + c
-    return np.linalg.inv(design)[:2]
+    matrix = np.linalg.inv(design)[:2]
+    matrix.setflags(write=False)
+    return matrix
 
 
 def tilt_degrees(z: np.ndarray, params: LiftingParams) -> np.ndarray:
     """Tilt of the object (degrees) for contact heights ``z`` of shape ``(..., 3)``."""
     slope = np.asarray(z, dtype=np.float64) @ _gradient_matrix(params.contact_radius).T
-    return np.degrees(np.arctan(np.sqrt((slope**2).sum(axis=-1))))
+    return np.degrees(np.arctan(np.hypot(slope[..., 0], slope[..., 1])))
 
 
 def extremes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -220,10 +223,13 @@ def extremes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     contact means the highest. Simulated as the strict order of contact heights (ties: neither).
     """
     z = np.asarray(z)
-    below = z[..., :, None] < z[..., None, :]  # [i, j]: z_i < z_j
-    n_above = below.sum(axis=-1)  # how many robots are strictly higher than i
-    n_below = below.sum(axis=-2)  # how many robots are strictly lower than i
-    return n_above == N_ROBOTS - 1, n_below == N_ROBOTS - 1
+    lowest = np.ones(z.shape, dtype=bool)
+    highest = np.ones(z.shape, dtype=bool)
+    for shift in range(1, z.shape[-1]):  # compare every robot with every other one
+        other = np.roll(z, shift, axis=-1)
+        lowest &= z < other
+        highest &= z > other
+    return lowest, highest
 
 
 # --------------------------------------------------------------------------- episodes and state
@@ -254,17 +260,38 @@ def _episode_seeds(seeds: Any) -> np.ndarray:
     return seeds.astype(np.uint64)
 
 
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+
+
+def _uniforms(seeds: np.ndarray, count: int) -> np.ndarray:
+    """``count`` uniforms in [0, 1) per seed, ``(len(seeds), count)``, by SplitMix64.
+
+    SplitMix64 (Steele, Lea & Flood 2014; the seeder of Java's SplittableRandom and of xoshiro)
+    is a counter-based generator: draw ``j`` of seed ``s`` is a fixed mix of ``s + (j+1)·γ``, so a
+    batch of episodes is drawn in a few vectorised integer operations, each episode from its own
+    seed only.
+    """
+    with np.errstate(over="ignore"):  # the arithmetic is meant to wrap modulo 2**64
+        counter = np.arange(1, count + 1, dtype=np.uint64)
+        x = seeds.astype(np.uint64)[:, None] + counter * _GOLDEN
+        x = (x ^ (x >> np.uint64(30))) * _MIX1
+        x = (x ^ (x >> np.uint64(27))) * _MIX2
+        x = x ^ (x >> np.uint64(31))
+    return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
+
+
 def sample_episodes(seeds: Any, params: LiftingParams) -> EpisodeConfig:
     """Draw one episode configuration per seed.
 
-    Each episode is drawn from ``np.random.default_rng(seed)`` alone, so an episode seed names the
-    same object and starting heights whatever else is in the batch: common random numbers come
-    for free (the same seeds under different orderings are the same episodes).
+    Each episode's random numbers are a function of its seed alone (:func:`_uniforms`), so an
+    episode seed names the same object and starting heights whatever else is in the batch:
+    common random numbers come for free (the same seeds under different orderings are the same
+    episodes).
     """
     seeds = _episode_seeds(seeds)
-    draws = np.empty((seeds.size, 6))
-    for i, seed in enumerate(seeds):  # one small generator per episode (CRN); not per step
-        draws[i] = np.random.default_rng(int(seed)).random(6)
+    draws = _uniforms(seeds, 6)
     z0 = params.initial_height_max * draws[:, 0:3]
     lo, hi = params.mass_range
     mass = lo + (hi - lo) * draws[:, 3]
@@ -315,10 +342,8 @@ def observe(state: LiftingState) -> dict[str, np.ndarray]:
 
 def activations(obs: dict[str, np.ndarray], params: LiftingParams) -> np.ndarray:
     """Every behaviour's activation, bool ``(..., 5)`` in behaviour-index order."""
-    shape = np.shape(obs["v"])
-    return np.stack(
-        [np.broadcast_to(b.is_active(**obs), shape) for b in behaviors(params)], axis=-1
-    )
+    # every observation field has the robots' shape, so every predicate returns that shape
+    return np.stack([b.is_active(**obs) for b in behaviors(params)], axis=-1)
 
 
 def commands(obs: dict[str, np.ndarray], params: LiftingParams) -> np.ndarray:
@@ -448,10 +473,20 @@ def _validated_orderings(orderings: Any, batch: int) -> np.ndarray:
             f"orderings must be one ordering (m,), one per episode ({batch}, m) or one per robot "
             f"({batch}, {N_ROBOTS}, m); got shape {array.shape}"
         )
-    array = np.broadcast_to(array, (batch, N_ROBOTS, array.shape[2]))
-    for row in np.unique(array.reshape(-1, array.shape[2]), axis=0):
-        validate_ordering(row, N_BEHAVIORS, names=BEHAVIOR_NAMES)
-    return np.ascontiguousarray(array, dtype=np.int64)
+    if not np.issubdtype(array.dtype, np.integer):  # names (or floats): validate and convert
+        rows = [validate_ordering(row.tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
+                for row in array.reshape(-1, array.shape[-1])]
+        array = np.array(rows, dtype=np.int64).reshape(array.shape)
+    array = np.broadcast_to(array, (batch, N_ROBOTS, array.shape[2])).astype(np.int64)
+    flat = array.reshape(-1, array.shape[2])
+    if flat.min() < 0 or flat.max() >= N_BEHAVIORS:
+        bad = flat[((flat < 0) | (flat >= N_BEHAVIORS)).any(axis=1)][0]
+        validate_ordering(bad.tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
+    keys = flat @ (N_BEHAVIORS ** np.arange(flat.shape[1], dtype=np.int64))
+    _, first = np.unique(keys, return_index=True)
+    for row in flat[first]:  # each distinct ordering once: repeats, lengths
+        validate_ordering(row.tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
+    return np.ascontiguousarray(array)
 
 
 def simulate(
@@ -480,14 +515,16 @@ def simulate(
     # patterns, the controlling layer, its behaviour and the next active layer, flattened so a
     # step needs one gather each.
     n_patterns = 2**N_BEHAVIORS
-    unique, inverse = np.unique(order.reshape(-1, order.shape[2]), axis=0, return_inverse=True)
+    rows = order.reshape(-1, order.shape[2])
+    keys = rows @ (N_BEHAVIORS ** np.arange(rows.shape[1], dtype=np.int64))  # an int per ordering
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    unique = rows[first]
     ctrl_u, next_u = arbitration_tables(unique, N_BEHAVIORS)  # (U, 32) each
     behavior_u = np.where(ctrl_u >= 0, np.take_along_axis(unique, np.maximum(ctrl_u, 0), axis=1), 0)
     base = (inverse.reshape(batch, N_ROBOTS) * n_patterns).astype(np.int64)
     ctrl_flat, next_flat, behavior_flat = ctrl_u.ravel(), next_u.ravel(), behavior_u.ravel()
     state = initial_state(sample_episodes(seeds, params), params)
     lost_tail = lost_tail_table(params)
-    bit_weights = np.left_shift(1, np.arange(N_BEHAVIORS))
 
     keep_trace = record in ("full", "trace")
     keep_traj = record == "full"
@@ -511,11 +548,11 @@ def simulate(
             break
         obs = observe(state)
         active = activations(obs, params)
-        lookup = base + active.astype(np.int64) @ bit_weights  # (B, 3) index into the tables
+        pattern = np.packbits(active, axis=-1, bitorder="little")[..., 0]  # bit j: B_j active
+        lookup = base + pattern  # (B, 3) index into the tables
         controlling = ctrl_flat[lookup]
         behavior = behavior_flat[lookup]
-        proposals = commands(obs, params)
-        chosen = np.take_along_axis(proposals, behavior[..., None], axis=2)[..., 0]
+        chosen = np.choose(behavior, [b.command(**obs) for b in behaviors(params)])
         v_command = np.where(controlling == NO_LAYER, state.v, chosen)  # nobody active: keep
 
         step_r, slipped = advance(state, v_command, params, lost_tail)

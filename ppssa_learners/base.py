@@ -1,0 +1,118 @@
+"""The interface every architecture learner implements."""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from ppssa_envs.orderings import n_orderings, validate_ordering
+
+__all__ = ["Learner", "check_probability", "check_rate"]
+
+
+def check_rate(name: str, value: Any, *, allow_zero: bool = False, upper: float | None = 1.0) -> float:
+    """A finite number in (0, upper] (or [0, upper]); a clear error naming it otherwise."""
+    ok = isinstance(value, (int, float, np.number)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok:
+        ok = (value >= 0 if allow_zero else value > 0) and (upper is None or value <= upper)
+    if not ok:
+        low = "[0" if allow_zero else "(0"
+        high = f"{upper}]" if upper is not None else "inf)"
+        raise ValueError(f"{name} must be a finite number in {low}, {high}, got {value!r}")
+    return float(value)
+
+
+def check_probability(name: str, value: Any) -> float:
+    return check_rate(name, value, allow_zero=True, upper=1.0)
+
+
+class Learner(ABC):
+    """An architecture learner: proposes orderings, learns from finished episodes.
+
+    Args:
+        n_behaviors: ``n``, the size of the behaviour repertoire.
+        n_layers: ``m <= n``, the number of layers (default ``n``).
+        seed: seed of the learner's own generator (exploration, tie-breaking).
+
+    A learner is driven episode by episode: ``propose()`` gives the ordering to run next
+    (exploration included), ``learn(ordering, reward, info)`` takes the episode's outcome — the
+    meta-environment's ``info`` with ``"architecture"`` and ``"trace"`` — and ``greedy()`` is
+    the best ordering by current knowledge, without exploration.
+    """
+
+    name: str = "learner"
+    #: whether learn() needs info["trace"] (ZO, FO) or only the episode reward (bandits)
+    uses_trace: bool = False
+
+    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None) -> None:
+        self.n_behaviors = int(n_behaviors)
+        self.n_layers = self.n_behaviors if n_layers is None else n_layers
+        self.n_orderings = n_orderings(self.n_behaviors, self.n_layers)  # validates n, m
+        self.n_layers = int(self.n_layers)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.episodes = 0  # learn() calls so far
+
+    # ------------------------------------------------------------------ interface
+    @abstractmethod
+    def propose(self) -> tuple[int, ...]:
+        """The ordering for the next episode, exploration included."""
+
+    @abstractmethod
+    def greedy(self) -> tuple[int, ...]:
+        """The best ordering by current knowledge, without exploration."""
+
+    @abstractmethod
+    def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
+        """Update from one finished episode run under ``ordering``."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue identically: arrays, counters, the generator's state."""
+        return {"name": self.name, "n_behaviors": self.n_behaviors, "n_layers": self.n_layers,
+                "episodes": self.episodes, "rng": self.rng.bit_generator.state, **self._arrays()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get("name") != self.name:
+            raise ValueError(f"state is for learner {state.get('name')!r}, not {self.name!r}")
+        if (state["n_behaviors"], state["n_layers"]) != (self.n_behaviors, self.n_layers):
+            raise ValueError(
+                f"state is for n={state['n_behaviors']}, m={state['n_layers']}; this learner has "
+                f"n={self.n_behaviors}, m={self.n_layers}"
+            )
+        self.episodes = int(state["episodes"])
+        self.rng.bit_generator.state = state["rng"]
+        for key, value in self._arrays().items():
+            if isinstance(value, np.ndarray):
+                if np.shape(state[key]) != value.shape:
+                    raise ValueError(f"state[{key!r}] has shape {np.shape(state[key])}, expected {value.shape}")
+                setattr(self, key, np.array(state[key], dtype=value.dtype))
+            else:
+                setattr(self, key, type(value)(state[key]))
+
+    def _arrays(self) -> dict[str, Any]:
+        """The learner's own state, by attribute name (override)."""
+        return {}
+
+    # ------------------------------------------------------------------ helpers
+    def check_ordering(self, ordering: Any) -> tuple[int, ...]:
+        return validate_ordering(ordering, self.n_behaviors, self.n_layers)
+
+    def check_episode(self, ordering: Any, reward: Any, info: dict[str, Any] | None) -> tuple[int, ...]:
+        """Validate a learn() call: the ordering, a finite reward, an info that matches."""
+        ordering = self.check_ordering(ordering)
+        if not isinstance(reward, (int, float, np.number)) or isinstance(reward, bool) or not math.isfinite(reward):
+            raise ValueError(f"reward must be a finite number, got {reward!r}")
+        if info is not None and "architecture" in info:
+            architecture = tuple(int(x) for x in info["architecture"])
+            if architecture != ordering:
+                raise ValueError(
+                    f"learn() was given ordering {ordering} but info['architecture'] is {architecture}: "
+                    "the trace belongs to another ordering"
+                )
+        return ordering
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(n_behaviors={self.n_behaviors}, n_layers={self.n_layers}, seed={self.seed})"

@@ -1,0 +1,120 @@
+"""The common machinery of the ZO and FO learners (paper §II.B-C)."""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from typing import Any
+
+import numpy as np
+
+from ppssa_envs.orderings import all_orderings
+from ppssa_learners.base import Learner, check_probability, check_rate
+from ppssa_learners.credit import SCHEDULES, ActivationStats, check_trace, learning_rate, random_change, update_values
+from ppssa_learners.selection import best_ordering
+
+__all__ = ["DecompositionLearner"]
+
+SELECTIONS = ("literal", "weighted")
+
+
+class DecompositionLearner(Learner):
+    """A learner that decomposes ``V_T`` into a table of values credited from the trace.
+
+    Args:
+        alpha0: initial learning rate α0 (paper: 0.1).
+        decay: per-episode decay of α, (36) (paper: 0.99).
+        schedule: ``"paper"`` (36), ``"constant"`` or ``"count"`` (sample means), see
+            :data:`~ppssa_learners.credit.SCHEDULES`.
+        explore: probability that ``propose()`` returns a random change of the greedy ordering
+            instead of the greedy ordering itself (default 0.2, see the docs for why).
+        selection: ``"literal"`` (the paper's rule with observed layer frequencies, default) or
+            ``"weighted"`` (probabilities from the activation statistics), DESIGN §5.
+        initial_value: initial value of every table entry (default 0).
+    """
+
+    uses_trace = True
+    table_shape: tuple[int, int]
+
+    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
+                 alpha0: float = 0.1, decay: float = 0.99, schedule: str = "paper", explore: float = 0.2,
+                 selection: str = "literal", initial_value: float = 0.0) -> None:
+        super().__init__(n_behaviors, n_layers, seed)
+        self.alpha0 = check_rate("alpha0", alpha0)
+        self.decay = check_rate("decay", decay)
+        if schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {schedule!r}")
+        self.schedule = schedule
+        self.explore = check_probability("explore", explore)
+        if selection not in SELECTIONS:
+            raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+        self.selection = selection
+        if not np.isfinite(initial_value):
+            raise ValueError(f"initial_value must be finite, got {initial_value!r}")
+        self.initial_value = float(initial_value)
+        self.values = np.full(self._table_shape(), self.initial_value)
+        self.visits = np.zeros(self._table_shape(), dtype=np.int64)
+        self.stats = ActivationStats(self.n_behaviors, self.n_layers)
+        self._greedy_cache: tuple[int, ...] | None = None
+
+    # ------------------------------------------------------------------ to implement
+    @abstractmethod
+    def _table_shape(self) -> tuple[int, int]: ...
+
+    @abstractmethod
+    def _entries(self, ordering: tuple[int, ...], trace: dict[str, np.ndarray]) -> np.ndarray:
+        """Flat table index credited by each record (-1: none), shape (steps, robots)."""
+
+    @abstractmethod
+    def scores(self, orderings: np.ndarray | None = None) -> np.ndarray:
+        """The decomposed value of each candidate ordering (all of them by default)."""
+
+    # ------------------------------------------------------------------ Learner
+    @property
+    def alpha(self) -> float:
+        """The learning rate the next episode's updates will use."""
+        return learning_rate(self.alpha0, self.decay, self.episodes, self.schedule)
+
+    def greedy(self) -> tuple[int, ...]:
+        if self._greedy_cache is None:
+            self._greedy_cache = best_ordering(self.scores(), self.n_behaviors, self.n_layers)
+        return self._greedy_cache
+
+    def propose(self) -> tuple[int, ...]:
+        best = self.greedy()
+        if self.explore > 0 and self.rng.random() < self.explore:
+            return random_change(best, self.n_behaviors, self.rng)
+        return best
+
+    def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
+        ordering = self.check_episode(ordering, reward, info)
+        trace = check_trace(info, ordering, self.n_behaviors)
+        entries = self._entries(ordering, trace).ravel()  # (steps, robots) order = time, then robot
+        rewards = trace["reward"].ravel()
+        credited = entries >= 0
+        update_values(self.values.reshape(-1), self.visits.reshape(-1), entries[credited],
+                      rewards[credited], self.alpha, self.schedule)
+        self.stats.add(trace["active"], trace["controlling"])
+        self.episodes += 1
+        self._greedy_cache = None
+
+    def _candidates(self, orderings: np.ndarray | None) -> np.ndarray:
+        return all_orderings(self.n_behaviors, self.n_layers) if orderings is None else np.atleast_2d(orderings)
+
+    def _arrays(self) -> dict[str, Any]:
+        return {"values": self.values, "visits": self.visits}
+
+    def state_dict(self) -> dict[str, Any]:
+        state = super().state_dict()
+        state["stats"] = self.stats.state()
+        state["options"] = {"alpha0": self.alpha0, "decay": self.decay, "schedule": self.schedule,
+                            "explore": self.explore, "selection": self.selection,
+                            "initial_value": self.initial_value}
+        state["values"], state["visits"] = self.values.copy(), self.visits.copy()
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.stats.load(state["stats"])
+        for key, value in state.get("options", {}).items():
+            setattr(self, key, value)
+        self._greedy_cache = None
