@@ -1,0 +1,329 @@
+"""Small helpers shared by the benchmark commands.
+
+* :func:`prepare_out_dir` creates an output folder and proves it is writable (a probe file),
+  raising :class:`OutputDirError` with a message that names the path;
+* :func:`atomic_write` and the ``write_*_atomic`` helpers write a file through a temporary file
+  in the same folder and ``os.replace`` it into place, so a reader never sees half a file and an
+  interrupted run never leaves one behind;
+* orderings as strings, ``"stop_at_goal>slow_down>hurry_up>dont_go_fast>push_more"`` (top layer
+  first, :data:`ppssa_envs.BEHAVIOR_NAMES`): :func:`ordering_to_str` / :func:`ordering_from_str`;
+* :class:`~ppssa_envs.LiftingParams` to and from JSON-ready dicts, and the command-line options
+  that override task parameters (:func:`add_params_arguments` / :func:`params_from_args`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import platform
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from ppssa_envs import BEHAVIOR_NAMES, LiftingParams, validate_ordering
+
+__all__ = [
+    "BenchmarkError",
+    "OutputDirError",
+    "prepare_out_dir",
+    "atomic_write",
+    "write_text_atomic",
+    "write_bytes_atomic",
+    "write_json_atomic",
+    "write_csv_atomic",
+    "to_jsonable",
+    "ORDERING_SEPARATOR",
+    "ordering_to_str",
+    "ordering_from_str",
+    "as_ordering",
+    "params_to_dict",
+    "params_from_dict",
+    "add_params_arguments",
+    "params_from_args",
+    "machine_info",
+]
+
+ORDERING_SEPARATOR = ">"
+
+
+def _current_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: mode of files written by atomic_write (mkstemp creates 0600; plain files get 0666 & ~umask)
+_FILE_MODE = 0o666 & ~_current_umask()
+
+
+class BenchmarkError(Exception):
+    """An error the CLI reports as one line (no traceback): bad input, unwritable output, ..."""
+
+
+class OutputDirError(BenchmarkError, OSError):
+    """The output folder cannot be created or written to."""
+
+
+# --------------------------------------------------------------------------- output folder
+def prepare_out_dir(path: str | os.PathLike) -> Path:
+    """Create ``path`` (and its parents) and check that a file can be written in it.
+
+    Returns the folder as a :class:`~pathlib.Path`. Raises :class:`OutputDirError` naming the
+    path when it cannot be created (e.g. a parent is a regular file) or is not writable.
+    """
+    out = Path(path).expanduser()
+    if out.exists() and not out.is_dir():
+        raise OutputDirError(f"output folder {str(out)!r} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise OutputDirError(
+            f"cannot create output folder {str(out)!r}: {error.strerror or error}"
+        ) from error
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-probe-", dir=out)
+        try:
+            os.write(fd, b"probe")
+        finally:
+            os.close(fd)
+            os.unlink(probe)
+    except OSError as error:
+        raise OutputDirError(
+            f"output folder {str(out)!r} is not writable: {error.strerror or error}"
+        ) from error
+    return out
+
+
+# --------------------------------------------------------------------------- atomic writes
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "w", **open_kwargs: Any) -> Iterator[IO]:
+    """Open a temporary file next to ``path``; on success ``os.replace`` it onto ``path``.
+
+    ``mode`` is ``"w"`` (text, UTF-8 unless ``encoding`` is given) or ``"wb"``. If the block
+    raises, the temporary file is removed and ``path`` is left as it was.
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_write supports mode 'w' or 'wb', got {mode!r}")
+    target = Path(path)
+    if mode == "w":
+        open_kwargs.setdefault("encoding", "utf-8")
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or ".")
+    try:
+        with os.fdopen(fd, mode, **open_kwargs) as handle:
+            if hasattr(os, "fchmod"):
+                os.fchmod(handle.fileno(), _FILE_MODE)
+            yield handle
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp_name, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp_name)
+        raise
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
+    with atomic_write(path, "w") as handle:
+        handle.write(text)
+    return Path(path)
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    with atomic_write(path, "wb") as handle:
+        handle.write(data)
+    return Path(path)
+
+
+def to_jsonable(obj: Any) -> Any:
+    """``obj`` with numpy scalars/arrays, tuples, paths and dataclasses turned into JSON types.
+
+    Non-finite floats become ``None`` (JSON has no NaN/Infinity).
+    """
+    if isinstance(obj, LiftingParams):
+        return params_to_dict(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return to_jsonable(dataclasses.asdict(obj))
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any, indent: int = 2) -> Path:
+    text = json.dumps(to_jsonable(obj), indent=indent, sort_keys=False, allow_nan=False)
+    return write_text_atomic(path, text + "\n")
+
+
+def write_csv_atomic(path: str | os.PathLike, rows: Iterable[Mapping[str, Any] | Sequence[Any]],
+                     header: Sequence[str] | None = None) -> Path:
+    """Write ``rows`` (dicts keyed by ``header``, or sequences) as CSV, atomically.
+
+    With dict rows and no ``header`` the keys of the first row are the header.
+    """
+    rows = list(rows)
+    if header is None and rows and isinstance(rows[0], Mapping):
+        header = list(rows[0].keys())
+    buffer = io.StringIO(newline="")
+    writer = csv.writer(buffer, lineterminator="\n")
+    if header is not None:
+        writer.writerow(header)
+    for row in rows:
+        values = [row[k] for k in header] if isinstance(row, Mapping) else list(row)
+        writer.writerow([_csv_value(v) for v in values])
+    return write_text_atomic(path, buffer.getvalue())
+
+
+def _csv_value(value: Any) -> Any:
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+# --------------------------------------------------------------------------- orderings
+def ordering_to_str(ordering: Sequence[int] | np.ndarray, names: Sequence[str] = BEHAVIOR_NAMES) -> str:
+    """``(2, 4, 3, 1, 0)`` -> ``"stop_at_goal>slow_down>hurry_up>dont_go_fast>push_more"``."""
+    ordering = validate_ordering(ordering, len(names), names=names)
+    return ORDERING_SEPARATOR.join(names[b] for b in ordering)
+
+
+def ordering_from_str(text: str, names: Sequence[str] = BEHAVIOR_NAMES) -> tuple[int, ...]:
+    """Inverse of :func:`ordering_to_str`; spaces around the separators are ignored.
+
+    Raises ``ValueError`` naming an unknown or repeated behaviour.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ValueError(f"an ordering string looks like 'a>b>c', got {text!r}")
+    parts = [part.strip() for part in text.split(ORDERING_SEPARATOR)]
+    return validate_ordering(parts, len(names), names=names)
+
+
+def as_ordering(ordering: Any, names: Sequence[str] = BEHAVIOR_NAMES) -> tuple[int, ...]:
+    """An ordering given as indices, names or an ``"a>b>c"`` string, as a tuple of indices."""
+    if isinstance(ordering, str):
+        return ordering_from_str(ordering, names)
+    return validate_ordering(ordering, len(names), names=names)
+
+
+# --------------------------------------------------------------------------- parameters
+def params_to_dict(params: LiftingParams | None) -> dict[str, Any]:
+    """A JSON-ready dict of every field of ``params`` (defaults when None); tuples become lists."""
+    params = LiftingParams() if params is None else params
+    result = {}
+    for field in dataclasses.fields(params):
+        result[field.name] = to_jsonable(getattr(params, field.name))
+    return result
+
+
+def params_from_dict(data: Mapping[str, Any]) -> LiftingParams:
+    """Inverse of :func:`params_to_dict` (lists turn back into the tuples the fields expect)."""
+    known = {f.name: f for f in dataclasses.fields(LiftingParams)}
+    unknown = set(data) - set(known)
+    if unknown:
+        raise ValueError(f"unknown lifting parameter(s) {sorted(unknown)}; known: {sorted(known)}")
+    values = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
+    return LiftingParams(**values)
+
+
+def _parse_param_assignment(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--param expects NAME=VALUE, got {text!r}")
+    name, raw = (s.strip() for s in text.split("=", 1))
+    defaults = LiftingParams()
+    if not hasattr(defaults, name):
+        known = ", ".join(f.name for f in dataclasses.fields(LiftingParams))
+        raise argparse.ArgumentTypeError(f"unknown lifting parameter {name!r}; known: {known}")
+    default = getattr(defaults, name)
+    try:
+        if isinstance(default, bool):
+            if raw.lower() not in ("true", "false", "1", "0", "yes", "no"):
+                raise ValueError(raw)
+            value: Any = raw.lower() in ("true", "1", "yes")
+        elif isinstance(default, int):
+            value = int(raw)
+        elif isinstance(default, float):
+            value = float(raw)
+        elif isinstance(default, tuple):
+            value = tuple(float(x) for x in raw.strip("()[] ").split(","))
+        else:
+            value = raw
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"bad value {raw!r} for lifting parameter {name} (default {default!r})"
+        ) from None
+    return name, value
+
+
+def add_params_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options that override :class:`~ppssa_envs.LiftingParams` fields (defaults: the task's)."""
+    group = parser.add_argument_group("task parameters (default: ppssa_envs.LiftingParams())")
+    group.add_argument("--horizon", type=int, default=None, metavar="STEPS",
+                       help=f"steps per episode (default {LiftingParams().horizon})")
+    group.add_argument("--delta-z", type=float, default=None, metavar="DZ",
+                       help=f"overshoot tolerance δz of reward (34) (default {LiftingParams().delta_z}; "
+                            "paper: 0.2 for ZO runs, 0.05 for FO runs)")
+    group.add_argument("--hurry-up-literal", action="store_true", default=None,
+                       help="use the paper's printed max(v+Δv, v_max) for hurry_up (default: min)")
+    group.add_argument("--param", action="append", type=_parse_param_assignment, default=[],
+                       metavar="NAME=VALUE",
+                       help="set any other LiftingParams field, e.g. --param tilt_limit=12 (repeatable)")
+
+
+def params_from_args(args: argparse.Namespace) -> LiftingParams:
+    """The :class:`~ppssa_envs.LiftingParams` chosen by :func:`add_params_arguments` options.
+
+    Raises :class:`BenchmarkError` with the validation message for invalid values.
+    """
+    changes: dict[str, Any] = dict(getattr(args, "param", None) or [])
+    if getattr(args, "horizon", None) is not None:
+        changes["horizon"] = args.horizon
+    if getattr(args, "delta_z", None) is not None:
+        changes["delta_z"] = args.delta_z
+    if getattr(args, "hurry_up_literal", None):
+        changes["hurry_up_literal"] = True
+    try:
+        return LiftingParams().replace(**changes)
+    except (TypeError, ValueError) as error:
+        raise BenchmarkError(f"invalid task parameters: {error}") from error
+
+
+# --------------------------------------------------------------------------- machine
+def machine_info() -> dict[str, Any]:
+    """Where a result was produced: platform, Python, numpy, CPU count and affinity."""
+    try:
+        affinity = sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        affinity = None
+    return {
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or None,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "cpu_count": os.cpu_count(),
+        "cpu_affinity": affinity,
+    }

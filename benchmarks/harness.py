@@ -1,0 +1,73 @@
+"""Running many learners side by side on the lifting task, one batch-core call per episode index.
+
+``run_learning`` drives ``R`` independent learning runs for ``E`` episodes: at episode ``e`` every
+run's learner proposes an ordering, all ``R`` episodes run in one
+:meth:`~ppssa_envs.tasks.Task.run` call, and each learner learns from its own episode (the same
+``info`` the meta-environment gives). Runs of different methods use the same episode seeds
+(``episode_seed_table``), so their curves are compared on the same random episodes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ppssa_envs.tasks import Task
+from ppssa_learners.base import Learner
+
+__all__ = ["LearningResult", "episode_seed_table", "run_learning", "evaluate_orderings"]
+
+
+@dataclass
+class LearningResult:
+    """``rewards`` (R, E): reward of each episode; ``chosen`` / ``greedy`` (R, E, m): the
+    proposed ordering and the greedy ordering after learning from that episode."""
+
+    rewards: np.ndarray
+    chosen: np.ndarray
+    greedy: np.ndarray
+    learners: list[Learner]
+
+
+def episode_seed_table(seed: int, n_runs: int, n_episodes: int, first_run: int = 0) -> np.ndarray:
+    """Episode seed of run ``r``, episode ``e``: a function of ``(seed, r)`` only, so a run's
+    episodes do not depend on how many runs there are or on which chunk they were run in."""
+    rows = [np.random.default_rng([seed, first_run + r]).integers(0, 2**62, size=n_episodes)
+            for r in range(n_runs)]
+    return np.array(rows, dtype=np.int64).reshape(n_runs, n_episodes)
+
+
+def run_learning(task: Task, learners: Sequence[Learner], seeds: np.ndarray,
+                 on_episode: Callable[[int], None] | None = None) -> LearningResult:
+    """Run ``learners[r]`` on the episodes ``seeds[r]`` (R, E), all runs batched per episode."""
+    n_runs, n_episodes = seeds.shape
+    if len(learners) != n_runs:
+        raise ValueError(f"{len(learners)} learners for {n_runs} rows of episode seeds")
+    m = learners[0].n_layers
+    record = "trace" if any(learner.uses_trace for learner in learners) else "none"
+    rewards = np.zeros((n_runs, n_episodes))
+    chosen = np.zeros((n_runs, n_episodes, m), dtype=np.int64)
+    greedy = np.zeros((n_runs, n_episodes, m), dtype=np.int64)
+    for e in range(n_episodes):
+        proposals = [learner.propose() for learner in learners]
+        batch = task.run(np.array(proposals), seeds[:, e], record=record)
+        for r, learner in enumerate(learners):
+            info = {"architecture": proposals[r]}
+            if record == "trace":
+                info["trace"] = batch.trace(r)
+            learner.learn(proposals[r], float(batch.episode_reward[r]), info)
+            greedy[r, e] = learner.greedy()
+        rewards[:, e] = batch.episode_reward
+        chosen[:, e] = proposals
+        if on_episode is not None:
+            on_episode(e)
+    return LearningResult(rewards=rewards, chosen=chosen, greedy=greedy, learners=list(learners))
+
+
+def evaluate_orderings(task: Task, orderings: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """Reward of ``orderings[r]`` on each episode ``seeds[r, :]``: (R, K) for (R, m) orderings."""
+    n_runs, k = seeds.shape
+    repeated = np.repeat(np.asarray(orderings), k, axis=0)
+    return task.run(repeated, seeds.reshape(-1), record="none").episode_reward.reshape(n_runs, k)

@@ -1,0 +1,496 @@
+"""The exhaustive ranking of every ordering of the lifting task: the benchmarks' oracle.
+
+:func:`exhaustive_ranking` evaluates all ``5! = 120`` orderings on the **same** random episodes
+(common random numbers: the episode seeds come from ``np.random.SeedSequence(seed)`` and every
+ordering runs every one of them; :func:`ppssa_envs.lifting_task.sample_episodes` makes an episode
+seed name the same object and starting heights whatever else is in the batch). The value of an
+ordering is its mean episode reward, the team's mean per-step reward (the paper's ``V_T``).
+
+**Top equivalence class** (DESIGN §3): the best ordering is the one with the highest mean
+(the lowest index on a tie). An ordering is in the top class when the 95% confidence interval
+of its paired per-episode difference to the best contains 0 (Student-t interval of the mean
+difference). An ordering with the same per-episode rewards as the best (difference identically
+0, interval of width 0) is in. :func:`top_equivalence_class` is that computation as a pure
+function of the rewards matrix.
+
+Caching: with ``cache_dir``, the ranking is stored as ``oracle-<hash>.npz`` (the arrays) and
+``oracle-<hash>.json`` (parameters, shapes, the npz file's SHA-256), where the hash covers the
+task parameters, ``n_episodes``, ``seed``, :data:`FORMAT_VERSION` and a fingerprint of the
+simulator's source (:func:`simulator_fingerprint`: a change to the lifting model invalidates the
+cache instead of silently reusing results of the old model). Both are written atomically,
+the JSON last. On load the JSON's parameters, the file checksum, every array's shape and
+finiteness and the orderings/seeds are verified; a corrupt or mismatched cache is reported with
+an :class:`OracleCacheWarning` naming the reason, recomputed and rewritten, never used.
+
+Confidence intervals use the Student-t quantile (``scipy.stats.t`` when scipy is installed,
+otherwise a Cornish-Fisher expansion accurate to about 1e-4 for 10 or more episodes).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import (
+    as_ordering,
+    ordering_to_str,
+    params_from_dict,
+    params_to_dict,
+    write_bytes_atomic,
+    write_json_atomic,
+)
+from ppssa_envs import BEHAVIOR_NAMES, LiftingParams, all_orderings, encode
+from ppssa_envs import lifting_task
+
+__all__ = [
+    "FORMAT_VERSION",
+    "CONFIDENCE",
+    "OracleCacheWarning",
+    "Ranking",
+    "t_critical",
+    "mean_ci",
+    "paired_difference",
+    "top_equivalence_class",
+    "episode_seeds",
+    "cache_key",
+    "simulator_fingerprint",
+    "cache_paths",
+    "exhaustive_ranking",
+]
+
+FORMAT_VERSION = 1
+CONFIDENCE = 0.95
+DEFAULT_CHUNK = 4096
+N_BEHAVIORS = len(BEHAVIOR_NAMES)
+
+#: per-ordering arrays stored in the cache next to ``rewards`` (120, n_episodes)
+_PER_ORDERING = ("success_rate", "failure_rate", "mean_tilt", "max_tilt")
+
+
+class OracleCacheWarning(UserWarning):
+    """A cached oracle was unusable (corrupt, truncated, mismatched) and is being recomputed."""
+
+
+# --------------------------------------------------------------------------- statistics
+def t_critical(dof: int, confidence: float = CONFIDENCE) -> float:
+    """Two-sided Student-t critical value with ``dof`` degrees of freedom."""
+    if dof < 1:
+        raise ValueError(f"a confidence interval needs at least 2 samples (dof >= 1), got dof={dof}")
+    q = 0.5 + confidence / 2
+    try:
+        from scipy import stats
+    except ImportError:  # Cornish-Fisher expansion of the t quantile around the normal one
+        from statistics import NormalDist
+
+        z = NormalDist().inv_cdf(q)
+        v = float(dof)
+        z2 = z * z
+        g1 = (z2 + 1) * z / 4
+        g2 = ((5 * z2 + 16) * z2 + 3) * z / 96
+        g3 = (((3 * z2 + 19) * z2 + 17) * z2 - 15) * z / 384
+        g4 = ((((79 * z2 + 776) * z2 + 1482) * z2 - 1920) * z2 - 945) * z / 92160
+        return float(z + g1 / v + g2 / v**2 + g3 / v**3 + g4 / v**4)
+    return float(stats.t.ppf(q, dof))
+
+
+def mean_ci(samples: np.ndarray, axis: int = -1, confidence: float = CONFIDENCE) -> tuple[np.ndarray, np.ndarray]:
+    """Mean along ``axis`` and the half-width of its Student-t confidence interval."""
+    samples = np.asarray(samples, dtype=np.float64)
+    n = samples.shape[axis]
+    mean = samples.mean(axis=axis)
+    if n < 2:
+        return mean, np.full_like(mean, np.inf)
+    sem = samples.std(axis=axis, ddof=1) / math.sqrt(n)
+    return mean, t_critical(n - 1, confidence) * sem
+
+
+def paired_difference(a: np.ndarray, b: np.ndarray, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Mean of the per-episode difference ``a - b`` and its confidence half-width."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"paired samples must be two 1-d arrays of equal length, got {a.shape} and {b.shape}")
+    mean, half = mean_ci(a - b, confidence=confidence)
+    return float(mean), float(half)
+
+
+def top_equivalence_class(rewards: np.ndarray, confidence: float = CONFIDENCE) -> dict[str, Any]:
+    """The top equivalence class of a ``(n_orderings, n_episodes)`` per-episode rewards matrix.
+
+    Row ``i`` holds ordering ``i``'s reward on each of the common episodes. The best row is the
+    one with the highest mean (lowest index on ties). Row ``i`` is in the class when the
+    confidence interval of the mean of ``rewards[i] - rewards[best]`` contains 0; a row equal to
+    the best's is in (its difference is exactly 0).
+
+    Returns a dict: ``best`` (int), ``mask`` (bool, per row), ``diff`` (mean paired difference
+    to the best, <= 0), ``diff_ci`` (its half-width).
+    """
+    rewards = np.asarray(rewards, dtype=np.float64)
+    if rewards.ndim != 2 or rewards.shape[0] < 1 or rewards.shape[1] < 2:
+        raise ValueError(
+            f"rewards must be (n_orderings >= 1, n_episodes >= 2), got shape {rewards.shape}"
+        )
+    if not np.isfinite(rewards).all():
+        raise ValueError("rewards contain NaN or infinite values")
+    means = rewards.mean(axis=1)
+    best = int(np.argmax(means))
+    differences = rewards - rewards[best]
+    diff, diff_ci = mean_ci(differences, axis=1, confidence=confidence)
+    identical = (differences == 0).all(axis=1)
+    diff = np.where(identical, 0.0, diff)
+    diff_ci = np.where(identical, 0.0, diff_ci)
+    mask = identical | (np.abs(diff) <= diff_ci)
+    return {"best": best, "mask": mask, "diff": diff, "diff_ci": diff_ci}
+
+
+def episode_seeds(seed: int, n_episodes: int) -> np.ndarray:
+    """The ``n_episodes`` common episode seeds derived from ``seed`` (non-negative int64 range)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or n_episodes < 2:
+        raise ValueError(f"n_episodes must be an integer >= 2 (a confidence interval needs two), got {n_episodes!r}")
+    state = np.random.SeedSequence(int(seed)).generate_state(int(n_episodes), dtype=np.uint64)
+    return (state >> np.uint64(1)).astype(np.int64)
+
+
+# --------------------------------------------------------------------------- the ranking
+@dataclass
+class Ranking:
+    """Every ordering's value on common random episodes, with confidence intervals.
+
+    Arrays are indexed like ``orderings`` (``ppssa_envs.all_orderings(5)``, index = ``encode``).
+
+    Attributes:
+        orderings: (120, 5) int, top layer first.
+        rewards: (120, n_episodes) per-episode team mean per-step reward.
+        mean, ci95: (120,) value of each ordering and the 95% half-width of the mean.
+        diff_to_best, diff_ci95: (120,) mean paired difference to the best and its half-width.
+        top_class: (120,) bool, the top equivalence class.
+        success_rate, failure_rate: (120,) fraction of episodes that succeeded / slipped.
+        mean_tilt: (120,) mean over episodes of the episode's mean tilt (degrees).
+        max_tilt: (120,) mean over episodes of the episode's maximum tilt (degrees).
+        params: the task parameters as a dict (:func:`benchmarks.common.params_to_dict`).
+        n_episodes, seed: the common episodes; episode_seeds (n_episodes,) the seeds themselves.
+        best_index: index of the best ordering.
+        elapsed_s: seconds the evaluation took (when computed, not loaded).
+        from_cache: whether this ranking was loaded from a cache.
+    """
+
+    orderings: np.ndarray
+    rewards: np.ndarray
+    mean: np.ndarray
+    ci95: np.ndarray
+    diff_to_best: np.ndarray
+    diff_ci95: np.ndarray
+    top_class: np.ndarray
+    success_rate: np.ndarray
+    failure_rate: np.ndarray
+    mean_tilt: np.ndarray
+    max_tilt: np.ndarray
+    params: dict[str, Any]
+    n_episodes: int
+    seed: int
+    episode_seeds: np.ndarray
+    best_index: int
+    elapsed_s: float | None = None
+    from_cache: bool = False
+    cache_path: str | None = field(default=None, repr=False)
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_arrays(cls, rewards: np.ndarray, per_ordering: dict[str, np.ndarray], params: dict[str, Any],
+                    n_episodes: int, seed: int, **extra: Any) -> "Ranking":
+        rewards = np.asarray(rewards, dtype=np.float64)
+        top = top_equivalence_class(rewards)
+        mean, ci95 = mean_ci(rewards, axis=1)
+        return cls(
+            orderings=np.array(all_orderings(N_BEHAVIORS)),
+            rewards=rewards,
+            mean=mean,
+            ci95=ci95,
+            diff_to_best=top["diff"],
+            diff_ci95=top["diff_ci"],
+            top_class=top["mask"],
+            **{name: np.asarray(per_ordering[name], dtype=np.float64) for name in _PER_ORDERING},
+            params=dict(params),
+            n_episodes=int(n_episodes),
+            seed=int(seed),
+            episode_seeds=episode_seeds(seed, n_episodes),
+            best_index=top["best"],
+            **extra,
+        )
+
+    # ----------------------------------------------------------------- queries
+    def index_of(self, ordering: Any) -> int:
+        """Row of an ordering given as an index, indices, names or an ``"a>b>c"`` string."""
+        if isinstance(ordering, (int, np.integer)) and not isinstance(ordering, bool):
+            if not 0 <= ordering < len(self.orderings):
+                raise ValueError(f"ordering index {ordering} is out of range [0, {len(self.orderings)})")
+            return int(ordering)
+        return encode(as_ordering(ordering), N_BEHAVIORS)
+
+    def value_of(self, ordering: Any) -> float:
+        """Mean episode reward of ``ordering``."""
+        return float(self.mean[self.index_of(ordering)])
+
+    def ci_of(self, ordering: Any) -> float:
+        return float(self.ci95[self.index_of(ordering)])
+
+    def rank_of(self, ordering: Any) -> int:
+        """1 + the number of orderings with a strictly higher value (equal values share a rank)."""
+        return int((self.mean > self.mean[self.index_of(ordering)]).sum()) + 1
+
+    def in_top_class(self, ordering: Any) -> bool:
+        return bool(self.top_class[self.index_of(ordering)])
+
+    def regret_of(self, ordering: Any) -> float:
+        """Value of the best ordering minus the value of ``ordering`` (>= 0)."""
+        return float(self.mean[self.best_index] - self.mean[self.index_of(ordering)])
+
+    def difference(self, ordering_a: Any, ordering_b: Any) -> tuple[float, float]:
+        """Mean paired per-episode difference ``a - b`` and its 95% half-width."""
+        return paired_difference(self.rewards[self.index_of(ordering_a)], self.rewards[self.index_of(ordering_b)])
+
+    @property
+    def best(self) -> tuple[int, ...]:
+        """The best ordering (highest mean; lowest index on ties)."""
+        return tuple(int(b) for b in self.orderings[self.best_index])
+
+    @property
+    def best_value(self) -> float:
+        return float(self.mean[self.best_index])
+
+    @property
+    def top_class_size(self) -> int:
+        return int(self.top_class.sum())
+
+    def order(self) -> np.ndarray:
+        """Row indices sorted by value, best first (stable: lower index first on ties)."""
+        return np.argsort(-self.mean, kind="stable")
+
+    def ranks(self) -> np.ndarray:
+        """Rank of every row (see :meth:`rank_of`)."""
+        return (self.mean[None, :] > self.mean[:, None]).sum(axis=1) + 1
+
+    def top_class_orderings(self) -> list[tuple[int, ...]]:
+        return [tuple(int(b) for b in self.orderings[i]) for i in self.order() if self.top_class[i]]
+
+    def lifting_params(self) -> LiftingParams:
+        return params_from_dict(self.params)
+
+    def label(self, ordering: Any) -> str:
+        return ordering_to_str(self.orderings[self.index_of(ordering)])
+
+
+# --------------------------------------------------------------------------- cache
+_SIMULATOR_MODULES = ("ppssa_envs.lifting_task", "ppssa_envs.ppssa", "ppssa_envs.orderings")
+
+
+@lru_cache(maxsize=1)
+def simulator_fingerprint() -> str:
+    """SHA-256 (16 hex digits) of the source of the modules that simulate an episode.
+
+    Read once per process, so that it describes the code that was imported.
+    """
+    import importlib
+    import inspect
+
+    digest = hashlib.sha256()
+    for name in _SIMULATOR_MODULES:
+        digest.update(name.encode())
+        digest.update(inspect.getsource(importlib.import_module(name)).encode("utf-8"))
+    return digest.hexdigest()[:16]
+
+
+def _identity(params: dict[str, Any], n_episodes: int, seed: int, simulator: str | None) -> dict[str, Any]:
+    return {"format": FORMAT_VERSION, "params": params, "n_episodes": int(n_episodes), "seed": int(seed),
+            "simulator": simulator_fingerprint() if simulator is None else simulator}
+
+
+def cache_key(params: dict[str, Any], n_episodes: int, seed: int, simulator: str | None = None) -> str:
+    """Hash of everything that determines a ranking: parameters, episodes, seed, format and the
+    simulator fingerprint (the current one when ``simulator`` is None)."""
+    payload = json.dumps(_identity(params, n_episodes, seed, simulator), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(payload.encode("utf-8")).hexdigest()[:16]
+
+
+def cache_paths(cache_dir: str | Path, params: dict[str, Any], n_episodes: int, seed: int) -> tuple[Path, Path]:
+    """``(npz, json)`` paths of the cache entry for this configuration (current simulator)."""
+    stem = f"oracle-{cache_key(params, n_episodes, seed)}"
+    directory = Path(cache_dir)
+    return directory / f"{stem}.npz", directory / f"{stem}.json"
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class _CacheProblem(Exception):
+    pass
+
+
+def _load_cache(npz_path: Path, json_path: Path, params: dict[str, Any], n_episodes: int, seed: int) -> Ranking:
+    """Load and verify a cache entry; raise :class:`_CacheProblem` with the reason otherwise."""
+    if not json_path.exists() or not npz_path.exists():
+        missing = json_path if not json_path.exists() else npz_path
+        raise _CacheProblem(f"{missing.name} is missing")
+    try:
+        meta = json.loads(json_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise _CacheProblem(f"{json_path.name} is not readable JSON ({error})") from None
+    if not isinstance(meta, dict):
+        raise _CacheProblem(f"{json_path.name} does not hold a JSON object")
+    expected = _identity(params, n_episodes, seed, None)
+    for key, value in expected.items():
+        if meta.get(key) != value:
+            if key == "params" and isinstance(meta.get(key), dict):
+                stored = meta[key]
+                changed = sorted(k for k in set(stored) | set(value) if stored.get(k) != value.get(k))
+                raise _CacheProblem(f"stored parameters differ in {changed}")
+            raise _CacheProblem(f"stored {key} is {meta.get(key)!r}, expected {value!r}")
+    checksum = meta.get("npz_sha256")
+    if not isinstance(checksum, str):
+        raise _CacheProblem(f"{json_path.name} has no npz checksum")
+    try:
+        actual = _sha256(npz_path)
+    except OSError as error:
+        raise _CacheProblem(f"{npz_path.name} cannot be read ({error})") from None
+    if actual != checksum:
+        raise _CacheProblem(f"{npz_path.name} does not match its checksum (corrupt or truncated)")
+    n_orderings = len(all_orderings(N_BEHAVIORS))
+    try:
+        with np.load(npz_path, allow_pickle=False) as data:
+            arrays = {name: np.array(data[name]) for name in data.files}
+    except Exception as error:  # zipfile.BadZipFile, ValueError, OSError, EOFError, ...
+        raise _CacheProblem(f"{npz_path.name} cannot be loaded ({type(error).__name__}: {error})") from None
+    shapes = {"orderings": (n_orderings, N_BEHAVIORS), "rewards": (n_orderings, n_episodes),
+              "episode_seeds": (n_episodes,), **{name: (n_orderings,) for name in _PER_ORDERING}}
+    for name, shape in shapes.items():
+        if name not in arrays:
+            raise _CacheProblem(f"{npz_path.name} lacks the array {name!r}")
+        if arrays[name].shape != shape:
+            raise _CacheProblem(f"array {name!r} has shape {arrays[name].shape}, expected {shape}")
+        if not np.issubdtype(arrays[name].dtype, np.number):
+            raise _CacheProblem(f"array {name!r} has dtype {arrays[name].dtype}, expected numbers")
+        if not np.isfinite(arrays[name]).all():
+            raise _CacheProblem(f"array {name!r} contains NaN or infinite values")
+    if not np.array_equal(arrays["orderings"], all_orderings(N_BEHAVIORS)):
+        raise _CacheProblem("stored orderings are not all_orderings(5) in index order")
+    if not np.array_equal(arrays["episode_seeds"], episode_seeds(seed, n_episodes)):
+        raise _CacheProblem("stored episode seeds differ from the ones the seed gives")
+    for name in ("success_rate", "failure_rate"):
+        if ((arrays[name] < 0) | (arrays[name] > 1)).any():
+            raise _CacheProblem(f"array {name!r} has values outside [0, 1]")
+    return Ranking.from_arrays(
+        arrays["rewards"], {name: arrays[name] for name in _PER_ORDERING}, params, n_episodes, seed,
+        elapsed_s=meta.get("elapsed_s"), from_cache=True, cache_path=str(npz_path),
+    )
+
+
+def _save_cache(ranking: Ranking, npz_path: Path, json_path: Path) -> None:
+    import io
+
+    npz_path.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.BytesIO()
+    np.savez(buffer, orderings=ranking.orderings, rewards=ranking.rewards, episode_seeds=ranking.episode_seeds,
+             **{name: getattr(ranking, name) for name in _PER_ORDERING})
+    data = buffer.getvalue()
+    write_bytes_atomic(npz_path, data)
+    write_json_atomic(json_path, {
+        **_identity(ranking.params, ranking.n_episodes, ranking.seed, None),
+        "npz": npz_path.name,
+        "npz_sha256": hashlib.sha256(data).hexdigest(),
+        "shapes": {"rewards": list(ranking.rewards.shape), "orderings": list(ranking.orderings.shape)},
+        "elapsed_s": ranking.elapsed_s,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    })
+
+
+# --------------------------------------------------------------------------- evaluation
+def _evaluate(params: LiftingParams, seeds: np.ndarray, chunk: int, progress: bool) -> tuple[np.ndarray, dict]:
+    orderings = all_orderings(N_BEHAVIORS)
+    n_orderings, n_episodes = len(orderings), len(seeds)
+    total = n_orderings * n_episodes
+    rewards = np.empty(total)
+    stats = {name: np.empty(total) for name in ("success", "failed", "mean_tilt", "max_tilt")}
+    from tqdm.auto import tqdm
+
+    with tqdm(total=total, unit="ep", desc="oracle: 120 orderings", disable=not progress, leave=False) as bar:
+        for start in range(0, total, chunk):
+            flat = np.arange(start, min(start + chunk, total))
+            trace = lifting_task.simulate(orderings[flat // n_episodes], seeds[flat % n_episodes],
+                                          params, record="none")
+            rewards[flat] = trace.episode_reward
+            stats["success"][flat] = trace.success
+            stats["failed"][flat] = trace.failed
+            stats["mean_tilt"][flat] = trace.mean_tilt
+            stats["max_tilt"][flat] = trace.max_tilt
+            bar.update(len(flat))
+    shape = (n_orderings, n_episodes)
+    per_ordering = {
+        "success_rate": stats["success"].reshape(shape).mean(axis=1),
+        "failure_rate": stats["failed"].reshape(shape).mean(axis=1),
+        "mean_tilt": stats["mean_tilt"].reshape(shape).mean(axis=1),
+        "max_tilt": stats["max_tilt"].reshape(shape).mean(axis=1),
+    }
+    return rewards.reshape(shape), per_ordering
+
+
+def exhaustive_ranking(
+    params: LiftingParams | None = None,
+    n_episodes: int = 500,
+    seed: int = 0,
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+    chunk: int = DEFAULT_CHUNK,
+) -> Ranking:
+    """Evaluate every ordering on the same ``n_episodes`` episodes and rank them.
+
+    Args:
+        params: task parameters (``LiftingParams()`` when None).
+        n_episodes: common episodes per ordering (>= 2).
+        seed: seeds the episode seeds (:func:`episode_seeds`).
+        cache_dir: when given, load the ranking from / store it in this folder (see module doc).
+        progress: show a tqdm bar.
+        chunk: episodes per :func:`ppssa_envs.lifting_task.simulate` call.
+    """
+    params = LiftingParams() if params is None else params
+    if not isinstance(params, LiftingParams):
+        raise TypeError(f"params must be a LiftingParams or None, got {type(params).__name__}")
+    if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+        raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+    seeds = episode_seeds(seed, n_episodes)
+    params_dict = params_to_dict(params)
+
+    paths = None
+    if cache_dir is not None:
+        paths = cache_paths(cache_dir, params_dict, n_episodes, seed)
+        if paths[0].exists() or paths[1].exists():
+            try:
+                return _load_cache(*paths, params_dict, n_episodes, seed)
+            except _CacheProblem as problem:
+                warnings.warn(
+                    f"oracle cache {paths[0]} is unusable ({problem}); recomputing it",
+                    OracleCacheWarning, stacklevel=2,
+                )
+
+    started = time.perf_counter()
+    rewards, per_ordering = _evaluate(params, seeds, int(chunk), progress)
+    ranking = Ranking.from_arrays(rewards, per_ordering, params_dict, n_episodes, seed,
+                                  elapsed_s=time.perf_counter() - started)
+    if paths is not None:
+        _save_cache(ranking, *paths)
+        ranking.cache_path = str(paths[0])
+    return ranking

@@ -1,0 +1,390 @@
+"""Reproduce the paper's experiment (§III, Fig. 3-5): ZO and FO learning the lifting hierarchy.
+
+Protocol (paper §III, DESIGN §6): ``--runs`` (100) learning runs of ``--episodes`` (50) episodes,
+each episode from a random object configuration; α0 = 0.1 decaying by (36); performance = the
+episode's mean per-step reward. ZO runs with δz = 0.2 and FO with δz = 0.05 as in the paper, and
+both again under the other δz, so that the methods are also compared under the same reward. The
+hand-designed ordering is evaluated on the same episodes. Every method sees the same episode
+seeds (run ``r``, episode ``e``), so curves are paired.
+
+Writes to ``--out``: ``curves.csv`` (appended per finished chunk of runs, so an interrupted run
+leaves the finished runs readable), ``summary.json`` (rewritten atomically after each method),
+``fig3.png`` (learning curves, 95% bands, hand-designed lines), ``fig4.png`` / ``fig5.png``
+(heights and tilt of the three robots under a learned ordering) and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+import ppssa_learners
+from benchmarks.common import (BenchmarkError, machine_info, ordering_to_str, write_json_atomic,
+                               write_text_atomic)
+from benchmarks.harness import episode_seed_table, evaluate_orderings, run_learning
+from benchmarks.oracle import exhaustive_ranking, mean_ci
+from ppssa_envs import HAND_DESIGNED, lifting_task
+from ppssa_envs.tasks import LiftingTask
+
+HELP = "reproduce the paper's experiment (Fig. 3-5): ZO and FO vs the hand-designed ordering"
+
+PAPER_DELTA_Z = {"zo": 0.2, "fo": 0.05}
+CURVE_FIELDS = ["method", "learner", "selection", "delta_z", "run", "episode", "performance",
+                "ordering", "greedy"]
+
+
+@dataclass(frozen=True)
+class Method:
+    learner: str  # "zo" or "fo"
+    delta_z: float
+    selection: str  # "literal" or "weighted"
+
+    @property
+    def label(self) -> str:
+        return f"{self.learner}[dz={self.delta_z:g},{self.selection}]"
+
+    @property
+    def is_paper_setting(self) -> bool:
+        return self.selection == "literal" and PAPER_DELTA_Z[self.learner] == self.delta_z
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--runs", type=_positive_int, default=100, help="learning runs per method (default 100)")
+    parser.add_argument("--episodes", type=_positive_int, default=50, help="episodes per run (default 50)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes and learners (default 0)")
+    parser.add_argument("--out", default="results/reproduce", help="output folder (default results/reproduce)")
+    parser.add_argument("--selection", choices=["literal", "weighted", "both"], default="both",
+                        help="selection rules to run: the paper's literal one, the weighted one, or both "
+                             "(default both; the literal one is the reproduction)")
+    parser.add_argument("--explore", type=_probability, default=0.2,
+                        help="probability of a random change of the greedy ordering per episode (default 0.2)")
+    parser.add_argument("--eval-episodes", type=_positive_int, default=20,
+                        help="fresh episodes per run to evaluate the final greedy ordering (default 20)")
+    parser.add_argument("--oracle-episodes", type=_positive_int, default=500,
+                        help="episodes per ordering of the exhaustive ranking (default 500)")
+    parser.add_argument("--cache-dir", default="results/cache", help="where the exhaustive ranking is cached")
+    parser.add_argument("--chunk", type=_positive_int, default=50,
+                        help="runs per batch; curves.csv is appended after each (default 25)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _methods(selection: str) -> list[Method]:
+    selections = ["literal", "weighted"] if selection == "both" else [selection]
+    methods = []
+    for sel in selections:
+        methods += [Method("zo", 0.2, sel), Method("fo", 0.05, sel), Method("zo", 0.05, sel), Method("fo", 0.2, sel)]
+    return methods
+
+
+def _csv_line(values: list[Any]) -> str:
+    return ",".join(str(v) for v in values) + "\n"
+
+
+def _append(path: Path, text: str) -> None:
+    with open(path, "a", encoding="utf-8") as handle:  # one write per finished chunk of runs
+        handle.write(text)
+        handle.flush()
+
+
+def _stat(samples: np.ndarray) -> dict[str, float]:
+    samples = np.asarray(samples, dtype=float)
+    mean, half = mean_ci(samples) if samples.size > 1 else (samples.mean(), np.nan)
+    return {"mean": float(mean), "ci95": float(half)}
+
+
+def main(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    started = time.perf_counter()
+    methods = _methods(args.selection)
+    n_runs, n_episodes = args.runs, args.episodes
+    seeds = episode_seed_table(args.seed, n_runs, n_episodes)
+    eval_seeds = episode_seed_table(args.seed + 1_000_003, n_runs, args.eval_episodes)
+    delta_zs = sorted({m.delta_z for m in methods})
+
+    tasks = {dz: LiftingTask(delta_z=dz) for dz in delta_zs}
+    rankings = {dz: exhaustive_ranking(tasks[dz].params, n_episodes=args.oracle_episodes, seed=args.seed,
+                                       cache_dir=args.cache_dir, progress=not args.no_progress)
+                for dz in delta_zs}
+    hand = {dz: evaluate_orderings(tasks[dz], np.array([HAND_DESIGNED] * n_runs), seeds) for dz in delta_zs}
+    hand_eval = {dz: evaluate_orderings(tasks[dz], np.array([HAND_DESIGNED] * n_runs), eval_seeds) for dz in delta_zs}
+
+    curves_path = out / "curves.csv"
+    write_text_atomic(curves_path, _csv_line(CURVE_FIELDS))
+    lines = []
+    for dz in delta_zs:  # the hand-designed reference on the same episodes
+        for r in range(n_runs):
+            for e in range(n_episodes):
+                lines.append(_csv_line(["hand_designed", "hand_designed", "", dz, r, e, repr(float(hand[dz][r, e])),
+                                        ordering_to_str(HAND_DESIGNED), ordering_to_str(HAND_DESIGNED)]))
+    _append(curves_path, "".join(lines))
+
+    summary: dict[str, Any] = {
+        "protocol": {"runs": n_runs, "episodes": n_episodes, "seed": args.seed, "alpha0": 0.1, "decay": 0.99,
+                     "explore": args.explore, "eval_episodes": args.eval_episodes,
+                     "oracle_episodes": args.oracle_episodes, "task": tasks[delta_zs[0]].params.to_dict()},
+        "oracle": {str(dz): {"best": ordering_to_str(rankings[dz].best), "best_value": rankings[dz].best_value,
+                             "top_class_size": rankings[dz].top_class_size,
+                             "hand_designed_value": rankings[dz].value_of(HAND_DESIGNED),
+                             "hand_designed_in_top_class": rankings[dz].in_top_class(HAND_DESIGNED)}
+                   for dz in delta_zs},
+        "methods": {},
+        "machine": machine_info(),
+    }
+    results: dict[Method, dict[str, np.ndarray]] = {}
+    bar = tqdm(total=len(methods) * n_runs * n_episodes, unit="episode", disable=args.no_progress,
+               desc="reproduce")
+    for dz in delta_zs:
+        # every method that shares this δz learns in lockstep: one batch-core call per episode
+        group = [m for m in methods if m.delta_z == dz]
+        rewards = {m: np.zeros((n_runs, n_episodes)) for m in group}
+        greedy_final = {m: np.zeros((n_runs, lifting_task.N_BEHAVIORS), dtype=np.int64) for m in group}
+        for start in range(0, n_runs, args.chunk):
+            runs = range(start, min(start + args.chunk, n_runs))
+            learners = [ppssa_learners.make(m.learner, n_behaviors=lifting_task.N_BEHAVIORS,
+                                            seed=args.seed * 100_003 + r, selection=m.selection,
+                                            explore=args.explore) for m in group for r in runs]
+            chunk_seeds = np.tile(seeds[start:runs.stop], (len(group), 1))
+            result = run_learning(tasks[dz], learners, chunk_seeds,
+                                  on_episode=lambda e: bar.update(len(learners)))
+            lines = []
+            for g, m in enumerate(group):
+                rows = slice(g * len(runs), (g + 1) * len(runs))
+                rewards[m][start:runs.stop] = result.rewards[rows]
+                greedy_final[m][start:runs.stop] = result.greedy[rows, -1]
+                chosen, greedy = result.chosen[rows], result.greedy[rows]
+                lines += [
+                    _csv_line([m.label, m.learner, m.selection, m.delta_z, r, e,
+                               repr(float(rewards[m][r, e])), ordering_to_str(chosen[i, e]),
+                               ordering_to_str(greedy[i, e])])
+                    for i, r in enumerate(runs) for e in range(n_episodes)
+                ]
+            _append(curves_path, "".join(lines))
+        for m in group:
+            greedy_eval = evaluate_orderings(tasks[dz], greedy_final[m], eval_seeds)
+            results[m] = {"rewards": rewards[m], "greedy_final": greedy_final[m], "greedy_eval": greedy_eval}
+            summary["methods"][m.label] = _method_summary(
+                m, rewards[m], greedy_final[m], greedy_eval, hand[dz], hand_eval[dz], rankings[dz])
+        write_json_atomic(out / "summary.json", summary)
+    bar.close()
+    summary["methods"] = {m.label: summary["methods"][m.label] for m in methods}  # the methods' order
+
+    summary["claims"] = _claims(methods, results, hand)
+    summary["elapsed_s"] = time.perf_counter() - started
+    write_json_atomic(out / "summary.json", summary)
+    _plots(out, methods, results, hand, tasks, args)
+    write_text_atomic(out / "report.md", _report(summary, methods))
+    print(_report_short(summary))
+    print(f"wrote {out}/curves.csv, summary.json, fig3.png, fig4.png, fig5.png, report.md "
+          f"in {summary['elapsed_s']:.1f} s")
+    return 0
+
+
+def _method_summary(method: Method, rewards, greedy_final, greedy_eval, hand, hand_eval, ranking) -> dict[str, Any]:
+    last = min(5, rewards.shape[1])
+    early = min(10, rewards.shape[1])
+    final = rewards[:, -last:].mean(axis=1)
+    hand_final = hand[:, -last:].mean(axis=1)
+    greedy_perf = greedy_eval.mean(axis=1)
+    hand_eval_perf = hand_eval.mean(axis=1)
+    in_top = np.array([ranking.in_top_class(tuple(g)) for g in greedy_final])
+    hand_row = ranking.rewards[ranking.index_of(HAND_DESIGNED)]
+    like_hand = np.array([np.array_equal(ranking.rewards[ranking.index_of(tuple(g))], hand_row) for g in greedy_final])
+    exact_hand = np.array([tuple(g) == HAND_DESIGNED for g in greedy_final])
+    gap = hand_final - final  # paired on the same episodes
+    learning_error = hand_eval_perf - greedy_perf  # paired on the same fresh episodes
+    labels, counts = np.unique([ordering_to_str(g) for g in greedy_final], return_counts=True)
+    top = np.argsort(-counts)[:5]
+    return {
+        "learner": method.learner, "selection": method.selection, "delta_z": method.delta_z,
+        "paper_setting": method.is_paper_setting,
+        "final_performance": float(final.mean()),
+        "final_performance_ci95": _stat(final)["ci95"],
+        "greedy_final_performance": float(greedy_perf.mean()),
+        "greedy_final_performance_ci95": _stat(greedy_perf)["ci95"],
+        "hand_designed_performance": float(hand_final.mean()),
+        "hand_designed_performance_all_episodes": float(hand.mean()),
+        "hand_designed_greedy_eval_performance": float(hand_eval_perf.mean()),
+        "optimal_class_fraction": float(in_top.mean()),
+        "hand_designed_fraction": float(exact_hand.mean()),
+        "hand_equivalent_fraction": float(like_hand.mean()),
+        "gap_to_hand_designed": _stat(gap),
+        "learning_error": _stat(learning_error),
+        "exploration_cost": _stat(gap - learning_error),
+        "early_performance": _stat(rewards[:, :early].mean(axis=1)),
+        "mean_regret_of_final_greedy": float(np.mean([ranking.regret_of(tuple(g)) for g in greedy_final])),
+        "most_common_final_greedy": {str(labels[i]): int(counts[i]) for i in top},
+    }
+
+
+def _claims(methods: list[Method], results, hand) -> dict[str, Any]:
+    claims: dict[str, Any] = {}
+    for selection in sorted({m.selection for m in methods}):
+        for dz in sorted({m.delta_z for m in methods}):
+            zo, fo = Method("zo", dz, selection), Method("fo", dz, selection)
+            if zo in results and fo in results:
+                early = min(10, results[zo]["rewards"].shape[1])
+                diff = results[fo]["rewards"][:, :early].mean(1) - results[zo]["rewards"][:, :early].mean(1)
+                stat = _stat(diff)
+                claims[f"fo_minus_zo_early[dz={dz:g},{selection}]"] = {
+                    **stat, "episodes": early,
+                    "fo_faster_early": bool(stat["mean"] - stat["ci95"] > 0),
+                }
+    return claims
+
+
+def _band(rewards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if rewards.shape[0] < 2:
+        return rewards.mean(0), np.zeros(rewards.shape[1])
+    mean, half = mean_ci(rewards.T)
+    return np.asarray(mean), np.asarray(half)
+
+
+def _plots(out: Path, methods, results, hand, tasks, args) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from benchmarks.common import write_bytes_atomic
+    import io
+
+    def save(fig, name):
+        buffer = io.BytesIO()
+        fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
+        plt.close(fig)
+        write_bytes_atomic(out / name, buffer.getvalue())
+
+    selections = sorted({m.selection for m in methods}, key=["literal", "weighted"].index)
+    fig, axes = plt.subplots(len(selections), 2, figsize=(12, 4.2 * len(selections)), squeeze=False)
+    colors = {"zo": "tab:blue", "fo": "tab:red"}
+    for row, selection in enumerate(selections):
+        panels = [("the paper's settings: ZO with δz=0.2, FO with δz=0.05",
+                   [m for m in methods if m.selection == selection and m.is_paper_setting]),
+                  ("the same δz for both methods",
+                   [m for m in methods if m.selection == selection and not m.is_paper_setting])]
+        for col, (title, group) in enumerate(panels):
+            ax = axes[row, col]
+            episodes = np.arange(1, args.episodes + 1)
+            for m in group:
+                mean, half = _band(results[m]["rewards"])
+                style = "-" if m.delta_z == 0.2 else "--"
+                ax.plot(episodes, mean, style, color=colors[m.learner], label=f"{m.learner.upper()} (δz={m.delta_z:g})")
+                ax.fill_between(episodes, mean - half, mean + half, color=colors[m.learner], alpha=0.15)
+            for dz in sorted({m.delta_z for m in group}):
+                ax.plot(episodes, hand[dz].mean(0), ":" if dz == 0.2 else "-.", color="black",
+                        label=f"hand-designed (δz={dz:g})")
+            ax.set_title(f"{title}\n({selection} selection)", fontsize=10)
+            ax.set_xlabel("episode")
+            ax.set_ylabel("performance (mean per-step reward)")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8, loc="lower right")
+    fig.suptitle(f"Fig. 3 — learning curves, {args.runs} runs, 95% confidence bands")
+    save(fig, "fig3.png")
+
+    # Fig. 4/5: a learned ordering (the paper used ZO), on a fresh episode
+    zo = next(m for m in methods if m.learner == "zo")
+    learned = results[zo]["greedy_final"]
+    labels, counts = np.unique(learned, axis=0, return_counts=True)
+    ordering = tuple(int(x) for x in labels[np.argmax(counts)])
+    trace = lifting_task.simulate(ordering, [int(episode_seed_table(args.seed + 7, 1, 1)[0, 0])],
+                                  tasks[zo.delta_z].params, record="full")
+    params = tasks[zo.delta_z].params
+    t = np.arange(trace.z.shape[1]) * params.dt
+    steps = int(trace.n_steps[0]) + 1
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i in range(lifting_task.N_ROBOTS):
+        ax.plot(t[:steps], trace.z[0, :steps, i], label=f"robot {i}")
+    ax.axhline(params.z_goal, color="grey", ls="--", label="z_goal")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("contact height z")
+    ax.set_title(f"Fig. 4 — heights under the learned ordering\n{ordering_to_str(ordering)}", fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    save(fig, "fig4.png")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(t[:steps], trace.tilt[0, :steps], color="tab:purple", label="tilt τ")
+    ax.axhline(params.tau0, color="grey", ls="--", label="τ0")
+    ax.axhline(params.tilt_limit, color="tab:red", ls=":", label="stability limit")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("tilt (degrees)")
+    ax.set_title(f"Fig. 5 — tilt under the learned ordering\n{ordering_to_str(ordering)}", fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    save(fig, "fig5.png")
+
+
+def _fmt(stat: dict[str, float]) -> str:
+    return f"{stat['mean']:+.3f} ± {stat['ci95']:.3f}"
+
+
+def _report_short(summary: dict[str, Any]) -> str:
+    lines = [f"{'method':28s} {'final':>7s} {'greedy':>7s} {'hand':>7s} {'top cls':>7s} {'=hand':>6s}"]
+    for label, s in summary["methods"].items():
+        lines.append(f"{label:28s} {s['final_performance']:7.3f} {s['greedy_final_performance']:7.3f} "
+                     f"{s['hand_designed_performance']:7.3f} {s['optimal_class_fraction']:7.2f} "
+                     f"{s['hand_equivalent_fraction']:6.2f}")
+    return "\n".join(lines)
+
+
+def _report(summary: dict[str, Any], methods: list[Method]) -> str:
+    p = summary["protocol"]
+    lines = [
+        "# Reproduction of the paper's experiment",
+        "",
+        f"{p['runs']} runs × {p['episodes']} episodes, α0 = {p['alpha0']} decaying by (36), exploration "
+        f"{p['explore']} (a random change of the greedy ordering), seed {p['seed']}. Performance is the "
+        "episode's mean per-step reward. Final = mean of the last 5 episodes; greedy = the final greedy "
+        f"ordering evaluated without exploration on {p['eval_episodes']} fresh episodes per run. "
+        f"Top class from the exhaustive ranking ({p['oracle_episodes']} episodes per ordering).",
+        "",
+        "| method | final | greedy (no exploration) | hand-designed | gap to hand | learning error | exploration cost | in top class | ≡ hand-designed | = hand-designed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for label, s in summary["methods"].items():
+        lines.append(
+            f"| {label}{' (paper)' if s['paper_setting'] else ''} | {s['final_performance']:.3f} ± {s['final_performance_ci95']:.3f} "
+            f"| {s['greedy_final_performance']:.3f} ± {s['greedy_final_performance_ci95']:.3f} "
+            f"| {s['hand_designed_performance']:.3f} | {_fmt(s['gap_to_hand_designed'])} | {_fmt(s['learning_error'])} "
+            f"| {_fmt(s['exploration_cost'])} | {s['optimal_class_fraction']:.2f} | {s['hand_equivalent_fraction']:.2f} "
+            f"| {s['hand_designed_fraction']:.2f} |")
+    lines += ["", "≡ hand-designed: the final greedy ordering gives exactly the hand-designed ordering's "
+              "reward on every oracle episode (behaviourally identical); = : the same permutation.", "",
+              "## Early learning (episodes 1-10): FO minus ZO, paired by run", ""]
+    for key, c in summary.get("claims", {}).items():
+        lines.append(f"* {key}: {_fmt(c)} → FO faster early: {'yes' if c['fo_faster_early'] else 'no'}")
+    lines += ["", "## Most common final greedy orderings", ""]
+    for label, s in summary["methods"].items():
+        common = ", ".join(f"`{k}` ({v})" for k, v in s["most_common_final_greedy"].items())
+        lines.append(f"* {label}: {common}")
+    lines += ["", "## Oracle", ""]
+    for dz, o in summary["oracle"].items():
+        lines.append(f"* δz = {dz}: best `{o['best']}` ({o['best_value']:.3f}); top class of {o['top_class_size']}; "
+                     f"hand-designed {o['hand_designed_value']:.3f}, in top class: {o['hand_designed_in_top_class']}")
+    lines += ["", "![Fig. 3](fig3.png)", "", "![Fig. 4](fig4.png) ![Fig. 5](fig5.png)", ""]
+    return "\n".join(lines)
