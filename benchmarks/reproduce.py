@@ -25,8 +25,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import ppssa_learners
-from benchmarks.common import (BenchmarkError, machine_info, ordering_to_str, write_json_atomic,
-                               write_text_atomic)
+from benchmarks.common import (add_params_arguments, machine_info, ordering_to_str, params_from_args,
+                               write_json_atomic, write_text_atomic)
 from benchmarks.harness import episode_seed_table, evaluate_orderings, run_learning
 from benchmarks.oracle import exhaustive_ranking, mean_ci
 from ppssa_envs import HAND_DESIGNED, lifting_task
@@ -50,8 +50,12 @@ class Method:
         return f"{self.learner}[dz={self.delta_z:g},{self.selection}]"
 
     @property
+    def uses_paper_delta_z(self) -> bool:
+        return PAPER_DELTA_Z[self.learner] == self.delta_z
+
+    @property
     def is_paper_setting(self) -> bool:
-        return self.selection == "literal" and PAPER_DELTA_Z[self.learner] == self.delta_z
+        return self.selection == "literal" and self.uses_paper_delta_z
 
 
 def _positive_int(text: str) -> int:
@@ -92,6 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--chunk", type=_positive_int, default=50,
                         help="runs per batch; curves.csv is appended after each (default 25)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_params_arguments(parser)  # --delta-z is ignored here: each method has its own (see --help)
 
 
 def _methods(selection: str) -> list[Method]:
@@ -127,7 +132,8 @@ def main(args: argparse.Namespace) -> int:
     eval_seeds = episode_seed_table(args.seed + 1_000_003, n_runs, args.eval_episodes)
     delta_zs = sorted({m.delta_z for m in methods})
 
-    tasks = {dz: LiftingTask(delta_z=dz) for dz in delta_zs}
+    base = params_from_args(args)  # the methods set δz themselves
+    tasks = {dz: LiftingTask(params=base.replace(delta_z=dz)) for dz in delta_zs}
     rankings = {dz: exhaustive_ranking(tasks[dz].params, n_episodes=args.oracle_episodes, seed=args.seed,
                                        cache_dir=args.cache_dir, progress=not args.no_progress)
                 for dz in delta_zs}
@@ -281,13 +287,13 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
         write_bytes_atomic(out / name, buffer.getvalue())
 
     selections = sorted({m.selection for m in methods}, key=["literal", "weighted"].index)
-    fig, axes = plt.subplots(len(selections), 2, figsize=(12, 4.2 * len(selections)), squeeze=False)
+    fig, axes = plt.subplots(len(selections), 3, figsize=(16, 4.4 * len(selections)), squeeze=False)
     colors = {"zo": "tab:blue", "fo": "tab:red"}
     for row, selection in enumerate(selections):
-        panels = [("the paper's settings: ZO with δz=0.2, FO with δz=0.05",
-                   [m for m in methods if m.selection == selection and m.is_paper_setting]),
-                  ("the same δz for both methods",
-                   [m for m in methods if m.selection == selection and not m.is_paper_setting])]
+        mine = [m for m in methods if m.selection == selection]
+        panels = [("the paper's settings: ZO with δz=0.2, FO with δz=0.05", [m for m in mine if m.uses_paper_delta_z])]
+        panels += [(f"the same δz = {dz:g} for both", [m for m in mine if m.delta_z == dz])
+                   for dz in sorted({m.delta_z for m in mine}, reverse=True)]
         for col, (title, group) in enumerate(panels):
             ax = axes[row, col]
             episodes = np.arange(1, args.episodes + 1)
@@ -305,6 +311,7 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8, loc="lower right")
     fig.suptitle(f"Fig. 3 — learning curves, {args.runs} runs, 95% confidence bands")
+    fig.tight_layout()
     save(fig, "fig3.png")
 
     # Fig. 4/5: a learned ordering (the paper used ZO), on a fresh episode

@@ -120,9 +120,12 @@ class LiftingParams:
     v_command_limit: float = 100.0
 
     def __post_init__(self) -> None:
+        def number(value: Any) -> bool:
+            return isinstance(value, (int, float, np.number)) and not isinstance(value, (bool, np.bool_))
+
         def positive(name: str) -> None:
             value = getattr(self, name)
-            if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > 0):
+            if not (number(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"LiftingParams.{name} must be a finite number > 0, got {value!r}")
 
         for name in ("dt", "delta_v", "v_max", "z_goal", "tau0", "contact_radius", "tilt_limit",
@@ -130,11 +133,18 @@ class LiftingParams:
             positive(name)
         for name in ("delta_z", "load_slowdown", "initial_height_max"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value >= 0):
+            if not (number(value) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"LiftingParams.{name} must be a finite number >= 0, got {value!r}")
+        if not isinstance(self.hurry_up_literal, (bool, np.bool_)):
+            raise ValueError(f"LiftingParams.hurry_up_literal must be True or False, got {self.hurry_up_literal!r}")
+        try:
+            lo, hi = (float(x) for x in self.mass_range)
+        except (TypeError, ValueError):
+            raise ValueError(f"LiftingParams.mass_range must be a pair (lo, hi), got {self.mass_range!r}") from None
+        # frozen dataclass: normalise a list (e.g. from JSON) to a hashable tuple
+        object.__setattr__(self, "mass_range", (lo, hi))
         if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
             raise ValueError(f"LiftingParams.horizon must be an integer >= 1 step, got {self.horizon!r}")
-        lo, hi = self.mass_range
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
             raise ValueError(f"LiftingParams.mass_range must be (lo, hi) with 0 <= lo <= hi, got {self.mass_range!r}")
         if not (math.isfinite(self.cg_spread) and 0 <= self.cg_spread <= 1):
@@ -211,8 +221,16 @@ def _gradient_matrix(radius: float) -> np.ndarray:
 
 def tilt_degrees(z: np.ndarray, params: LiftingParams) -> np.ndarray:
     """Tilt of the object (degrees) for contact heights ``z`` of shape ``(..., 3)``."""
-    slope = np.asarray(z, dtype=np.float64) @ _gradient_matrix(params.contact_radius).T
-    return np.degrees(np.arctan(np.hypot(slope[..., 0], slope[..., 1])))
+    z = np.asarray(z, dtype=np.float64)
+    g = _gradient_matrix(params.contact_radius)
+    # written out element by element, not as a matrix product: a BLAS product may round
+    # differently with the batch size, and a batch of one must equal the same row in a batch
+    slope_x = g[0, 0] * z[..., 0] + g[0, 1] * z[..., 1] + g[0, 2] * z[..., 2]
+    slope_y = g[1, 0] * z[..., 0] + g[1, 1] * z[..., 1] + g[1, 2] * z[..., 2]
+    return np.degrees(np.arctan(np.hypot(slope_x, slope_y)))
+
+
+_OTHER_ROBOTS = np.array([[j for j in range(N_ROBOTS) if j != i] for i in range(N_ROBOTS)])
 
 
 def extremes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -223,13 +241,9 @@ def extremes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     contact means the highest. Simulated as the strict order of contact heights (ties: neither).
     """
     z = np.asarray(z)
-    lowest = np.ones(z.shape, dtype=bool)
-    highest = np.ones(z.shape, dtype=bool)
-    for shift in range(1, z.shape[-1]):  # compare every robot with every other one
-        other = np.roll(z, shift, axis=-1)
-        lowest &= z < other
-        highest &= z > other
-    return lowest, highest
+    others = z[..., _OTHER_ROBOTS]  # (..., 3, 2): the heights of the two other robots
+    mine = z[..., None]
+    return (mine < others).all(axis=-1), (mine > others).all(axis=-1)
 
 
 # --------------------------------------------------------------------------- episodes and state
@@ -542,9 +556,11 @@ def simulate(
     tilt_sum = np.zeros(batch)
     fail_step = np.full(batch, -1, dtype=np.int64)
 
+    steps_run = horizon
     for t in range(horizon):
         running = ~state.failed
         if not running.any():
+            steps_run = t
             break
         obs = observe(state)
         active = activations(obs, params)
@@ -568,6 +584,9 @@ def simulate(
         tilt_sum += np.where(running, state.tilt, 0.0)
         fail_step = np.where(slipped, t, fail_step)
 
+    if keep_traj and steps_run < horizon:  # every episode ended early: pad with the frozen state
+        pad = slice(steps_run + 1, None)
+        z_t[:, pad], v_t[:, pad], tilt_t[:, pad] = state.z[:, None], state.v[:, None], state.tilt[:, None]
     n_steps = state.step.copy()
     final_ok = (np.abs(state.z - params.z_goal) < 0.5).all(axis=1) & (state.tilt < params.tau0)
     return LiftingTrace(

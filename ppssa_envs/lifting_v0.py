@@ -256,7 +256,10 @@ class LiftingParallelEnv(ParallelEnv):
         command = np.empty(task.N_ROBOTS)
         limit = self.params.v_command_limit
         for i, agent in enumerate(self.possible_agents):
-            value = np.asarray(actions[agent], dtype=np.float64) if not isinstance(actions[agent], str) else None
+            try:
+                value = None if isinstance(actions[agent], str) else np.asarray(actions[agent], dtype=np.float64)
+            except (TypeError, ValueError):
+                value = None
             if value is None or value.shape not in ((), (1,)):
                 shape = None if value is None else value.shape
                 raise ValueError(
