@@ -319,9 +319,14 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
     learned = results[zo]["greedy_final"]
     labels, counts = np.unique(learned, axis=0, return_counts=True)
     ordering = tuple(int(x) for x in labels[np.argmax(counts)])
-    trace = lifting_task.simulate(ordering, [int(episode_seed_table(args.seed + 7, 1, 1)[0, 0])],
-                                  tasks[zo.delta_z].params, record="full")
     params = tasks[zo.delta_z].params
+    # the shown episode: the first of a fixed list of fresh seeds in which the team succeeded and
+    # the tilt passed τ0 (so the tilt behaviours had to act); else the first success; else the first
+    candidates = episode_seed_table(args.seed + 7, 1, 200)[0]
+    runs = lifting_task.simulate(ordering, candidates, params, record="none")
+    interesting = np.flatnonzero(runs.success & (runs.max_tilt > params.tau0))
+    pick = interesting[0] if interesting.size else (np.flatnonzero(runs.success)[:1].tolist() or [0])[0]
+    trace = lifting_task.simulate(ordering, [int(candidates[pick])], params, record="full")
     t = np.arange(trace.z.shape[1]) * params.dt
     steps = int(trace.n_steps[0]) + 1
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -330,7 +335,8 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
     ax.axhline(params.z_goal, color="grey", ls="--", label="z_goal")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("contact height z")
-    ax.set_title(f"Fig. 4 — heights under the learned ordering\n{ordering_to_str(ordering)}", fontsize=10)
+    ax.set_title(f"Fig. 4 — heights under the learned ordering (most common final ZO greedy)\n"
+                 f"{ordering_to_str(ordering)}, episode seed {int(candidates[pick])}", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
     save(fig, "fig4.png")
@@ -340,7 +346,8 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
     ax.axhline(params.tilt_limit, color="tab:red", ls=":", label="stability limit")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("tilt (degrees)")
-    ax.set_title(f"Fig. 5 — tilt under the learned ordering\n{ordering_to_str(ordering)}", fontsize=10)
+    ax.set_title(f"Fig. 5 — tilt under the learned ordering (most common final ZO greedy)\n"
+                 f"{ordering_to_str(ordering)}, episode seed {int(candidates[pick])}", fontsize=10)
     ax.legend()
     ax.grid(alpha=0.3)
     save(fig, "fig5.png")
