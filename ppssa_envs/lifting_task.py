@@ -241,9 +241,13 @@ def extremes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     contact means the highest. Simulated as the strict order of contact heights (ties: neither).
     """
     z = np.asarray(z)
-    others = z[..., _OTHER_ROBOTS]  # (..., 3, 2): the heights of the two other robots
-    mine = z[..., None]
-    return (mine < others).all(axis=-1), (mine > others).all(axis=-1)
+    lowest = np.ones(z.shape, dtype=bool)
+    highest = np.ones(z.shape, dtype=bool)
+    for column in _OTHER_ROBOTS.T:  # column q: for every robot i, the q-th other robot
+        other = z[..., column]
+        lowest &= z < other
+        highest &= z > other
+    return lowest, highest
 
 
 # --------------------------------------------------------------------------- episodes and state
@@ -343,12 +347,13 @@ def initial_state(config: EpisodeConfig, params: LiftingParams) -> LiftingState:
 
 
 def observe(state: LiftingState) -> dict[str, np.ndarray]:
-    """What the behaviours read, per robot: ``z, v, tilt`` (broadcast to (B, 3)), ``lowest, highest``."""
+    """What the behaviours read: ``z, v, lowest, highest`` per robot (B, 3) and the tilt, which every
+    robot measures alike, as (B, 1) (it broadcasts against the robots' arrays)."""
     lowest, highest = extremes(state.z)
     return {
         "z": state.z,
         "v": state.v,
-        "tilt": np.broadcast_to(state.tilt[:, None], state.z.shape),
+        "tilt": state.tilt[:, None],
         "lowest": lowest,
         "highest": highest,
     }
@@ -418,21 +423,24 @@ def advance(state: LiftingState, v_command: np.ndarray, params: LiftingParams,
     if lost_tail is None:
         lost_tail = lost_tail_table(params)
     running = ~state.failed & (state.step < params.horizon)
-    v_new = np.clip(v_command, 0.0, params.v_command_limit)
+    v_new = np.minimum(np.maximum(v_command, 0.0), params.v_command_limit)
     speed = np.minimum(v_new, state.config.speed_cap)  # load-dependent saturation
     z_new = state.z + speed * params.dt
     tilt_new = tilt_degrees(z_new, params)
     k = state.step + 1
     reward = step_reward(state.tilt[:, None], tilt_new[:, None], z_new, v_new, k[:, None], params)
     slipped = running & (tilt_new > params.tilt_limit)
-    reward = reward + np.where(slipped, lost_tail[np.minimum(k, params.horizon)], 0.0)[:, None]
-    reward = np.where(running[:, None], reward, 0.0)
-
-    keep = running[:, None]
-    state.z = np.where(keep, z_new, state.z)
-    state.v = np.where(keep, v_new, state.v)
-    state.tilt = np.where(running, tilt_new, state.tilt)
-    state.step = state.step + running
+    if slipped.any():
+        reward = reward + np.where(slipped, lost_tail[np.minimum(k, params.horizon)], 0.0)[:, None]
+    if running.all():  # the common case: no masking needed
+        state.z, state.v, state.tilt, state.step = z_new, v_new, tilt_new, k
+    else:
+        reward = np.where(running[:, None], reward, 0.0)
+        keep = running[:, None]
+        state.z = np.where(keep, z_new, state.z)
+        state.v = np.where(keep, v_new, state.v)
+        state.tilt = np.where(running, tilt_new, state.tilt)
+        state.step = state.step + running
     state.failed = state.failed | slipped
     return reward, slipped
 
@@ -537,9 +545,12 @@ def simulate(
     behavior_u = np.where(ctrl_u >= 0, np.take_along_axis(unique, np.maximum(ctrl_u, 0), axis=1), 0)
     base = (inverse.reshape(batch, N_ROBOTS) * n_patterns).astype(np.int64)
     ctrl_flat, next_flat, behavior_flat = ctrl_u.ravel(), next_u.ravel(), behavior_u.ravel()
+    # push_more is always active, so only the odd patterns (bit PUSH_MORE set) occur
+    can_be_idle = bool((ctrl_u[:, 1::2] == NO_LAYER).any())
     state = initial_state(sample_episodes(seeds, params), params)
     lost_tail = lost_tail_table(params)
 
+    robot_index = np.arange(batch * N_ROBOTS)
     keep_trace = record in ("full", "trace")
     keep_traj = record == "full"
     reward = np.zeros((batch, horizon, N_ROBOTS))
@@ -559,30 +570,36 @@ def simulate(
     steps_run = horizon
     for t in range(horizon):
         running = ~state.failed
-        if not running.any():
+        all_running = bool(running.all())
+        if not all_running and not running.any():
             steps_run = t
             break
         obs = observe(state)
-        active = activations(obs, params)
-        pattern = np.packbits(active, axis=-1, bitorder="little")[..., 0]  # bit j: B_j active
+        predicates = [b.is_active(**obs) for b in behaviors(params)]
+        pattern = predicates[0].view(np.uint8).copy()  # bit j set when B_j is active
+        for j in range(1, N_BEHAVIORS):
+            pattern |= predicates[j].view(np.uint8) << j
         lookup = base + pattern  # (B, 3) index into the tables
         controlling = ctrl_flat[lookup]
         behavior = behavior_flat[lookup]
-        chosen = np.choose(behavior, [b.command(**obs) for b in behaviors(params)])
-        v_command = np.where(controlling == NO_LAYER, state.v, chosen)  # nobody active: keep
+        proposals = np.stack([b.command(**obs) for b in behaviors(params)]).reshape(N_BEHAVIORS, -1)
+        chosen = proposals[behavior.ravel(), robot_index].reshape(behavior.shape)
+        # nobody active (possible only when push_more is not in T): the previous command stays
+        v_command = np.where(controlling == NO_LAYER, state.v, chosen) if can_be_idle else chosen
 
         step_r, slipped = advance(state, v_command, params, lost_tail)
         reward[:, t] = step_r
         if keep_trace:
             live = running[:, None]
-            active_t[:, t] = active & live[..., None]
+            active_t[:, t] = np.stack(predicates, axis=-1) & live[..., None]
             ctrl_t[:, t] = np.where(live, controlling, NO_LAYER)
             next_t[:, t] = np.where(live, next_flat[lookup], NO_LAYER)
         if keep_traj:
             z_t[:, t + 1], v_t[:, t + 1], tilt_t[:, t + 1] = state.z, state.v, state.tilt
-        max_tilt = np.maximum(max_tilt, np.where(running, state.tilt, 0.0))
-        tilt_sum += np.where(running, state.tilt, 0.0)
-        fail_step = np.where(slipped, t, fail_step)
+        max_tilt = np.maximum(max_tilt, state.tilt)  # an ended episode's tilt stays frozen
+        tilt_sum += state.tilt if all_running else np.where(running, state.tilt, 0.0)
+        if slipped.any():
+            fail_step = np.where(slipped, t, fail_step)
 
     if keep_traj and steps_run < horizon:  # every episode ended early: pad with the frozen state
         pad = slice(steps_run + 1, None)

@@ -278,10 +278,10 @@ class LiftingParallelEnv(ParallelEnv):
         return bool((np.abs(z - self.params.z_goal) < 0.5).all() and self._state.tilt[0] < self.params.tau0)
 
     def _observations(self) -> dict[str, np.ndarray]:
-        obs = task.observe(self._state)
-        table = np.stack(
-            [obs["z"][0], obs["v"][0], obs["tilt"][0], obs["lowest"][0], obs["highest"][0]], axis=1
-        ).astype(np.float64)
+        s = self._state
+        lowest, highest = task.extremes(s.z[0])
+        table = np.empty((task.N_ROBOTS, 5))
+        table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4] = s.z[0], s.v[0], s.tilt[0], lowest, highest
         return {agent: table[i] for i, agent in enumerate(self.possible_agents) if agent in self.agents}
 
     def state(self) -> np.ndarray:

@@ -338,11 +338,12 @@ def test_extremes_strict_order_and_ties():
                                 [False, False, False], [False, False, False]]
 
 
-def test_observe_broadcasts_tilt_and_uses_extremes():
+def test_observe_gives_one_tilt_per_episode_and_uses_extremes():
     state = _state([[0.0, 0.1, 0.2], [0.3, 0.3, 0.1]])
     obs = lt.observe(state)
-    assert obs["tilt"].shape == (2, 3)
-    np.testing.assert_array_equal(obs["tilt"], np.repeat(state.tilt[:, None], 3, axis=1))
+    assert obs["tilt"].shape == (2, 1)  # the same tilt for every robot, broadcast by the behaviours
+    np.testing.assert_array_equal(obs["tilt"], state.tilt[:, None])
+    assert lt.activations(obs, P).shape == (2, 3, 5)
     assert obs["lowest"].tolist() == [[True, False, False], [False, False, True]]
     assert obs["highest"].tolist() == [[False, False, True], [False, False, False]]
 
