@@ -329,28 +329,28 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
     trace = lifting_task.simulate(ordering, [int(candidates[pick])], params, record="full")
     t = np.arange(trace.z.shape[1]) * params.dt
     steps = int(trace.n_steps[0]) + 1
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for i in range(lifting_task.N_ROBOTS):
-        ax.plot(t[:steps], trace.z[0, :steps, i], label=f"robot {i}")
-    ax.axhline(params.z_goal, color="grey", ls="--", label="z_goal")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("contact height z")
-    ax.set_title(f"Fig. 4 — heights under the learned ordering (most common final ZO greedy)\n"
-                 f"{ordering_to_str(ordering)}, episode seed {int(candidates[pick])}", fontsize=10)
-    ax.legend()
-    ax.grid(alpha=0.3)
-    save(fig, "fig4.png")
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(t[:steps], trace.tilt[0, :steps], color="tab:purple", label="tilt τ")
-    ax.axhline(params.tau0, color="grey", ls="--", label="τ0")
-    ax.axhline(params.tilt_limit, color="tab:red", ls=":", label="stability limit")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("tilt (degrees)")
-    ax.set_title(f"Fig. 5 — tilt under the learned ordering (most common final ZO greedy)\n"
-                 f"{ordering_to_str(ordering)}, episode seed {int(candidates[pick])}", fontsize=10)
-    ax.legend()
-    ax.grid(alpha=0.3)
-    save(fig, "fig5.png")
+    caption = f"{ordering_to_str(ordering)}, episode seed {int(candidates[pick])}"
+    figures = [
+        ("fig4.png", "Fig. 4 — heights", "contact height z",
+         [(trace.z[0, :steps, i], {"label": f"robot {i}"}) for i in range(lifting_task.N_ROBOTS)],
+         [(params.z_goal, {"color": "grey", "ls": "--", "label": "z_goal"})]),
+        ("fig5.png", "Fig. 5 — tilt", "tilt (degrees)",
+         [(trace.tilt[0, :steps], {"color": "tab:purple", "label": "tilt τ"})],
+         [(params.tau0, {"color": "grey", "ls": "--", "label": "τ0"}),
+          (params.tilt_limit, {"color": "tab:red", "ls": ":", "label": "stability limit"})]),
+    ]
+    for name, title, ylabel, curves, levels in figures:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for values, style in curves:
+            ax.plot(t[:steps], values, **style)
+        for level, style in levels:
+            ax.axhline(level, **style)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(f"{title} under the learned ordering (most common final ZO greedy)\n{caption}", fontsize=10)
+        ax.legend()
+        ax.grid(alpha=0.3)
+        save(fig, name)
 
 
 def _fmt(stat: dict[str, float]) -> str:
