@@ -16,6 +16,8 @@ leaves the finished runs readable), ``summary.json`` (rewritten atomically after
 from __future__ import annotations
 
 import argparse
+import csv
+import io
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -94,7 +96,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="episodes per ordering of the exhaustive ranking (default 500)")
     parser.add_argument("--cache-dir", default="results/cache", help="where the exhaustive ranking is cached")
     parser.add_argument("--chunk", type=_positive_int, default=50,
-                        help="runs per batch; curves.csv is appended after each (default 25)")
+                        help="runs per batch; curves.csv is appended after each (default 50)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_params_arguments(parser)  # --delta-z is ignored here: each method has its own (see --help)
 
@@ -108,7 +110,10 @@ def _methods(selection: str) -> list[Method]:
 
 
 def _csv_line(values: list[Any]) -> str:
-    return ",".join(str(v) for v in values) + "\n"
+    """One CSV row, quoted where needed (method labels contain commas)."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerow(values)
+    return buffer.getvalue()
 
 
 def _append(path: Path, text: str) -> None:
@@ -278,7 +283,6 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
     import matplotlib.pyplot as plt
 
     from benchmarks.common import write_bytes_atomic
-    import io
 
     def save(fig, name):
         buffer = io.BytesIO()

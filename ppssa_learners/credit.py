@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ppssa_envs.ppssa import activation_patterns
+from ppssa_envs.ppssa import activation_patterns, arbitrate
 from ppssa_learners.base import check_rate
 
 __all__ = ["SCHEDULES", "learning_rate", "update_values", "ActivationStats", "random_change", "check_trace"]
@@ -150,10 +150,15 @@ def check_trace(info: dict[str, Any], ordering: tuple[int, ...], n_behaviors: in
     # The trace must be the one this ordering produces: the controlling layer is the highest
     # layer whose behaviour is active.
     layer_active = active[..., list(ordering)]
-    expected = np.where(layer_active.any(-1), layer_active.argmax(-1), -1)
-    if not np.array_equal(expected, controlling):
+    expected_ctrl, expected_next = arbitrate(layer_active, np.arange(m))
+    if not np.array_equal(expected_ctrl, controlling):
         raise ValueError(
             f"info['trace'] does not match ordering {ordering}: its controlling layers are not the "
             "highest active layers of that ordering"
+        )
+    if not np.array_equal(expected_next, next_active):
+        raise ValueError(
+            f"info['trace'] does not match ordering {ordering}: its next active layers are not the "
+            "highest active layers below the controlling one"
         )
     return {"active": active, "controlling": controlling, "next_active": next_active, "reward": reward}

@@ -1,0 +1,358 @@
+"""The architecture-selection meta-environment ``ppssa/ArchitectureSelection-v0`` (single and native
+vector), against its module docstring (the spec), DESIGN §4 and issue 3."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium import spaces
+from gymnasium.utils.env_checker import check_env
+
+import ppssa_envs
+from ppssa_envs import lifting_task
+from ppssa_envs.architecture_selection import ArchitectureSelectionEnv, ArchitectureSelectionVectorEnv
+from ppssa_envs.lifting_task import HAND_DESIGNED, LiftingParams, N_BEHAVIORS, N_ROBOTS
+from ppssa_envs.orderings import all_orderings, decode, encode
+
+ENV_ID = "ppssa/ArchitectureSelection-v0"
+HORIZON = 60  # short episodes keep the suite fast; every check below holds for any horizon
+
+
+def make(**kwargs):
+    kwargs.setdefault("horizon", HORIZON)
+    return gym.make(ENV_ID, **kwargs)
+
+
+def highest_active_layers(active: np.ndarray, ordering) -> tuple[np.ndarray, np.ndarray]:
+    """Controlling / next active layer of every (step, robot), by a plain loop (DESIGN §2)."""
+    t_max, robots, _ = active.shape
+    ctrl = np.full((t_max, robots), -1)
+    nxt = np.full((t_max, robots), -1)
+    for t in range(t_max):
+        for r in range(robots):
+            layers = [i for i, b in enumerate(ordering) if active[t, r, b]]
+            if layers:
+                ctrl[t, r] = layers[0]
+            if len(layers) > 1:
+                nxt[t, r] = layers[1]
+    return ctrl, nxt
+
+
+# --------------------------------------------------------------------------- registration
+def test_make_by_id_after_import():
+    env = gym.make(ENV_ID, task="lifting")
+    assert isinstance(env.unwrapped, ArchitectureSelectionEnv)
+    assert env.unwrapped.task.name == "lifting"
+
+
+def test_make_with_module_prefix():
+    env = gym.make("ppssa_envs:ppssa/ArchitectureSelection-v0")
+    assert isinstance(env.unwrapped, ArchitectureSelectionEnv)
+    obs, _ = env.reset(seed=0)
+    _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
+    assert terminated and not truncated and math.isfinite(reward)
+
+
+def test_task_kwargs_reach_the_task():
+    env = gym.make(ENV_ID, task="lifting", delta_z=0.05, horizon=17)
+    params = env.unwrapped.task.params
+    assert (params.delta_z, params.horizon) == (0.05, 17)
+    env.reset(seed=0)
+    info = env.step(0)[4]
+    assert info["trace"]["reward"].shape[0] <= 17
+
+
+# --------------------------------------------------------------------------- env checkers
+def test_gymnasium_env_checker_passes():
+    check_env(make().unwrapped, skip_render_check=True)
+    check_env(make(action_encoding="multidiscrete", repeats="collapse").unwrapped, skip_render_check=True)
+    check_env(make(n_layers=2).unwrapped, skip_render_check=True)
+
+
+def test_stable_baselines3_env_checker_passes():
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    sb3_checker.check_env(make().unwrapped, warn=False)
+    sb3_checker.check_env(make(action_encoding="multidiscrete", repeats="collapse").unwrapped, warn=False)
+
+
+# --------------------------------------------------------------------------- spaces
+def test_default_spaces():
+    env = make()
+    assert env.action_space == spaces.Discrete(120)
+    assert env.observation_space == spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.float32 and obs.shape == (1,) and env.observation_space.contains(obs)
+    assert info == {}
+
+
+def test_multidiscrete_option():
+    env = make(action_encoding="multidiscrete")
+    assert env.action_space == spaces.MultiDiscrete([5] * 5)
+    env.reset(seed=0)
+    info = env.step(np.array(HAND_DESIGNED))[4]
+    assert info["architecture"] == HAND_DESIGNED
+    assert info["action"] == encode(HAND_DESIGNED, 5)
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 4, 5])
+def test_n_layers_gives_partial_permutations(m):
+    env = make(n_layers=m)
+    assert env.action_space == spaces.Discrete(math.factorial(5) // math.factorial(5 - m))
+    assert make(n_layers=m, action_encoding="multidiscrete").action_space == spaces.MultiDiscrete([5] * m)
+
+
+def test_n_layers_below_n_runs_episodes():
+    env = make(n_layers=3)
+    ordering = (2, 4, 0)  # stop_at_goal > slow_down > push_more
+    env.reset(seed=3)
+    _, reward, terminated, _, info = env.step(encode(ordering, 5))
+    assert terminated and math.isfinite(reward)
+    assert info["architecture"] == ordering
+    trace = info["trace"]
+    assert trace["active"].shape[1:] == (N_ROBOTS, N_BEHAVIORS)
+    for key in ("controlling", "next_active"):
+        assert trace[key].min() >= -1 and trace[key].max() < 3
+    assert (trace["controlling"] >= 0).any()  # push_more is in T, so some layer controls
+    ctrl, nxt = highest_active_layers(trace["active"], ordering)
+    np.testing.assert_array_equal(trace["controlling"], ctrl)
+    np.testing.assert_array_equal(trace["next_active"], nxt)
+    expected = lifting_task.simulate(ordering, [info["episode_seed"]], env.unwrapped.task.params)
+    assert reward == pytest.approx(float(expected.episode_reward[0]), rel=1e-12, abs=1e-12)
+
+
+def test_encode_decode_helpers_round_trip():
+    env = make().unwrapped
+    for index, ordering in enumerate(all_orderings(5)):
+        assert env.decode_action(index) == tuple(ordering)
+        assert env.encode_ordering(tuple(ordering)) == index
+        assert ppssa_envs.encode(tuple(ordering), 5) == index
+        assert ppssa_envs.decode(index, 5) == tuple(ordering)
+    md = make(action_encoding="multidiscrete").unwrapped
+    np.testing.assert_array_equal(md.encode_ordering(HAND_DESIGNED), HAND_DESIGNED)
+    assert md.decode_action(md.encode_ordering(HAND_DESIGNED)) == HAND_DESIGNED
+
+
+# --------------------------------------------------------------------------- repeats
+def test_repeated_behaviour_rejected_by_default():
+    env = make(action_encoding="multidiscrete")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"repeat.*push_more"):
+        env.step(np.array([0, 0, 1, 2, 3]))
+
+
+def test_repeated_behaviour_collapsed_when_asked():
+    env = make(action_encoding="multidiscrete", repeats="collapse")
+    env.reset(seed=0, options={"episode_seed": 11})
+    _, reward, _, _, info = env.step(np.array([2, 1, 2, 0, 1]))
+    assert info["architecture"] == (2, 1, 0)  # each lower copy removed, the upper one kept
+    expected = lifting_task.simulate((2, 1, 0), [11], env.unwrapped.task.params, record="trace")
+    assert reward == pytest.approx(float(expected.episode_reward[0]), rel=1e-12, abs=1e-12)
+    assert info["trace"]["controlling"].max() < 3
+
+
+def test_bad_repeats_and_encoding_options():
+    with pytest.raises(ValueError, match="repeats"):
+        make(action_encoding="multidiscrete", repeats="keep")
+    with pytest.raises(ValueError, match="action_encoding"):
+        make(action_encoding="onehot")
+
+
+# --------------------------------------------------------------------------- one step
+def test_info_keys_shapes_and_types():
+    env = make()
+    env.reset(seed=0)
+    action = encode(HAND_DESIGNED, 5)
+    obs, reward, terminated, truncated, info = env.step(action)
+    assert env.observation_space.contains(obs)
+    assert isinstance(reward, float)
+    assert terminated is True and truncated is False
+    for key in ("architecture", "trace", "success", "failed", "max_tilt", "final_heights"):
+        assert key in info, key
+    assert info["architecture"] == HAND_DESIGNED and isinstance(info["architecture"], tuple)
+    assert all(type(b) is int for b in info["architecture"])
+    trace = info["trace"]
+    assert set(trace) >= {"active", "controlling", "next_active", "reward"}
+    t = trace["active"].shape[0]
+    assert 1 <= t <= HORIZON
+    assert trace["active"].shape == (t, 3, 5) and trace["active"].dtype == bool
+    for key in ("controlling", "next_active"):
+        assert trace[key].shape == (t, 3) and np.issubdtype(trace[key].dtype, np.integer)
+        assert trace[key].min() >= -1 and trace[key].max() < 5
+    assert trace["reward"].shape == (t, 3) and np.issubdtype(trace["reward"].dtype, np.floating)
+    assert isinstance(info["success"], bool) and isinstance(info["failed"], bool)
+    assert isinstance(info["max_tilt"], float) and info["max_tilt"] >= 0
+    assert np.asarray(info["final_heights"]).shape == (3,)
+    # the trace is the PPSSA arbitration of the chosen ordering
+    ctrl, nxt = highest_active_layers(trace["active"], HAND_DESIGNED)
+    np.testing.assert_array_equal(trace["controlling"], ctrl)
+    np.testing.assert_array_equal(trace["next_active"], nxt)
+
+
+@pytest.mark.parametrize("action", [0, 37, 119])
+def test_reward_is_trace_mean_over_horizon(action):
+    env = make()
+    env.reset(seed=action)
+    _, reward, _, _, info = env.step(action)
+    horizon = env.unwrapped.task.horizon
+    assert horizon == HORIZON
+    assert reward == pytest.approx(info["trace"]["reward"].sum() / (horizon * 3), rel=1e-12, abs=1e-12)
+
+
+def test_failed_episode_reward_still_over_whole_horizon():
+    """A slipping episode stops early; its reward is still divided by the full horizon."""
+    env = make(horizon=200)
+    ordering = (0, 1, 3, 4, 2)  # push_more on top: pushes regardless of tilt
+    failed = None
+    for seed in range(40):
+        env.reset(options={"episode_seed": seed})
+        _, reward, _, _, info = env.step(encode(ordering, 5))
+        if info["failed"]:
+            failed = (reward, info)
+            break
+    assert failed is not None, "expected a failing episode with push_more on top"
+    reward, info = failed
+    assert info["trace"]["reward"].shape[0] < 200
+    assert reward == pytest.approx(info["trace"]["reward"].sum() / (200 * 3), rel=1e-12, abs=1e-12)
+
+
+def test_stepping_again_without_reset_runs_another_episode():
+    env = make()
+    env.reset(seed=0)
+    first = env.step(3)[4]["episode_seed"]
+    _, _, terminated, _, info = env.step(3)
+    assert terminated and info["episode_seed"] != first
+
+
+# --------------------------------------------------------------------------- seeding
+def test_seeded_reset_gives_identical_rewards():
+    def run(env):
+        env.reset(seed=123)
+        return [env.step(a)[1] for a in (0, 50, 119, 0)]
+
+    env = make()
+    first = run(env)
+    assert run(env) == first
+    assert run(make()) == first
+    env.reset(seed=124)
+    assert [env.step(a)[1] for a in (0, 50, 119, 0)] != first
+
+
+def test_episode_seed_option_matches_simulate():
+    env = make()
+    for ordering, e in [(HAND_DESIGNED, 5), ((0, 1, 2, 3, 4), 77), ((3, 1, 4, 0, 2), 2**40)]:
+        env.reset(options={"episode_seed": e})
+        _, reward, _, _, info = env.step(encode(ordering, 5))
+        assert info["episode_seed"] == e
+        expected = lifting_task.simulate(ordering, [e], LiftingParams(horizon=HORIZON), record="trace")
+        assert reward == float(expected.episode_reward[0])
+        t = int(expected.n_steps[0])
+        for key in ("active", "controlling", "next_active", "reward"):
+            np.testing.assert_array_equal(info["trace"][key], getattr(expected, key)[0, :t])
+        assert info["success"] == bool(expected.success[0])
+        assert info["failed"] == bool(expected.failed[0])
+        assert info["max_tilt"] == float(expected.max_tilt[0])
+        np.testing.assert_array_equal(info["final_heights"], expected.final_heights[0])
+
+
+def test_episode_seed_option_fixes_only_the_next_episode():
+    env = make()
+    env.reset(seed=0, options={"episode_seed": 9})
+    assert env.step(0)[4]["episode_seed"] == 9
+    assert env.step(0)[4]["episode_seed"] != 9
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, "7", True])
+def test_bad_episode_seed_option(bad):
+    env = make()
+    with pytest.raises(ValueError, match="episode_seed"):
+        env.reset(options={"episode_seed": bad})
+
+
+# --------------------------------------------------------------------------- vector env
+def test_native_vector_env_matches_single_env():
+    n, s = 6, 1000
+    venv = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", horizon=HORIZON)
+    assert isinstance(venv, ArchitectureSelectionVectorEnv)
+    assert venv.single_action_space == spaces.Discrete(120)
+    assert venv.action_space == spaces.MultiDiscrete([120] * n)
+    obs, _ = venv.reset(seed=0, options={"episode_seed": s})
+    assert obs.shape == (n, 1)
+    actions = np.array([0, 7, 42, encode(HAND_DESIGNED, 5), 100, 119])
+    obs, rewards, terminated, truncated, info = venv.step(actions)
+    assert obs.shape == (n, 1) and rewards.shape == (n,)
+    assert terminated.all() and not truncated.any()
+    np.testing.assert_array_equal(info["episode_seed"], s + np.arange(n))
+    assert info["architecture"].shape == (n, 5)
+    single = make()
+    for k, action in enumerate(actions):
+        single.reset(options={"episode_seed": s + k})
+        _, reward, _, _, sinfo = single.step(int(action))
+        assert rewards[k] == reward, (k, rewards[k], reward)
+        assert tuple(info["architecture"][k]) == sinfo["architecture"] == decode(int(action), 5)
+        t = int(info["n_steps"][k])
+        assert t == sinfo["trace"]["reward"].shape[0]
+        for key in ("active", "controlling", "next_active", "reward"):
+            np.testing.assert_array_equal(info["trace"][key][k, :t], sinfo["trace"][key])
+        assert bool(info["success"][k]) == sinfo["success"]
+        assert bool(info["failed"][k]) == sinfo["failed"]
+
+
+def test_vector_env_seeded_reset_reproducible():
+    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", horizon=HORIZON)
+    venv.reset(seed=5)
+    a = venv.step(np.array([1, 2, 3]))[1]
+    venv.reset(seed=5)
+    np.testing.assert_array_equal(venv.step(np.array([1, 2, 3]))[1], a)
+
+
+def test_vector_env_bad_actions():
+    venv = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", horizon=HORIZON)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="120"):
+        venv.step(np.array([0, 120, 1]))
+    with pytest.raises(ValueError, match="-4"):
+        venv.step(np.array([0, -4, 1]))
+    with pytest.raises(ValueError):
+        venv.step(np.array([0.5, 1.0, 2.0]))
+    with pytest.raises(ValueError):
+        venv.step(np.array([0, 1]))
+    with pytest.raises(ValueError):
+        ArchitectureSelectionVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="n_layers"):
+        ArchitectureSelectionVectorEnv(num_envs=2, n_layers=6)
+
+
+# --------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("action, shown", [(120, "120"), (-1, "-1"), (10**6, "1000000"),
+                                           (1.5, "1.5"), (np.float64(3.0), "3.0"),
+                                           (np.array([1, 2]), "[1, 2]"), ("3", "'3'")])
+def test_bad_discrete_action_names_the_value(action, shown):
+    env = make()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape(shown)):
+        env.step(action)
+
+
+@pytest.mark.parametrize("action, shown", [([0, 1, 2, 3, 7], "7"), ([0, 1, 2, -1, 4], "-1"),
+                                           ([0, 1, 2], "(3,)"), ([0, 1, 2, 3, 4, 0], "(6,)"),
+                                           ([0, 1.5, 2, 3, 4], "1.5")])
+def test_bad_multidiscrete_action_names_the_value(action, shown):
+    env = make(action_encoding="multidiscrete")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=re.escape(shown)):
+        env.step(np.array(action))
+
+
+@pytest.mark.parametrize("m", [0, 6, -1])
+def test_bad_n_layers(m):
+    with pytest.raises(ValueError, match="n_layers"):
+        make(n_layers=m)
+
+
+def test_unknown_task():
+    with pytest.raises(ValueError, match="lifting"):
+        gym.make(ENV_ID, task="juggling")
