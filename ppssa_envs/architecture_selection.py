@@ -81,7 +81,8 @@ Stepping again without a reset is allowed and runs another episode (a bandit has
 gives :class:`ArchitectureSelectionVectorEnv`, which runs the `N` episodes of a step in one call
 of the batch core. Its `info` holds batched arrays (`architecture` (N, m), `success` (N,), ...,
 and the padded trace with `n_steps`). Autoreset mode is `SAME_STEP` (each step is a whole
-episode and the observation is constant, so there is nothing to reset).
+episode and the observation is constant, so there is nothing to reset); as in Gymnasium's
+`SyncVectorEnv`, every step also reports `final_obs` / `final_info` with their masks.
 
 ## Version History
 
@@ -279,6 +280,11 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
         obs = np.zeros((self.num_envs, 1), dtype=np.float32)
         terminated = np.ones(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
+        # SAME_STEP autoreset, as Gymnasium's SyncVectorEnv reports it: every sub-env ended this
+        # step, its final observation and info are under "final_obs" / "final_info" (the same
+        # episode results are also at the top level, where a bandit user looks for them)
+        info["final_obs"], info["_final_obs"] = obs.copy(), terminated.copy()
+        info["final_info"], info["_final_info"] = {k: v for k, v in info.items() if k not in ("final_obs", "_final_obs")}, terminated.copy()
         return obs, batch.episode_reward.astype(np.float64), terminated, truncated, info
 
 

@@ -356,3 +356,16 @@ def test_bad_n_layers(m):
 def test_unknown_task():
     with pytest.raises(ValueError, match="lifting"):
         gym.make(ENV_ID, task="juggling")
+
+
+def test_vector_env_reports_same_step_autoreset_like_sync_vector_env():
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics
+
+    envs = RecordEpisodeStatistics(gym.make_vec("ppssa/ArchitectureSelection-v0", num_envs=3,
+                                                vectorization_mode="vector_entry_point", horizon=30))
+    envs.reset(seed=0)
+    _, reward, terminated, _, info = envs.step(np.array([0, 5, 71]))
+    assert terminated.all() and info["_final_obs"].all() and info["_final_info"].all()
+    np.testing.assert_array_equal(info["final_info"]["architecture"], info["architecture"])
+    np.testing.assert_allclose(info["episode"]["r"], reward)  # one-step episodes
+    assert (info["episode"]["l"] == 1).all()
