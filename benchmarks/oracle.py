@@ -113,6 +113,13 @@ def mean_ci(samples: np.ndarray, axis: int = -1, confidence: float = CONFIDENCE)
     return mean, t_critical(n - 1, confidence) * sem
 
 
+def mean_and_ci(samples: np.ndarray) -> dict[str, float]:
+    """``{"mean", "ci95"}`` of 1-d samples (ci95 = NaN for a single sample)."""
+    samples = np.asarray(samples, dtype=float)
+    mean, half = mean_ci(samples) if samples.size > 1 else (samples.mean(), np.nan)
+    return {"mean": float(mean), "ci95": float(half)}
+
+
 def paired_difference(a: np.ndarray, b: np.ndarray, confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Mean of the per-episode difference ``a - b`` and its confidence half-width."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
@@ -291,7 +298,7 @@ class Ranking:
 
 
 # --------------------------------------------------------------------------- cache
-_SIMULATOR_MODULES = ("ppssa_envs.lifting_task", "ppssa_envs.ppssa", "ppssa_envs.orderings")
+_SIMULATOR_MODULES = ("ppssa_envs.lifting_task", "ppssa_envs.ppssa", "ppssa_envs.orderings", "ppssa_envs.seeding")
 
 
 @lru_cache(maxsize=1)

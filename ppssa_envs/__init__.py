@@ -33,3 +33,5 @@ if "ppssa/ArchitectureSelection-v0" not in gymnasium.registry:
         entry_point="ppssa_envs.architecture_selection:ArchitectureSelectionEnv",
         vector_entry_point="ppssa_envs.architecture_selection:ArchitectureSelectionVectorEnv",
     )
+
+from ppssa_envs import synthetic as _synthetic  # noqa: E402,F401  (registers task="synthetic")

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.orderings import validate_ordering
+from ppssa_envs.seeding import episode_uniforms
 from ppssa_envs.ppssa import NO_LAYER, Behavior, arbitration_tables
 
 __all__ = [
@@ -278,38 +279,16 @@ def _episode_seeds(seeds: Any) -> np.ndarray:
     return seeds.astype(np.uint64)
 
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-
-
-def _uniforms(seeds: np.ndarray, count: int) -> np.ndarray:
-    """``count`` uniforms in [0, 1) per seed, ``(len(seeds), count)``, by SplitMix64.
-
-    SplitMix64 (Steele, Lea & Flood 2014; the seeder of Java's SplittableRandom and of xoshiro)
-    is a counter-based generator: draw ``j`` of seed ``s`` is a fixed mix of ``s + (j+1)·γ``, so a
-    batch of episodes is drawn in a few vectorised integer operations, each episode from its own
-    seed only.
-    """
-    with np.errstate(over="ignore"):  # the arithmetic is meant to wrap modulo 2**64
-        counter = np.arange(1, count + 1, dtype=np.uint64)
-        x = seeds.astype(np.uint64)[:, None] + counter * _GOLDEN
-        x = (x ^ (x >> np.uint64(30))) * _MIX1
-        x = (x ^ (x >> np.uint64(27))) * _MIX2
-        x = x ^ (x >> np.uint64(31))
-    return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
-
-
 def sample_episodes(seeds: Any, params: LiftingParams) -> EpisodeConfig:
     """Draw one episode configuration per seed.
 
-    Each episode's random numbers are a function of its seed alone (:func:`_uniforms`), so an
-    episode seed names the same object and starting heights whatever else is in the batch:
-    common random numbers come for free (the same seeds under different orderings are the same
-    episodes).
+    Each episode's random numbers are a function of its seed alone
+    (:func:`ppssa_envs.seeding.episode_uniforms`), so an episode seed names the same object and
+    starting heights whatever else is in the batch: common random numbers come for free (the same
+    seeds under different orderings are the same episodes).
     """
     seeds = _episode_seeds(seeds)
-    draws = _uniforms(seeds, 6)
+    draws = episode_uniforms(seeds, 6)
     z0 = params.initial_height_max * draws[:, 0:3]
     lo, hi = params.mass_range
     mass = lo + (hi - lo) * draws[:, 3]

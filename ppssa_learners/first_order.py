@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ppssa_learners.registry import register
-from ppssa_learners.selection import fo_literal_scores, fo_weighted_scores
+from ppssa_learners.selection import Objective, make_objective, fo_literal_scores, fo_weighted_scores
 from ppssa_learners.value_learner import DecompositionLearner
 
 __all__ = ["FirstOrderLearner"]
@@ -40,3 +40,11 @@ class FirstOrderLearner(DecompositionLearner):
             return fo_literal_scores(self.values, self.stats.layer_probabilities(), candidates)  # (22)
         patterns, probs = self.stats.patterns()
         return fo_weighted_scores(self.values, patterns, probs, candidates)
+
+    def objective(self) -> Objective:
+        if self.selection == "literal":
+            return make_objective("fo", "literal", self.values, self.n_behaviors, self.n_layers,
+                                  layer_probs=self.stats.layer_probabilities())
+        patterns, probs = self.stats.patterns()
+        return make_objective("fo", "weighted", self.values, self.n_behaviors, self.n_layers,
+                              patterns=patterns, probs=probs)

@@ -10,11 +10,13 @@ import numpy as np
 from ppssa_envs.orderings import all_orderings
 from ppssa_learners.base import Learner, check_probability, check_rate
 from ppssa_learners.credit import SCHEDULES, ActivationStats, check_trace, learning_rate, random_change, update_values
-from ppssa_learners.selection import best_ordering
+from ppssa_learners.selection import ENUMERATION_LIMIT, SEARCHES, Objective, best_ordering, resolve_search, select
 
 __all__ = ["DecompositionLearner"]
 
 SELECTIONS = ("literal", "weighted")
+#: local search (large n) also restarts from a beam search every REFRESH-th episode
+REFRESH = 10
 
 
 class DecompositionLearner(Learner):
@@ -30,6 +32,13 @@ class DecompositionLearner(Learner):
         selection: ``"literal"`` (the paper's rule with observed layer frequencies, default) or
             ``"weighted"`` (probabilities from the activation statistics), DESIGN §5.
         initial_value: initial value of every table entry (default 0).
+        search: how ``greedy()`` maximises the selection rule over the ``n!/(n-m)!`` orderings:
+            ``"auto"`` (default: enumeration up to 8! orderings — the original behaviour, bit for
+            bit — then the exact assignment (ZO literal) or DP over placed sets where it fits,
+            local search beyond), ``"enumerate"``, ``"exact"`` (assignment/DP, never local search),
+            ``"assignment"``, ``"dp"`` or ``"local"``; see :mod:`ppssa_learners.selection`. Local
+            search starts from the previous greedy ordering (and, the first time and every
+            :data:`REFRESH`-th episode, from a beam search too).
     """
 
     uses_trace = True
@@ -37,7 +46,7 @@ class DecompositionLearner(Learner):
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  alpha0: float = 0.1, decay: float = 0.99, schedule: str = "paper", explore: float = 0.2,
-                 selection: str = "literal", initial_value: float = 0.0) -> None:
+                 selection: str = "literal", initial_value: float = 0.0, search: str = "auto") -> None:
         super().__init__(n_behaviors, n_layers, seed)
         self.alpha0 = check_rate("alpha0", alpha0)
         self.decay = check_rate("decay", decay)
@@ -51,10 +60,15 @@ class DecompositionLearner(Learner):
         if not np.isfinite(initial_value):
             raise ValueError(f"initial_value must be finite, got {initial_value!r}")
         self.initial_value = float(initial_value)
+        if search not in SEARCHES:
+            raise ValueError(f"search must be one of {SEARCHES}, got {search!r}")
+        self.search = search
         self.values = np.full(self._table_shape(), self.initial_value)
         self.visits = np.zeros(self._table_shape(), dtype=np.int64)
         self.stats = ActivationStats(self.n_behaviors, self.n_layers)
         self._greedy_cache: tuple[int, ...] | None = None
+        self._greedy_last: tuple[int, ...] | None = None  # warm start of local search
+        self.last_selection: str | None = None  # the method the last greedy() computation used
 
     # ------------------------------------------------------------------ to implement
     @abstractmethod
@@ -68,15 +82,34 @@ class DecompositionLearner(Learner):
     def scores(self, orderings: np.ndarray | None = None) -> np.ndarray:
         """The decomposed value of each candidate ordering (all of them by default)."""
 
+    def objective(self) -> Objective:
+        """The selection rule with the current tables, for :func:`~ppssa_learners.selection.select`
+        (a subclass without one selects by enumeration only)."""
+        raise NotImplementedError(f"{type(self).__name__} defines no selection objective")
+
     # ------------------------------------------------------------------ Learner
     @property
     def alpha(self) -> float:
-        """The learning rate the next episode's updates will use."""
+        """The learning rate the next episode's updates will use (``"count"`` ignores it: 1/visits)."""
         return learning_rate(self.alpha0, self.decay, self.episodes, self.schedule)
 
     def greedy(self) -> tuple[int, ...]:
         if self._greedy_cache is None:
-            self._greedy_cache = best_ordering(self.scores(), self.n_behaviors, self.n_layers)
+            if self.search == "enumerate" or (self.search == "auto" and self.n_orderings <= ENUMERATION_LIMIT):
+                method, objective = "enumerate", None
+            else:
+                objective = self.objective()
+                method = resolve_search(objective, self.search)
+            if method == "enumerate":  # the original selection: every score, lowest index on ties
+                self._greedy_cache = best_ordering(self.scores(), self.n_behaviors, self.n_layers)
+            else:
+                # local search starts from the previous greedy ordering; every REFRESH-th episode
+                # (and the first time) also from a fresh beam search
+                cold = self._greedy_last is None or self.episodes % REFRESH == 0
+                self._greedy_cache = select(objective, method, start=self._greedy_last,
+                                            beam_width=32 if cold else 0).ordering
+            self.last_selection = method
+            self._greedy_last = self._greedy_cache
         return self._greedy_cache
 
     def propose(self) -> tuple[int, ...]:
@@ -108,13 +141,18 @@ class DecompositionLearner(Learner):
         state["stats"] = self.stats.state()
         state["options"] = {"alpha0": self.alpha0, "decay": self.decay, "schedule": self.schedule,
                             "explore": self.explore, "selection": self.selection,
-                            "initial_value": self.initial_value}
+                            "initial_value": self.initial_value, "search": self.search}
+        state["greedy_last"] = None if self._greedy_last is None else list(self._greedy_last)
         state["values"], state["visits"] = self.values.copy(), self.visits.copy()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.stats.load(state["stats"])
-        for key, value in state.get("options", {}).items():
+        options = state.get("options", {})
+        type(self)(self.n_behaviors, self.n_layers, **options)  # the same validation as __init__
+        for key, value in options.items():
             setattr(self, key, value)
         self._greedy_cache = None
+        last = state.get("greedy_last")
+        self._greedy_last = None if last is None else tuple(int(x) for x in last)

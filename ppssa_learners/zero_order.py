@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ppssa_learners.registry import register
-from ppssa_learners.selection import zo_literal_scores, zo_weighted_scores
+from ppssa_learners.selection import Objective, make_objective, zo_literal_scores, zo_weighted_scores
 from ppssa_learners.value_learner import DecompositionLearner
 
 __all__ = ["ZeroOrderLearner"]
@@ -36,3 +36,11 @@ class ZeroOrderLearner(DecompositionLearner):
             return zo_literal_scores(self.values, self.stats.layer_probabilities(), candidates)  # (11)
         patterns, probs = self.stats.patterns()
         return zo_weighted_scores(self.values, patterns, probs, candidates)
+
+    def objective(self) -> Objective:
+        if self.selection == "literal":
+            return make_objective("zo", "literal", self.values, self.n_behaviors, self.n_layers,
+                                  layer_probs=self.stats.layer_probabilities())
+        patterns, probs = self.stats.patterns()
+        return make_objective("zo", "weighted", self.values, self.n_behaviors, self.n_layers,
+                              patterns=patterns, probs=probs)

@@ -1,0 +1,483 @@
+"""The synthetic benchmark: ZO, FO, bandits and random search on instances with exact values.
+
+``python -m benchmarks synthetic [--sizes 5,8,12,16,20] [--instances 2] [--seeds 2] [--episodes 80]``
+
+On synthetic instances (:mod:`ppssa_envs.synthetic`) of ``n`` behaviours (``m = n`` layers), of
+both shapes (a ZO-shaped world, where the reward depends on the controlling behaviour and its
+layer, and an FO-shaped one, where it depends on the controlling and the next active behaviour),
+every method learns for ``--episodes`` episodes on the same episode seeds:
+
+* ``zo-literal``, ``zo-weighted``, ``fo-literal``, ``fo-weighted``: the paper's learners with the
+  paper's literal selection rule or the pattern-weighted one, sample-mean updates
+  (``--schedule count``), exploration ``--explore``; greedy selection by ``--search``
+  (default ``scalable``: the exact assignment or DP over placed sets where it fits, local search
+  beyond, never enumeration; ``auto``: the learners' default, which enumerates up to 8!);
+* the plain bandits registered in :mod:`ppssa_learners` (``random``, ``egreedy``, ``ucb1``,
+  ``thompson``): skipped, and said so, when not registered or when they refuse the number of
+  arms (one per ordering);
+* ``random-search``: a uniformly random ordering each episode, the best observed episode reward
+  as the greedy ordering.
+
+Measured per run: the exact value ``V_T`` of the greedy ordering after every episode; **regret**
+of the final greedy ordering against the exact optimum (the DP of
+:meth:`~ppssa_envs.synthetic.SyntheticTask.best`; beyond its size the best final ordering of any
+method, and then said so); **normalised regret** ``(V* - V) / (V* - V_rand)`` with ``V_rand`` the
+mean value of a uniformly random ordering; **episodes to 95%**: the first episode after which the
+greedy ordering closes 95% of the gap from ``V_rand`` to ``V*``; **selection time**: wall time of
+each greedy selection after an update. A separate **selection table** times every search method
+on the final tables of one run per rule and size, and the heuristic's gap to the exact optimum.
+
+Writes ``summary.json``, ``table.md`` and ``synthetic.png`` (regret and selection time against
+``n``) to ``--out`` (default ``results/synthetic``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+import ppssa_learners
+from benchmarks.common import BenchmarkError, machine_info, write_bytes_atomic, write_json_atomic, write_text_atomic
+from benchmarks.harness import episode_seed_table
+from ppssa_envs.synthetic import MAX_EXACT_BEHAVIORS, SyntheticTask
+from ppssa_learners.base import Learner
+from ppssa_learners.selection import ENUMERATION_LIMIT, resolve_search, select
+
+HELP = "synthetic instances with exact values: regret and selection time of ZO, FO and baselines against n"
+
+DECOMPOSITION = ("zo-literal", "zo-weighted", "fo-literal", "fo-weighted")
+BANDITS = ("random", "egreedy", "ucb1", "thompson")
+RANDOM_SEARCH = "random-search"
+ALL_METHODS = DECOMPOSITION + BANDITS + (RANDOM_SEARCH,)
+REACH = 0.95
+
+
+class RandomOrderingSearch(Learner):
+    """Random search over orderings: a uniformly random ordering every episode; the greedy
+    ordering is the one with the best episode reward seen (works for any n: no arm table)."""
+
+    name = "random-search"
+
+    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None) -> None:
+        super().__init__(n_behaviors, n_layers, seed)
+        self.best: tuple[int, ...] = tuple(range(self.n_layers))
+        self.best_reward = -np.inf
+
+    def propose(self) -> tuple[int, ...]:
+        return tuple(int(x) for x in self.rng.permutation(self.n_behaviors)[:self.n_layers])
+
+    def greedy(self) -> tuple[int, ...]:
+        return self.best
+
+    def learn(self, ordering, reward, info) -> None:
+        ordering = self.check_episode(ordering, reward, info)
+        if reward > self.best_reward:
+            self.best, self.best_reward = ordering, float(reward)
+        self.episodes += 1
+
+
+# --------------------------------------------------------------------------- options
+def _int_list(text: str) -> list[int]:
+    try:
+        values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(f"expected positive integers, got {text!r}")
+    return values
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
+    return value
+
+
+def _methods(text: str) -> list[str]:
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    unknown = [x for x in names if x not in ALL_METHODS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"unknown method(s) {unknown}; known: {', '.join(ALL_METHODS)}")
+    return names
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sizes", type=_int_list, default=[5, 8, 12, 16, 20],
+                        help="numbers of behaviours n (m = n layers) (default 5,8,12,16,20)")
+    parser.add_argument("--shapes", default="zo,fo", help="instance shapes, zo and/or fo (default zo,fo)")
+    parser.add_argument("--instances", type=_positive_int, default=2, help="instances per n and shape (default 2)")
+    parser.add_argument("--seeds", type=_positive_int, default=2, help="learning runs per instance (default 2)")
+    parser.add_argument("--episodes", type=_positive_int, default=80, help="episodes per run (default 80)")
+    parser.add_argument("--horizon", type=_positive_int, default=20, help="steps per episode (default 20)")
+    parser.add_argument("--noise", type=float, default=0.5, help="per-step reward noise σ (default 0.5)")
+    parser.add_argument("--correlation", type=_fraction, default=0.0,
+                        help="latent-factor correlation of the activations (default 0: independent)")
+    parser.add_argument("--explore", type=_fraction, default=0.3,
+                        help="ZO/FO probability of a random change of the greedy ordering (default 0.3)")
+    parser.add_argument("--schedule", choices=["paper", "constant", "count"], default="count",
+                        help="ZO/FO learning-rate schedule (default count: sample means)")
+    parser.add_argument("--search", choices=["scalable", "auto"], default="scalable",
+                        help="ZO/FO greedy selection: scalable = exact assignment/DP where it fits, local search "
+                             "beyond, never enumeration (default); auto = the learners' default")
+    parser.add_argument("--methods", type=_methods, default=list(ALL_METHODS),
+                        help=f"methods to run (default all: {','.join(ALL_METHODS)})")
+    parser.add_argument("--timing-repeats", type=_positive_int, default=3,
+                        help="repeats per entry of the selection-time table (default 3; the median is kept)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of instances, episodes and learners")
+    parser.add_argument("--out", default="results/synthetic", help="output folder (default results/synthetic)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# --------------------------------------------------------------------------- running
+@dataclass
+class Run:
+    method: str
+    n: int
+    shape: str
+    instance: int
+    seed: int
+    values: np.ndarray  # (E,) exact value of the greedy ordering after each episode
+    final: tuple[int, ...]
+    select_ms: np.ndarray  # (E,) wall time of each greedy selection
+    selection_method: str | None
+
+
+def _make_learner(method: str, n: int, seed: int, args: argparse.Namespace) -> Learner:
+    if method == RANDOM_SEARCH:
+        return RandomOrderingSearch(n, seed=seed)
+    if method in DECOMPOSITION:
+        kind, form = method.split("-")
+        search = "auto" if args.search == "auto" else "exact"
+        learner = ppssa_learners.make(kind, n_behaviors=n, seed=seed, selection=form, explore=args.explore,
+                                      schedule=args.schedule, search=search)
+        if search == "exact":
+            try:
+                resolve_search(learner.objective(), "exact")
+            except ValueError:
+                learner.search = "local"  # no exact method fits: the heuristic
+        return learner
+    return ppssa_learners.make(method, n_behaviors=n, seed=seed)
+
+
+def _run_group(task: SyntheticTask, learners: dict[str, list[Learner]], seeds: np.ndarray,
+               bar: Any) -> dict[str, tuple[np.ndarray, np.ndarray, list[tuple[int, ...]]]]:
+    """All learners of one instance in lockstep: one task.run per episode for every run."""
+    flat = [(method, r, learner) for method, group in learners.items() for r, learner in enumerate(group)]
+    n_episodes = seeds.shape[1]
+    record = "trace" if any(learner.uses_trace for _, _, learner in flat) else "none"
+    values = {method: np.zeros((len(group), n_episodes)) for method, group in learners.items()}
+    timing = {method: np.zeros((len(group), n_episodes)) for method, group in learners.items()}
+    row_seeds = np.array([seeds[r] for _, r, _ in flat])
+    for e in range(n_episodes):
+        proposals = [learner.propose() for _, _, learner in flat]
+        batch = task.run(np.array(proposals), row_seeds[:, e], record=record)
+        greedy = []
+        for i, (method, r, learner) in enumerate(flat):
+            info = {"architecture": proposals[i]}
+            if record == "trace":
+                info["trace"] = batch.trace(i)
+            learner.learn(proposals[i], float(batch.episode_reward[i]), info)
+            start = time.perf_counter()
+            greedy.append(learner.greedy())
+            timing[method][r, e] = (time.perf_counter() - start) * 1e3
+        exact = task.value(np.array(greedy))
+        for i, (method, r, _) in enumerate(flat):
+            values[method][r, e] = exact[i]
+        bar.update(len(flat))
+    return {method: (values[method], timing[method], [g.greedy() for g in group])
+            for method, group in learners.items()}
+
+
+def main(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    started = time.perf_counter()
+    shapes = [s.strip() for s in args.shapes.split(",") if s.strip()]
+    if not shapes or any(s not in ("zo", "fo") for s in shapes):
+        raise BenchmarkError(f"--shapes takes zo and/or fo, got {args.shapes!r}")
+    if args.noise < 0:
+        raise BenchmarkError(f"--noise must be >= 0, got {args.noise}")
+    registered = set(ppssa_learners.available())
+    skipped: dict[str, str] = {}
+    methods = []
+    for method in args.methods:
+        if method in BANDITS and method not in registered:
+            skipped[method] = "not registered in ppssa_learners"
+        else:
+            methods.append(method)
+
+    total = sum(len(methods) * len(shapes) * args.instances * args.seeds * args.episodes for _ in args.sizes)
+    bar = tqdm(total=total, unit="ep", disable=args.no_progress, desc="synthetic")
+    runs: list[Run] = []
+    instances: list[dict[str, Any]] = []
+    snapshots: dict[tuple[int, str], Learner] = {}  # (n, method) -> a learner after learning
+    for n in args.sizes:
+        for shape in shapes:
+            for inst in range(args.instances):
+                instance_seed = args.seed * 1000 + inst
+                task = SyntheticTask(n_behaviors=n, shape=shape, instance_seed=instance_seed, horizon=args.horizon,
+                                     noise=args.noise, correlation=args.correlation)
+                exact = n <= MAX_EXACT_BEHAVIORS
+                t0 = time.perf_counter()
+                best, best_value = task.best() if exact else (None, np.nan)
+                exact_s = time.perf_counter() - t0
+                rand_value = task.random_value(seed=instance_seed)
+                seeds = episode_seed_table(args.seed * 7919 + n * 101 + inst * 13 + (shape == "fo"),
+                                           args.seeds, args.episodes)
+                learners: dict[str, list[Learner]] = {}
+                for method in methods:
+                    group = []
+                    for r in range(args.seeds):
+                        try:
+                            group.append(_make_learner(method, n, args.seed * 100_003 + r, args))
+                        except (ValueError, MemoryError) as error:
+                            skipped.setdefault(f"{method}@n={n}", str(error).split(";")[0])
+                            group = []
+                            break
+                    if group:
+                        learners[method] = group
+                    else:
+                        bar.update(args.seeds * args.episodes)
+                result = _run_group(task, learners, seeds, bar)
+                finals = [v[:, -1].max() for v, _, _ in result.values()]
+                reference = best_value if exact else float(max(finals))
+                instances.append({"n": n, "shape": shape, "instance": inst, "instance_seed": instance_seed,
+                                  "optimum": best_value if exact else None, "optimum_ordering": best,
+                                  "reference": reference, "reference_is_exact": exact,
+                                  "random_value": rand_value, "exact_seconds": exact_s})
+                for method, (values, timing, finals_) in result.items():
+                    for r in range(values.shape[0]):
+                        learner = learners[method][r]
+                        runs.append(Run(method, n, shape, inst, r, values[r], finals_[r], timing[r],
+                                        getattr(learner, "last_selection", None)))
+                    if method in DECOMPOSITION and shape == method[:2]:
+                        snapshots.setdefault((n, method), learners[method][0])
+    bar.close()
+    summary = _summarise(runs, instances, methods, args)
+    summary["skipped"] = skipped
+    summary["selection_table"] = _selection_table(snapshots, args.timing_repeats)
+    summary["elapsed_s"] = time.perf_counter() - started
+    summary["machine"] = machine_info()
+    write_json_atomic(out / "summary.json", summary)
+    write_text_atomic(out / "table.md", _table(summary))
+    _plot(out, summary)
+    print(_table(summary, short=True))
+    print(f"wrote {out}/summary.json, table.md, synthetic.png in {summary['elapsed_s']:.1f} s")
+    return 0
+
+
+# --------------------------------------------------------------------------- summaries
+def _ci(samples: np.ndarray) -> float:
+    samples = np.asarray(samples, dtype=float)
+    if samples.size < 2:
+        return float("nan")
+    from benchmarks.oracle import t_critical
+
+    return float(t_critical(samples.size - 1) * samples.std(ddof=1) / np.sqrt(samples.size))
+
+
+def _summarise(runs: list[Run], instances: list[dict[str, Any]], methods: list[str], args) -> dict[str, Any]:
+    info = {(i["n"], i["shape"], i["instance"]): i for i in instances}
+    rows = []
+    for n in args.sizes:
+        for shape in sorted({r.shape for r in runs}, key=["zo", "fo"].index):
+            for method in methods:
+                group = [r for r in runs if (r.method, r.n, r.shape) == (method, n, shape)]
+                if not group:
+                    continue
+                regret, normalised, reach, optimal = [], [], [], []
+                for run in group:
+                    inst = info[(n, shape, run.instance)]
+                    ref, rand = inst["reference"], inst["random_value"]
+                    regret.append(ref - run.values[-1])
+                    gap = ref - rand
+                    normalised.append((ref - run.values[-1]) / gap if gap > 0 else 0.0)
+                    reached = np.flatnonzero(run.values >= rand + REACH * gap - 1e-12)
+                    reach.append(int(reached[0]) + 1 if reached.size else None)
+                    optimal.append(bool(abs(ref - run.values[-1]) <= 1e-9 * max(1.0, abs(ref))))
+                times = np.concatenate([run.select_ms for run in group])
+                hit = [x for x in reach if x is not None]
+                rows.append({
+                    "n": n, "shape": shape, "method": method, "runs": len(group),
+                    "reference_is_exact": all(info[(n, shape, r.instance)]["reference_is_exact"] for r in group),
+                    "regret": float(np.mean(regret)), "regret_ci95": _ci(np.array(regret)),
+                    "normalised_regret": float(np.mean(normalised)),
+                    "optimal_fraction": float(np.mean(optimal)),
+                    "reach95_fraction": len(hit) / len(reach),
+                    "episodes_to_95_median": float(np.median(hit)) if hit else None,
+                    "select_ms_median": float(np.median(times)), "select_ms_mean": float(times.mean()),
+                    "selection_method": sorted({str(r.selection_method) for r in group if r.selection_method}),
+                })
+    return {
+        "protocol": {"sizes": args.sizes, "shapes": sorted({r.shape for r in runs}, key=["zo", "fo"].index),
+                     "instances": args.instances,
+                     "seeds": args.seeds, "episodes": args.episodes, "horizon": args.horizon, "noise": args.noise,
+                     "correlation": args.correlation, "explore": args.explore, "schedule": args.schedule,
+                     "search": args.search, "seed": args.seed, "reach": REACH},
+        "instances": instances,
+        "results": rows,
+    }
+
+
+def _time(fn, repeats: int) -> tuple[float, Any]:
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return float(np.median(times)), result
+
+
+def _selection_table(snapshots: dict[tuple[int, str], Learner], repeats: int) -> list[dict[str, Any]]:
+    """Every search method on the final tables of one run per (n, rule)."""
+    rows = []
+    for (n, method), learner in sorted(snapshots.items()):
+        objective = learner.objective()
+        entry: dict[str, Any] = {"n": n, "rule": method}
+        exact_score = None
+        candidates = []
+        if objective.n_orderings <= ENUMERATION_LIMIT:
+            candidates.append("enumerate")
+        try:
+            candidates.append(resolve_search(objective, "exact"))
+        except ValueError:
+            pass
+        candidates.append("local")
+        for search in dict.fromkeys(candidates):
+            ms, result = _time(lambda: select(objective, search), repeats)
+            entry[f"{search}_ms"] = ms
+            entry[f"{search}_score"] = result.score
+            if result.exact:
+                exact_score = result.score if exact_score is None else max(exact_score, result.score)
+        warm_ms, warm = _time(lambda: select(objective, "local", start=learner.greedy(), beam_width=0), repeats)
+        entry["local_warm_ms"] = warm_ms
+        if exact_score is not None:
+            scale = max(1e-12, abs(exact_score))
+            entry["local_gap"] = (exact_score - entry["local_score"]) / scale
+        rows.append(entry)
+    return rows
+
+
+def _fmt(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def _table(summary: dict[str, Any], short: bool = False) -> str:
+    protocol = summary["protocol"]
+    lines = []
+    if not short:
+        lines += [
+            "# Synthetic benchmark",
+            "",
+            f"Instances: n in {protocol['sizes']} behaviours, m = n layers, shapes {protocol['shapes']}, "
+            f"{protocol['instances']} instance(s) per n and shape, {protocol['seeds']} learning run(s) each, "
+            f"{protocol['episodes']} episodes of {protocol['horizon']} steps, noise σ = {protocol['noise']}, "
+            f"correlation {protocol['correlation']}; ZO/FO with schedule {protocol['schedule']}, explore "
+            f"{protocol['explore']}, search {protocol['search']}.",
+            "",
+            "Regret: exact optimum (DP over placed sets) minus the exact value of the final greedy ordering; "
+            "normalised by the gap between the optimum and the mean random ordering. Episodes to 95%: the "
+            "first episode at whose end the greedy ordering closes 95% of that gap (median over the runs that "
+            "did; the fraction that did in brackets). Selection: median wall time of one greedy selection.",
+            "",
+        ]
+        inexact = sorted({r["n"] for r in summary["results"] if not r["reference_is_exact"]})
+        if inexact:
+            lines += [f"For n in {inexact} the optimum is not known: regret is against the best final ordering "
+                      "of any method.", ""]
+    lines += ["| n | shape | method | regret (±95%) | normalised | optimal | episodes to 95% | selection ms | via |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for row in summary["results"]:
+        lines.append(
+            f"| {row['n']} | {row['shape']} | {row['method']} | {_fmt(row['regret'])} ± {_fmt(row['regret_ci95'])} "
+            f"| {_fmt(row['normalised_regret'])} | {_fmt(row['optimal_fraction'], 2)} "
+            f"| {_fmt(row['episodes_to_95_median'], 0)} ({_fmt(row['reach95_fraction'], 2)}) "
+            f"| {_fmt(row['select_ms_median'], 2)} | {','.join(row['selection_method']) or '–'} |")
+    if short:
+        return "\n".join(lines)
+    lines += ["", "## Selection methods on the final tables (one run per n and rule; ms, median of repeats)", "",
+              "| n | rule | enumerate | assignment | dp | local (cold) | local (warm) | local gap to exact |",
+              "|---|---|---|---|---|---|---|---|"]
+    for row in summary["selection_table"]:
+        lines.append(f"| {row['n']} | {row['rule']} | {_fmt(row.get('enumerate_ms'), 1)} | "
+                     f"{_fmt(row.get('assignment_ms'), 1)} | {_fmt(row.get('dp_ms'), 1)} | "
+                     f"{_fmt(row.get('local_ms'), 1)} | {_fmt(row.get('local_warm_ms'), 1)} | "
+                     f"{_fmt(row.get('local_gap'), 4)} |")
+    if summary.get("skipped"):
+        lines += ["", "## Skipped", ""] + [f"* {name}: {why}" for name, why in summary["skipped"].items()]
+    lines += ["", f"Elapsed: {summary.get('elapsed_s', float('nan')):.1f} s.", ""]
+    return "\n".join(lines)
+
+
+def _plot(out: Path, summary: dict[str, Any]) -> None:
+    try:
+        import matplotlib
+    except ImportError:  # pragma: no cover
+        return
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = summary["results"]
+    shapes = summary["protocol"]["shapes"]
+    fig, axes = plt.subplots(1, len(shapes) + 1, figsize=(5.2 * (len(shapes) + 1), 4.2), squeeze=False)
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    colors = {m: plt.cm.tab10(i % 10) for i, m in enumerate(methods)}
+    for col, shape in enumerate(shapes):
+        ax = axes[0, col]
+        for method in methods:
+            pts = [r for r in rows if r["method"] == method and r["shape"] == shape]
+            if pts:
+                ax.plot([r["n"] for r in pts], [r["normalised_regret"] for r in pts], "o-", color=colors[method],
+                        label=method)
+        ax.set_title(f"{shape.upper()}-shaped instances")
+        ax.set_xlabel("behaviours n (m = n)")
+        ax.set_ylabel("normalised regret of the final greedy ordering")
+        ax.axhline(0, color="black", lw=0.5)
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    ax = axes[0, -1]
+    for method in DECOMPOSITION:
+        pts = [r for r in rows if r["method"] == method and r["shape"] == method[:2]]
+        if pts:
+            ax.semilogy([r["n"] for r in pts], [max(r["select_ms_median"], 1e-3) for r in pts], "o-",
+                        color=colors[method], label=f"{method} (learning runs)")
+    table = summary.get("selection_table", [])
+    for key, style in (("enumerate_ms", ":"), ("local_ms", "--")):
+        for method in DECOMPOSITION:
+            pts = [r for r in table if r["rule"] == method and r.get(key) is not None]
+            if pts:
+                ax.semilogy([r["n"] for r in pts], [max(r[key], 1e-3) for r in pts], style, color=colors.get(method),
+                            alpha=0.6, label=f"{method} {key[:-3]}")
+    ax.set_title("time per greedy selection")
+    ax.set_xlabel("behaviours n (m = n)")
+    ax.set_ylabel("ms")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=6)
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    write_bytes_atomic(out / "synthetic.png", buffer.getvalue())
