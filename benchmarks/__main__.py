@@ -32,6 +32,8 @@ COMMANDS: dict[str, str] = {
     "rank": "benchmarks.rank",
     "throughput": "benchmarks.throughput",
     "reproduce": "benchmarks.reproduce",
+    "synthetic": "benchmarks.synthetic",
+    "compare": "benchmarks.compare",
 }
 
 PROG = "python -m benchmarks"

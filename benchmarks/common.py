@@ -50,6 +50,8 @@ __all__ = [
     "add_params_arguments",
     "params_from_args",
     "machine_info",
+    "positive_int",
+    "probability",
 ]
 
 ORDERING_SEPARATOR = ">"
@@ -309,6 +311,30 @@ def params_from_args(args: argparse.Namespace) -> LiftingParams:
         return LiftingParams().replace(**changes)
     except (TypeError, ValueError) as error:
         raise BenchmarkError(f"invalid task parameters: {error}") from error
+
+
+# --------------------------------------------------------------------------- argparse types
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def probability(text: str) -> float:
+    """argparse type: a number in [0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
+    return value
+
 
 
 # --------------------------------------------------------------------------- machine

@@ -28,9 +28,9 @@ from tqdm.auto import tqdm
 
 import ppssa_learners
 from benchmarks.common import (add_params_arguments, machine_info, ordering_to_str, params_from_args,
-                               write_json_atomic, write_text_atomic)
+                               positive_int, probability, write_json_atomic, write_text_atomic)
 from benchmarks.harness import episode_seed_table, evaluate_orderings, run_learning
-from benchmarks.oracle import exhaustive_ranking, mean_ci
+from benchmarks.oracle import exhaustive_ranking, mean_and_ci, mean_ci
 from ppssa_envs import HAND_DESIGNED, lifting_task
 from ppssa_envs.tasks import LiftingTask
 
@@ -60,42 +60,22 @@ class Method:
         return self.selection == "literal" and self.uses_paper_delta_z
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _probability(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--runs", type=_positive_int, default=100, help="learning runs per method (default 100)")
-    parser.add_argument("--episodes", type=_positive_int, default=50, help="episodes per run (default 50)")
+    parser.add_argument("--runs", type=positive_int, default=100, help="learning runs per method (default 100)")
+    parser.add_argument("--episodes", type=positive_int, default=50, help="episodes per run (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episodes and learners (default 0)")
     parser.add_argument("--out", default="results/reproduce", help="output folder (default results/reproduce)")
     parser.add_argument("--selection", choices=["literal", "weighted", "both"], default="both",
                         help="selection rules to run: the paper's literal one, the weighted one, or both "
                              "(default both; the literal one is the reproduction)")
-    parser.add_argument("--explore", type=_probability, default=0.2,
+    parser.add_argument("--explore", type=probability, default=0.2,
                         help="probability of a random change of the greedy ordering per episode (default 0.2)")
-    parser.add_argument("--eval-episodes", type=_positive_int, default=20,
+    parser.add_argument("--eval-episodes", type=positive_int, default=20,
                         help="fresh episodes per run to evaluate the final greedy ordering (default 20)")
-    parser.add_argument("--oracle-episodes", type=_positive_int, default=500,
+    parser.add_argument("--oracle-episodes", type=positive_int, default=500,
                         help="episodes per ordering of the exhaustive ranking (default 500)")
     parser.add_argument("--cache-dir", default="results/cache", help="where the exhaustive ranking is cached")
-    parser.add_argument("--chunk", type=_positive_int, default=50,
+    parser.add_argument("--chunk", type=positive_int, default=50,
                         help="runs per batch; curves.csv is appended after each (default 50)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_params_arguments(parser)  # --delta-z is ignored here: each method has its own (see --help)
@@ -120,12 +100,6 @@ def _append(path: Path, text: str) -> None:
     with open(path, "a", encoding="utf-8") as handle:  # one write per finished chunk of runs
         handle.write(text)
         handle.flush()
-
-
-def _stat(samples: np.ndarray) -> dict[str, float]:
-    samples = np.asarray(samples, dtype=float)
-    mean, half = mean_ci(samples) if samples.size > 1 else (samples.mean(), np.nan)
-    return {"mean": float(mean), "ci95": float(half)}
 
 
 def main(args: argparse.Namespace) -> int:
@@ -235,19 +209,19 @@ def _method_summary(method: Method, rewards, greedy_final, greedy_eval, hand, ha
         "learner": method.learner, "selection": method.selection, "delta_z": method.delta_z,
         "paper_setting": method.is_paper_setting,
         "final_performance": float(final.mean()),
-        "final_performance_ci95": _stat(final)["ci95"],
+        "final_performance_ci95": mean_and_ci(final)["ci95"],
         "greedy_final_performance": float(greedy_perf.mean()),
-        "greedy_final_performance_ci95": _stat(greedy_perf)["ci95"],
+        "greedy_final_performance_ci95": mean_and_ci(greedy_perf)["ci95"],
         "hand_designed_performance": float(hand_final.mean()),
         "hand_designed_performance_all_episodes": float(hand.mean()),
         "hand_designed_greedy_eval_performance": float(hand_eval_perf.mean()),
         "optimal_class_fraction": float(in_top.mean()),
         "hand_designed_fraction": float(exact_hand.mean()),
         "hand_equivalent_fraction": float(like_hand.mean()),
-        "gap_to_hand_designed": _stat(gap),
-        "learning_error": _stat(learning_error),
-        "exploration_cost": _stat(gap - learning_error),
-        "early_performance": _stat(rewards[:, :early].mean(axis=1)),
+        "gap_to_hand_designed": mean_and_ci(gap),
+        "learning_error": mean_and_ci(learning_error),
+        "exploration_cost": mean_and_ci(gap - learning_error),
+        "early_performance": mean_and_ci(rewards[:, :early].mean(axis=1)),
         "mean_regret_of_final_greedy": float(np.mean([ranking.regret_of(tuple(g)) for g in greedy_final])),
         "most_common_final_greedy": {str(labels[i]): int(counts[i]) for i in top},
     }
@@ -261,7 +235,7 @@ def _claims(methods: list[Method], results, hand) -> dict[str, Any]:
             if zo in results and fo in results:
                 early = min(10, results[zo]["rewards"].shape[1])
                 diff = results[fo]["rewards"][:, :early].mean(1) - results[zo]["rewards"][:, :early].mean(1)
-                stat = _stat(diff)
+                stat = mean_and_ci(diff)
                 claims[f"fo_minus_zo_early[dz={dz:g},{selection}]"] = {
                     **stat, "episodes": early,
                     "fo_faster_early": bool(stat["mean"] - stat["ci95"] > 0),

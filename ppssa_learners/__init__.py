@@ -7,6 +7,7 @@ learners, behind one interface (:class:`~ppssa_learners.base.Learner`) and a reg
 """
 
 from ppssa_learners import first_order, zero_order  # noqa: F401  (register the built-ins)
+from ppssa_learners import bandits, optuna_search  # noqa: F401  (register the bandits and "optuna"; optuna is imported lazily)
 from ppssa_learners.base import Learner
 from ppssa_learners.registry import available, make, register
 
