@@ -529,7 +529,6 @@ def simulate(
     state = initial_state(sample_episodes(seeds, params), params)
     lost_tail = lost_tail_table(params)
 
-    robot_index = np.arange(batch * N_ROBOTS)
     keep_trace = record in ("full", "trace")
     keep_traj = record == "full"
     reward = np.zeros((batch, horizon, N_ROBOTS))
@@ -542,49 +541,74 @@ def simulate(
         v_t = np.zeros((batch, horizon + 1, N_ROBOTS))
         tilt_t = np.zeros((batch, horizon + 1))
         z_t[:, 0], v_t[:, 0], tilt_t[:, 0] = state.z, state.v, state.tilt
-    max_tilt = state.tilt.copy()
-    tilt_sum = np.zeros(batch)
+    # per-episode results, filled in when an episode ends (slips) or at the horizon
+    final_z = np.zeros((batch, N_ROBOTS))
+    final_tilt = np.zeros(batch)
+    n_steps = np.zeros(batch, dtype=np.int64)
+    failed = np.zeros(batch, dtype=bool)
     fail_step = np.full(batch, -1, dtype=np.int64)
+    max_tilt = np.zeros(batch)
+    tilt_sum = np.zeros(batch)
 
-    steps_run = horizon
+    # Only running episodes are simulated: ``live`` maps the rows of the working arrays (state,
+    # base, the running statistics) to episodes of the batch; a slipped episode is retired from
+    # them, so a step never computes an episode that has ended.
+    live = np.arange(batch)
+    live_max_tilt = state.tilt.copy()
+    live_tilt_sum = np.zeros(batch)
+
+    def retire(gone: np.ndarray, t: int) -> None:
+        """Write the results of working rows ``gone`` (bool) after step ``t`` into the batch arrays."""
+        episodes = live[gone]
+        final_z[episodes], final_tilt[episodes] = state.z[gone], state.tilt[gone]
+        n_steps[episodes], failed[episodes] = state.step[gone], state.failed[gone]
+        max_tilt[episodes], tilt_sum[episodes] = live_max_tilt[gone], live_tilt_sum[gone]
+        if keep_traj:  # an ended episode's trajectory stays at its last state
+            z_t[episodes, t + 2:] = state.z[gone][:, None]
+            v_t[episodes, t + 2:] = state.v[gone][:, None]
+            tilt_t[episodes, t + 2:] = state.tilt[gone][:, None]
+
     for t in range(horizon):
-        running = ~state.failed
-        all_running = bool(running.all())
-        if not all_running and not running.any():
-            steps_run = t
-            break
+        whole = live.size == batch  # no episode has ended: plain slices, no fancy indexing
         obs = observe(state)
         predicates = [b.is_active(**obs) for b in behaviors(params)]
-        pattern = predicates[0].view(np.uint8).copy()  # bit j set when B_j is active
+        pattern = predicates[0].view(np.uint8).copy()  # bit j set when B_j is active (n <= 8)
         for j in range(1, N_BEHAVIORS):
             pattern |= predicates[j].view(np.uint8) << j
-        lookup = base + pattern  # (B, 3) index into the tables
+        lookup = base + pattern  # (live, 3) index into the tables
         controlling = ctrl_flat[lookup]
         behavior = behavior_flat[lookup]
         proposals = np.stack([b.command(**obs) for b in behaviors(params)]).reshape(N_BEHAVIORS, -1)
-        chosen = proposals[behavior.ravel(), robot_index].reshape(behavior.shape)
+        chosen = proposals[behavior.ravel(), np.arange(behavior.size)].reshape(behavior.shape)
         # nobody active (possible only when push_more is not in T): the previous command stays
         v_command = np.where(controlling == NO_LAYER, state.v, chosen) if can_be_idle else chosen
 
         step_r, slipped = advance(state, v_command, params, lost_tail)
-        reward[:, t] = step_r
+        rows = slice(None) if whole else live
+        reward[rows, t] = step_r
         if keep_trace:
-            live = running[:, None]
-            active_t[:, t] = np.stack(predicates, axis=-1) & live[..., None]
-            ctrl_t[:, t] = np.where(live, controlling, NO_LAYER)
-            next_t[:, t] = np.where(live, next_flat[lookup], NO_LAYER)
+            active_t[rows, t] = np.stack(predicates, axis=-1)
+            ctrl_t[rows, t] = controlling
+            next_t[rows, t] = next_flat[lookup]
         if keep_traj:
-            z_t[:, t + 1], v_t[:, t + 1], tilt_t[:, t + 1] = state.z, state.v, state.tilt
-        max_tilt = np.maximum(max_tilt, state.tilt)  # an ended episode's tilt stays frozen
-        tilt_sum += state.tilt if all_running else np.where(running, state.tilt, 0.0)
+            z_t[rows, t + 1], v_t[rows, t + 1], tilt_t[rows, t + 1] = state.z, state.v, state.tilt
+        live_max_tilt = np.maximum(live_max_tilt, state.tilt)
+        live_tilt_sum += state.tilt
         if slipped.any():
-            fail_step = np.where(slipped, t, fail_step)
+            fail_step[live[slipped]] = t
+            retire(slipped, t)
+            keep = ~slipped
+            live, base = live[keep], base[keep]
+            live_max_tilt, live_tilt_sum = live_max_tilt[keep], live_tilt_sum[keep]
+            state = LiftingState(z=state.z[keep], v=state.v[keep], tilt=state.tilt[keep],
+                                 step=state.step[keep], failed=state.failed[keep],
+                                 config=state.config.take(keep))
+            if live.size == 0:
+                break
+    else:
+        retire(np.ones(live.size, dtype=bool), horizon - 1)  # the rest reached the horizon
 
-    if keep_traj and steps_run < horizon:  # every episode ended early: pad with the frozen state
-        pad = slice(steps_run + 1, None)
-        z_t[:, pad], v_t[:, pad], tilt_t[:, pad] = state.z[:, None], state.v[:, None], state.tilt[:, None]
-    n_steps = state.step.copy()
-    final_ok = (np.abs(state.z - params.z_goal) < 0.5).all(axis=1) & (state.tilt < params.tau0)
+    final_ok = (np.abs(final_z - params.z_goal) < 0.5).all(axis=1) & (final_tilt < params.tau0)
     return LiftingTrace(
         orderings=order,
         active=active_t if keep_trace else None,
@@ -595,11 +619,11 @@ def simulate(
         v=v_t if keep_traj else None,
         tilt=tilt_t if keep_traj else None,
         n_steps=n_steps,
-        failed=state.failed.copy(),
+        failed=failed,
         fail_step=fail_step,
-        success=~state.failed & final_ok,
+        success=~failed & final_ok,
         max_tilt=max_tilt,
         mean_tilt=tilt_sum / np.maximum(n_steps, 1),
-        final_heights=state.z.copy(),
+        final_heights=final_z,
         episode_reward=reward.sum(axis=(1, 2)) / (horizon * N_ROBOTS),
     )
