@@ -242,9 +242,10 @@ def extremes(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     contact means the highest. Simulated as the strict order of contact heights (ties: neither).
     """
     z = np.asarray(z)
-    lowest = np.ones(z.shape, dtype=bool)
-    highest = np.ones(z.shape, dtype=bool)
-    for column in _OTHER_ROBOTS.T:  # column q: for every robot i, the q-th other robot
+    first, *rest = _OTHER_ROBOTS.T  # column q: for every robot i, the q-th other robot
+    other = z[..., first]
+    lowest, highest = z < other, z > other
+    for column in rest:
         other = z[..., column]
         lowest &= z < other
         highest &= z > other

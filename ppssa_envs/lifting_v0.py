@@ -256,6 +256,12 @@ class LiftingParallelEnv(ParallelEnv):
         command = np.empty(task.N_ROBOTS)
         limit = self.params.v_command_limit
         for i, agent in enumerate(self.possible_agents):
+            value = actions[agent]
+            if type(value) is np.ndarray and value.shape == (1,) and value.dtype == np.float64:
+                v = float(value[0])  # the common case, checked without a conversion
+                if 0.0 <= v <= limit:  # (False for NaN)
+                    command[i] = v
+                    continue
             try:
                 value = None if isinstance(actions[agent], str) else np.asarray(actions[agent], dtype=np.float64)
             except (TypeError, ValueError):
