@@ -336,7 +336,6 @@ def probability(text: str) -> float:
     return value
 
 
-
 # --------------------------------------------------------------------------- machine
 def machine_info() -> dict[str, Any]:
     """Where a result was produced: platform, Python, numpy, CPU count and affinity."""

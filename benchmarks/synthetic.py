@@ -44,7 +44,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import ppssa_learners
-from benchmarks.common import BenchmarkError, machine_info, write_bytes_atomic, write_json_atomic, write_text_atomic
+from benchmarks.common import (BenchmarkError, machine_info, positive_int, probability, write_bytes_atomic,
+                               write_json_atomic, write_text_atomic)
 from benchmarks.harness import episode_seed_table
 from ppssa_envs.synthetic import MAX_EXACT_BEHAVIORS, SyntheticTask
 from ppssa_learners.base import Learner
@@ -94,26 +95,6 @@ def _int_list(text: str) -> list[int]:
     return values
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
-    return value
-
-
 def _methods(text: str) -> list[str]:
     names = [x.strip() for x in text.split(",") if x.strip()]
     unknown = [x for x in names if x not in ALL_METHODS]
@@ -126,14 +107,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sizes", type=_int_list, default=[5, 8, 12, 16, 20],
                         help="numbers of behaviours n (m = n layers) (default 5,8,12,16,20)")
     parser.add_argument("--shapes", default="zo,fo", help="instance shapes, zo and/or fo (default zo,fo)")
-    parser.add_argument("--instances", type=_positive_int, default=2, help="instances per n and shape (default 2)")
-    parser.add_argument("--seeds", type=_positive_int, default=2, help="learning runs per instance (default 2)")
-    parser.add_argument("--episodes", type=_positive_int, default=80, help="episodes per run (default 80)")
-    parser.add_argument("--horizon", type=_positive_int, default=20, help="steps per episode (default 20)")
+    parser.add_argument("--instances", type=positive_int, default=2, help="instances per n and shape (default 2)")
+    parser.add_argument("--seeds", type=positive_int, default=2, help="learning runs per instance (default 2)")
+    parser.add_argument("--episodes", type=positive_int, default=80, help="episodes per run (default 80)")
+    parser.add_argument("--horizon", type=positive_int, default=20, help="steps per episode (default 20)")
     parser.add_argument("--noise", type=float, default=0.5, help="per-step reward noise σ (default 0.5)")
-    parser.add_argument("--correlation", type=_fraction, default=0.0,
+    parser.add_argument("--correlation", type=probability, default=0.0,
                         help="latent-factor correlation of the activations (default 0: independent)")
-    parser.add_argument("--explore", type=_fraction, default=0.3,
+    parser.add_argument("--explore", type=probability, default=0.3,
                         help="ZO/FO probability of a random change of the greedy ordering (default 0.3)")
     parser.add_argument("--schedule", choices=["paper", "constant", "count"], default="count",
                         help="ZO/FO learning-rate schedule (default count: sample means)")
@@ -142,7 +123,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "beyond, never enumeration (default); auto = the learners' default")
     parser.add_argument("--methods", type=_methods, default=list(ALL_METHODS),
                         help=f"methods to run (default all: {','.join(ALL_METHODS)})")
-    parser.add_argument("--timing-repeats", type=_positive_int, default=3,
+    parser.add_argument("--timing-repeats", type=positive_int, default=3,
                         help="repeats per entry of the selection-time table (default 3; the median is kept)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of instances, episodes and learners")
     parser.add_argument("--out", default="results/synthetic", help="output folder (default results/synthetic)")
@@ -322,8 +303,8 @@ def _summarise(runs: list[Run], instances: list[dict[str, Any]], methods: list[s
                     "reference_is_exact": all(info[(n, shape, r.instance)]["reference_is_exact"] for r in group),
                     "regret": float(np.mean(regret)), "regret_ci95": _ci(np.array(regret)),
                     "normalised_regret": float(np.mean(normalised)),
-                    "optimal_fraction": float(np.mean(optimal)),
-                    "reach95_fraction": len(hit) / len(reach),
+                    "optimalprobability": float(np.mean(optimal)),
+                    "reach95probability": len(hit) / len(reach),
                     "episodes_to_95_median": float(np.median(hit)) if hit else None,
                     "select_ms_median": float(np.median(times)), "select_ms_mean": float(times.mean()),
                     "selection_method": sorted({str(r.selection_method) for r in group if r.selection_method}),
@@ -414,8 +395,8 @@ def _table(summary: dict[str, Any], short: bool = False) -> str:
     for row in summary["results"]:
         lines.append(
             f"| {row['n']} | {row['shape']} | {row['method']} | {_fmt(row['regret'])} ± {_fmt(row['regret_ci95'])} "
-            f"| {_fmt(row['normalised_regret'])} | {_fmt(row['optimal_fraction'], 2)} "
-            f"| {_fmt(row['episodes_to_95_median'], 0)} ({_fmt(row['reach95_fraction'], 2)}) "
+            f"| {_fmt(row['normalised_regret'])} | {_fmt(row['optimalprobability'], 2)} "
+            f"| {_fmt(row['episodes_to_95_median'], 0)} ({_fmt(row['reach95probability'], 2)}) "
             f"| {_fmt(row['select_ms_median'], 2)} | {','.join(row['selection_method']) or '–'} |")
     if short:
         return "\n".join(lines)
