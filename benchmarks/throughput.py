@@ -126,20 +126,28 @@ def measure_single_env(n_steps: int, repeats: int, action: float) -> dict[str, A
     }
 
 
-def _batch_inputs(batch: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    from ppssa_envs import all_orderings
+WORKLOADS = ("random", "hand_designed")
+
+
+def _batch_inputs(batch: int, seed: int = 0, workload: str = "random") -> tuple[np.ndarray, np.ndarray]:
+    """Episode orderings and seeds: uniformly random orderings (many episodes end early when
+    the object slips), or the hand-designed ordering for every episode (few end early)."""
+    from ppssa_envs import HAND_DESIGNED, all_orderings
 
     rng = np.random.default_rng(seed)
     orderings = all_orderings(5)[rng.integers(0, 120, size=batch)]
+    if workload == "hand_designed":
+        orderings = np.array([HAND_DESIGNED] * batch)
     seeds = rng.integers(0, 2**62, size=batch)
     return orderings, seeds
 
 
-def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none") -> dict[str, Any]:
+def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none",
+                  workload: str = "random") -> dict[str, Any]:
     """Robot-steps/s of ``simulate`` at one batch size (median over repeats)."""
     from ppssa_envs import lifting_task
 
-    orderings, seeds = _batch_inputs(batch)
+    orderings, seeds = _batch_inputs(batch, workload=workload)
     trace = lifting_task.simulate(orderings, seeds, record=record)  # warm-up; also fixes the work
     robot_steps = int(trace.n_steps.sum()) * lifting_task.N_ROBOTS
     rates, calls = [], []
@@ -157,6 +165,7 @@ def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none
     return {
         "batch": batch,
         "record": record,
+        "workload": workload,
         "robot_steps_per_s": median,
         "robot_steps_per_s_all": rates,
         "episodes_per_s": median / robot_steps * batch,
@@ -185,13 +194,14 @@ def profile_simulate(batch: int = FULL_RECORD_BATCH, top: int = 30) -> str:
 
 # --------------------------------------------------------------------------- report
 def _table(result: dict[str, Any]) -> str:
-    lines = [f"{'measurement':<34} {'rate':>16}  unit", "-" * 64]
+    lines = [f"{'measurement':<48} {'rate':>12}  unit", "-" * 74]
     single = result["single_env"]
-    lines.append(f"{'single env (PettingZoo)':<34} {single['env_steps_per_s']:>16,.0f}  env-steps/s")
+    lines.append(f"{'single env (PettingZoo)':<48} {single['env_steps_per_s']:>12,.0f}  env-steps/s")
     for row in result["batch_core"]:
-        label = f"simulate batch {row['batch']} (record={row['record']})"
-        lines.append(f"{label:<34} {row['robot_steps_per_s']:>16,.0f}  robot-steps/s")
-    lines.append("-" * 64)
+        workload = "" if row.get("workload", "random") == "random" else f", {row['workload']}"
+        label = f"simulate batch {row['batch']} (record={row['record']}{workload})"
+        lines.append(f"{label:<48} {row['robot_steps_per_s']:>12,.0f}  robot-steps/s")
+    lines.append("-" * 74)
     for name, target in result["targets"].items():
         verdict = "met" if target["met"] else "NOT met"
         lines.append(f"target {name}: {target['measured']:,.0f} vs >= {target['target']:,} {target['unit']}: {verdict}")
@@ -210,9 +220,11 @@ def main(args: argparse.Namespace) -> int:
         single = measure_single_env(args.env_steps, args.repeats, args.action)
         batch_rows = [measure_batch(b, args.repeats, args.min_time) for b in args.batch_sizes]
         batch_rows.append(measure_batch(FULL_RECORD_BATCH, args.repeats, args.min_time, record="full"))
+        batch_rows.append(measure_batch(FULL_RECORD_BATCH, args.repeats, args.min_time, workload="hand_designed"))
         profile = profile_simulate() if args.profile else None
         threads = threading.active_count()
-    at_target = next((r for r in batch_rows if r["batch"] == FULL_RECORD_BATCH and r["record"] == "none"), None)
+    at_target = next((r for r in batch_rows if r["batch"] == FULL_RECORD_BATCH and r["record"] == "none"
+                      and r["workload"] == "random"), None)
     result: dict[str, Any] = {
         "single_env": single,
         "batch_core": batch_rows,
