@@ -38,7 +38,7 @@ lifting episodes, and the random object is not observable before the episode).
 The team's mean per-step reward over the episode's fixed horizon:
 ``reward = sum over steps and robots of r(k) / (horizon * robots)``, with ``r(k)`` the task's
 per-robot reward (for lifting, paper (31)-(35); a failed episode scores its lost steps, see
-:mod:`ppssa_envs.lifting_v0`).
+:mod:`ppssa_envs.lifting_v0`): ``(trace reward sum + robots * lost_reward sum) / (horizon * robots)``.
 
 ## Info
 
@@ -46,7 +46,7 @@ per-robot reward (for lifting, paper (31)-(35); a failed episode scores its lost
 |------------------|--------------------------------------------------------------------------------|
 | `architecture`   | the ordering, a tuple of behaviour indices, top layer first                    |
 | `action`         | the action's ordering index                                                     |
-| `trace`          | dict of arrays over the episode's steps `t` and robots `r`: `active` (t, r, n) bool (every behaviour, index order), `controlling` (t, r) int controlling **layer** (−1 none), `next_active` (t, r) int next active layer (−1 none), `reward` (t, r) float |
+| `trace`          | dict of arrays over the episode's steps `t` and robots `r`: `active` (t, r, n) bool (every behaviour, index order), `controlling` (t, r) int controlling **layer** (−1 none), `next_active` (t, r) int next active layer (−1 none), `reward` (t, r) float (the steps that ran), `lost_reward` (horizon − t,) float: each step lost after the object slipped (empty otherwise) |
 | `success`        | the object reached the goal without slipping and with τ < τ0                  |
 | `failed`         | the object slipped                                                             |
 | `max_tilt`       | largest tilt of the episode (degrees)                                          |
@@ -276,7 +276,8 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
         }
         if batch.active is not None:
             info["trace"] = {"active": batch.active, "controlling": batch.controlling,
-                             "next_active": batch.next_active, "reward": batch.reward}
+                             "next_active": batch.next_active, "reward": batch.reward,
+                             "lost_reward": batch.lost_reward}
         obs = np.zeros((self.num_envs, 1), dtype=np.float32)
         terminated = np.ones(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)

@@ -23,7 +23,8 @@ class PPSSAController:
         params: the env's :class:`~ppssa_envs.lifting_task.LiftingParams` (the behaviours' constants).
 
     Every :meth:`act` records, per robot, every behaviour's activation, the controlling layer and
-    the next active layer; :meth:`record_rewards` adds the step's rewards. :meth:`trace` returns
+    the next active layer; :meth:`record_rewards` adds the step's rewards (with the env's infos:
+    the step's own reward, the lost steps after a slip kept apart). :meth:`trace` returns
     them as arrays shaped like the meta-environment's ``info["trace"]``.
     """
 
@@ -50,6 +51,7 @@ class PPSSAController:
         self._controlling: list[np.ndarray] = []
         self._next: list[np.ndarray] = []
         self._rewards: list[np.ndarray] = []
+        self._lost = np.zeros(0)
         self._last_command = np.zeros(len(self.agents))
 
     def act(self, observations: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -69,17 +71,27 @@ class PPSSAController:
         self._next.append(next_active)
         return {a: np.array([command[i]]) for i, a in enumerate(self.agents)}
 
-    def record_rewards(self, rewards: Mapping[str, float]) -> None:
-        self._rewards.append(np.array([rewards.get(a, 0.0) for a in self.agents], dtype=np.float64))
+    def record_rewards(self, rewards: Mapping[str, float], infos: Mapping[str, dict] | None = None) -> None:
+        """Record a step's rewards. With the env's ``infos``, the step's own reward
+        (``step_reward``) is recorded and the steps lost after a slip are kept apart
+        (``lost_reward``), as in the batch core's trace."""
+        infos = infos or {}
+        own = [infos.get(a, {}).get("step_reward", rewards.get(a, 0.0)) for a in self.agents]
+        self._rewards.append(np.array(own, dtype=np.float64))
+        lost = next((i["lost_reward"] for i in infos.values() if "lost_reward" in i), None)
+        if lost is not None:
+            self._lost = np.asarray(lost, dtype=np.float64)
 
     def trace(self) -> dict[str, np.ndarray]:
-        """``active`` (t, r, n) bool, ``controlling`` / ``next_active`` (t, r) int, ``reward`` (t, r)."""
+        """``active`` (t, r, n) bool, ``controlling`` / ``next_active`` (t, r) int, ``reward`` (t, r),
+        ``lost_reward`` (steps lost after a slip,)."""
         n_robots, n = len(self.agents), task.N_BEHAVIORS
         return {
             "active": np.array(self._active, dtype=bool).reshape(-1, n_robots, n),
             "controlling": np.array(self._controlling, dtype=np.int64).reshape(-1, n_robots),
             "next_active": np.array(self._next, dtype=np.int64).reshape(-1, n_robots),
             "reward": np.array(self._rewards, dtype=np.float64).reshape(-1, n_robots),
+            "lost_reward": self._lost.copy(),
         }
 
 
@@ -95,7 +107,7 @@ def run_episode(env: Any, controller: PPSSAController, seed: int | None = None,
     while env.agents:
         actions = controller.act(observations)
         observations, rewards, _, _, infos = env.step(actions)
-        controller.record_rewards(rewards)
+        controller.record_rewards(rewards, infos)
         heights.append(env.state()[:3])
         tilts.append(env.state()[6])
         if frames:

@@ -393,12 +393,12 @@ def lost_tail_table(params: LiftingParams) -> np.ndarray:
 
 
 def advance(state: LiftingState, v_command: np.ndarray, params: LiftingParams,
-            lost_tail: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+            lost_tail: np.ndarray | None = None, include_lost: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Apply commanded velocities ``(B, 3)`` for one step, in place.
 
     Only running episodes move. Returns ``(reward (B, 3), slipped (B,))``: the step's reward
-    (zero for episodes that had already ended; the lost rest of the horizon added on the step
-    where the object slipped) and which episodes failed on this step.
+    (zero for episodes that had already ended; with ``include_lost``, the lost rest of the
+    horizon is added on the step where the object slipped) and which episodes failed on this step.
     """
     if lost_tail is None:
         lost_tail = lost_tail_table(params)
@@ -410,7 +410,7 @@ def advance(state: LiftingState, v_command: np.ndarray, params: LiftingParams,
     k = state.step + 1
     reward = step_reward(state.tilt[:, None], tilt_new[:, None], z_new, v_new, k[:, None], params)
     slipped = running & (tilt_new > params.tilt_limit)
-    if slipped.any():
+    if include_lost and slipped.any():
         reward = reward + np.where(slipped, lost_tail[np.minimum(k, params.horizon)], 0.0)[:, None]
     if running.all():  # the common case: no masking needed
         state.z, state.v, state.tilt, state.step = z_new, v_new, tilt_new, k
@@ -437,12 +437,15 @@ class LiftingTrace:
         orderings: (B, 3, m) the ordering of each robot in each episode, top layer first.
         active: (B, H, 3, n) bool, every behaviour's activation at the start of the step.
         controlling, next_active: (B, H, 3) int layer indices (-1 none).
-        reward: (B, H, 3) per-robot reward (31)-(35), the lost horizon added on the slip step.
+        reward: (B, H, 3) per-robot reward (31)-(35) of the steps that ran.
+        lost_reward: (B, H) reward of each step lost after a slip (:func:`lost_step_reward`, the
+            same for every robot; 0 where the step ran or nothing was lost).
         z, v: (B, H+1, 3) heights and commanded velocities (index 0 is the start).
         tilt: (B, H+1) degrees.
         failed: (B,) bool; fail_step: (B,) step index of the slip or -1.
         success: (B,) no failure and, at the end, every robot within 0.5 of the goal and τ < τ0.
-        episode_reward: (B,) the team's mean per-step reward, ``reward.sum((1, 2)) / (H * 3)``.
+        episode_reward: (B,) the team's mean per-step reward over the horizon, lost steps
+            included: ``(reward.sum((1, 2)) + 3 * lost_reward.sum(1)) / (H * 3)``.
     """
 
     orderings: np.ndarray
@@ -450,6 +453,7 @@ class LiftingTrace:
     controlling: np.ndarray | None
     next_active: np.ndarray | None
     reward: np.ndarray
+    lost_reward: np.ndarray
     z: np.ndarray | None
     v: np.ndarray | None
     tilt: np.ndarray | None
@@ -584,7 +588,7 @@ def simulate(
         # nobody active (possible only when push_more is not in T): the previous command stays
         v_command = np.where(controlling == NO_LAYER, state.v, chosen) if can_be_idle else chosen
 
-        step_r, slipped = advance(state, v_command, params, lost_tail)
+        step_r, slipped = advance(state, v_command, params, lost_tail, include_lost=False)
         rows = slice(None) if whole else live
         reward[rows, t] = step_r
         if keep_trace:
@@ -610,12 +614,16 @@ def simulate(
         retire(np.ones(live.size, dtype=bool), horizon - 1)  # the rest reached the horizon
 
     final_ok = (np.abs(final_z - params.z_goal) < 0.5).all(axis=1) & (final_tilt < params.tau0)
+    lost_reward = np.where(np.arange(1, horizon + 1) > n_steps[:, None],
+                           lost_step_reward(np.arange(1, horizon + 1), params), 0.0)
+    lost_reward[~failed] = 0.0
     return LiftingTrace(
         orderings=order,
         active=active_t if keep_trace else None,
         controlling=ctrl_t if keep_trace else None,
         next_active=next_t if keep_trace else None,
         reward=reward,
+        lost_reward=lost_reward,
         z=z_t if keep_traj else None,
         v=v_t if keep_traj else None,
         tilt=tilt_t if keep_traj else None,
@@ -626,5 +634,7 @@ def simulate(
         max_tilt=max_tilt,
         mean_tilt=tilt_sum / np.maximum(n_steps, 1),
         final_heights=final_z,
-        episode_reward=reward.sum(axis=(1, 2)) / (horizon * N_ROBOTS),
+        # the lost steps, one after another, as advance() adds them on the slip step
+        episode_reward=(reward.sum(axis=(1, 2)) + N_ROBOTS * lost_tail[np.where(failed, n_steps, horizon)])
+        / (horizon * N_ROBOTS),
     )

@@ -96,6 +96,8 @@ the step leads to, so each rewards the action just taken:
 on step `k`, the rest of the horizon is scored as lost: each remaining step `j` adds
 `−0.2 − 0.1·√j` (what (31)-(33) give a stuck, tilted robot away from the goal), all of it on the
 failing step's reward, so that the sum of rewards is comparable across episodes of any length.
+`infos[agent]` holds `step_reward` (the step's own reward, without the lost steps) and, on the
+failing step, `lost_reward` (what each lost step scored), for credit assignment.
 
 ## Starting State
 
@@ -226,9 +228,13 @@ class LiftingParallelEnv(ParallelEnv):
         if self._state is None or not self.agents:
             raise RuntimeError("step() called on an env that is not running; call reset() first")
         command = self._command_from(actions)
-        reward, slipped = task.advance(self._state, command[None, :], self.params, self.lost_tail_table)
+        step_reward, slipped = task.advance(self._state, command[None, :], self.params, include_lost=False)
         failed = bool(slipped[0])
-        truncated_now = not failed and int(self._state.step[0]) >= self.params.horizon
+        steps = int(self._state.step[0])
+        # the lost rest of the horizon is paid on the slip step, so reward sums span the horizon
+        lost = self.lost_tail_table[steps] if failed else 0.0
+        reward = step_reward + lost if failed else step_reward
+        truncated_now = not failed and steps >= self.params.horizon
         observations = self._observations()
         rewards = {agent: float(reward[0, i]) for i, agent in enumerate(self.agents)}
         terminations = {agent: failed for agent in self.agents}
@@ -237,9 +243,13 @@ class LiftingParallelEnv(ParallelEnv):
         success = done and not failed and self._at_goal()
         infos = {
             agent: {"tilt": float(self._state.tilt[0]), "failed": failed, "success": success,
-                    "step": int(self._state.step[0])}
-            for agent in self.agents
+                    "step": steps, "step_reward": float(step_reward[0, i])}
+            for i, agent in enumerate(self.agents)
         }
+        if failed:  # what each lost step scored (the same for every robot), for credit assignment
+            lost_steps = task.lost_step_reward(np.arange(steps + 1, self.params.horizon + 1), self.params)
+            for info in infos.values():
+                info["lost_reward"] = lost_steps
         if done:
             self.agents = []
         return observations, rewards, terminations, truncations, infos

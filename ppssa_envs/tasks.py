@@ -29,7 +29,9 @@ class EpisodeBatch:
         n_steps: (B,) steps actually run (a failed episode stops early).
         active: (B, H, robots, n) bool, or None when not recorded.
         controlling, next_active: (B, H, robots) int layer indices (-1 none), or None.
-        reward: (B, H, robots) per-step per-robot reward.
+        reward: (B, H, robots) per-step per-robot reward of the steps that ran.
+        lost_reward: (B, H) reward of each step lost after an early end (the same for every robot;
+            counted in ``episode_reward``), or None for a task whose episodes never end early.
         outcome: per-episode arrays reported in ``info`` (``success``, ``failed``, ...).
         raw: the task's own result object (e.g. :class:`~ppssa_envs.lifting_task.LiftingTrace`).
     """
@@ -43,21 +45,25 @@ class EpisodeBatch:
     reward: np.ndarray
     outcome: dict[str, np.ndarray] = field(default_factory=dict)
     raw: Any = None
+    lost_reward: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.episode_reward.shape[0])
 
     def trace(self, b: int) -> dict[str, np.ndarray]:
         """The trace of episode ``b`` over the steps it ran: ``active`` (t, r, n), ``controlling``,
-        ``next_active``, ``reward`` (t, r)."""
+        ``next_active``, ``reward`` (t, r), and ``lost_reward`` (horizon - t,): the reward of each
+        step lost after an early end (empty when the episode ran to the horizon)."""
         if self.active is None:
             raise ValueError("this batch was run without recording the trace")
         t = int(self.n_steps[b])
+        lost = self.lost_reward[b, t:] if self.lost_reward is not None else np.zeros(0)
         return {
             "active": self.active[b, :t],
             "controlling": self.controlling[b, :t],
             "next_active": self.next_active[b, :t],
             "reward": self.reward[b, :t],
+            "lost_reward": lost,
         }
 
 
@@ -103,6 +109,7 @@ class LiftingTask:
             controlling=result.controlling,
             next_active=result.next_active,
             reward=result.reward,
+            lost_reward=result.lost_reward,
             outcome={
                 "success": result.success,
                 "failed": result.failed,

@@ -161,4 +161,10 @@ def check_trace(info: dict[str, Any], ordering: tuple[int, ...], n_behaviors: in
             f"info['trace'] does not match ordering {ordering}: its next active layers are not the "
             "highest active layers below the controlling one"
         )
-    return {"active": active, "controlling": controlling, "next_active": next_active, "reward": reward}
+    lost = np.asarray(trace.get("lost_reward", np.zeros(0)), dtype=np.float64)
+    if lost.ndim != 1 or not np.isfinite(lost).all():
+        raise ValueError(f"trace['lost_reward'] must be a 1-d array of finite rewards, got shape {lost.shape}")
+    if lost.size and active.shape[0] == 0:
+        raise ValueError("trace['lost_reward'] has lost steps but the trace has no step that ran")
+    return {"active": active, "controlling": controlling, "next_active": next_active, "reward": reward,
+            "lost_reward": lost}

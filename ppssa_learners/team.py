@@ -60,7 +60,8 @@ class PerRobotLearners:
             raise ValueError(f"the trace has {n_robots} robots, this team has {len(self.agents)} agents")
         for r, agent in enumerate(self.agents):
             own = {key: np.asarray(trace[key])[:, r:r + 1] for key in ("active", "controlling", "next_active", "reward")}
-            reward = float(own["reward"].sum() / horizon)
+            own["lost_reward"] = np.asarray(trace.get("lost_reward", np.zeros(0)))
+            reward = float((own["reward"].sum() + own["lost_reward"].sum()) / horizon)
             self.learners[agent].learn(orderings[agent], reward,
                                        {"architecture": tuple(orderings[agent]), "trace": own})
 

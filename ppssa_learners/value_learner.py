@@ -121,8 +121,17 @@ class DecompositionLearner(Learner):
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         ordering = self.check_episode(ordering, reward, info)
         trace = check_trace(info, ordering, self.n_behaviors)
-        entries = self._entries(ordering, trace).ravel()  # (steps, robots) order = time, then robot
+        step_entries = self._entries(ordering, trace)  # (steps, robots)
+        entries = step_entries.ravel()  # records in time order, then robot
         rewards = trace["reward"].ravel()
+        lost = trace["lost_reward"]
+        if lost.size:
+            # Each step lost after the object slipped is a record of its own, credited to what
+            # controlled each robot when it slipped: the per-step expectations (6)/(16)/(19) then
+            # stay on the reward's scale, and their decomposition still sums to V_T (4) over the
+            # fixed horizon.
+            entries = np.concatenate([entries, np.tile(step_entries[-1], lost.size)])
+            rewards = np.concatenate([rewards, np.repeat(lost, step_entries.shape[1])])
         credited = entries >= 0
         update_values(self.values.reshape(-1), self.visits.reshape(-1), entries[credited],
                       rewards[credited], self.alpha, self.schedule)

@@ -347,8 +347,12 @@ def test_termination_on_failure():
     tail = lt.lost_tail_table(env.params)[n]
     assert tail < -1.0
     for i, agent in enumerate(AGENTS):
-        assert rewards[agent] == trace.reward[0, n - 1, i]
+        # the env pays the lost steps on the slip step; the batch core's trace keeps them apart
+        assert infos[agent]["step_reward"] == trace.reward[0, n - 1, i]
+        assert rewards[agent] == trace.reward[0, n - 1, i] + tail
         assert rewards[agent] == pytest.approx(step_only[i] + tail, abs=1e-12)
+        np.testing.assert_array_equal(infos[agent]["lost_reward"], trace.lost_reward[0, n:])
+        assert infos[agent]["lost_reward"].sum() == pytest.approx(tail, abs=1e-9)
 
 
 def test_truncation_at_the_horizon():

@@ -206,10 +206,14 @@ def test_failing_episode_rewards_are_steps_run_plus_lost_tail():
     tail = lost_tail_table(P)[n]
     assert tail == pytest.approx(sum(-0.2 - 0.1 * math.sqrt(j) for j in range(n + 1, H + 1)))
     np.testing.assert_allclose(trace.reward[0, :n - 1], steps[:-1], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(trace.reward[0, n - 1], steps[-1] + tail, rtol=0, atol=1e-12)
+    # the slip step keeps its own reward; the lost steps are apart, one value per lost step
+    np.testing.assert_allclose(trace.reward[0, n - 1], steps[-1], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(trace.reward[0, n:], 0.0)
-    assert trace.reward[0].sum() == pytest.approx(steps.sum() + 3 * tail, abs=1e-9)
-    assert trace.episode_reward[0] == pytest.approx(trace.reward[0].sum() / (H * 3))
+    np.testing.assert_array_equal(trace.lost_reward[0, :n], 0.0)
+    np.testing.assert_allclose(trace.lost_reward[0, n:], [-0.2 - 0.1 * math.sqrt(j) for j in range(n + 1, H + 1)],
+                               rtol=0, atol=1e-12)
+    assert trace.reward[0].sum() == pytest.approx(steps.sum(), abs=1e-9)
+    assert trace.episode_reward[0] == pytest.approx((steps.sum() + 3 * tail) / (H * 3), abs=1e-12)
     # after the slip the trace is empty
     assert not trace.active[0, n:].any()
     assert (trace.controlling[0, n:] == NO_LAYER).all() and (trace.next_active[0, n:] == NO_LAYER).all()

@@ -215,8 +215,11 @@ def test_failed_episode_reward_still_over_whole_horizon():
             break
     assert failed is not None, "expected a failing episode with push_more on top"
     reward, info = failed
-    assert info["trace"]["reward"].shape[0] < 200
-    assert reward == pytest.approx(info["trace"]["reward"].sum() / (200 * 3), rel=1e-12, abs=1e-12)
+    steps_run = info["trace"]["reward"].shape[0]
+    assert steps_run < 200
+    assert info["trace"]["lost_reward"].shape == (200 - steps_run,)
+    total = info["trace"]["reward"].sum() + 3 * info["trace"]["lost_reward"].sum()
+    assert reward == pytest.approx(total / (200 * 3), rel=1e-12, abs=1e-12)
 
 
 def test_stepping_again_without_reset_runs_another_episode():
