@@ -135,7 +135,11 @@ class DecompositionLearner(Learner):
         credited = entries >= 0
         update_values(self.values.reshape(-1), self.visits.reshape(-1), entries[credited],
                       rewards[credited], self.alpha, self.schedule)
-        self.stats.add(trace["active"], trace["controlling"])
+        active, controlling = trace["active"], trace["controlling"]
+        if lost.size:  # the lost steps count where they were credited: as repeats of the slip step
+            active = np.concatenate([active, np.repeat(active[-1:], lost.size, axis=0)])
+            controlling = np.concatenate([controlling, np.repeat(controlling[-1:], lost.size, axis=0)])
+        self.stats.add(active, controlling)
         self.episodes += 1
         self._greedy_cache = None
 
