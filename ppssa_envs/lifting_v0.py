@@ -228,7 +228,8 @@ class LiftingParallelEnv(ParallelEnv):
         if self._state is None or not self.agents:
             raise RuntimeError("step() called on an env that is not running; call reset() first")
         command = self._command_from(actions)
-        step_reward, slipped = task.advance(self._state, command[None, :], self.params, include_lost=False)
+        step_reward, slipped = task.advance(self._state, command[None, :], self.params, self.lost_tail_table,
+                                            include_lost=False)
         failed = bool(slipped[0])
         steps = int(self._state.step[0])
         # the lost rest of the horizon is paid on the slip step, so reward sums span the horizon
