@@ -1,4 +1,4 @@
-"""Compare every method at equal budgets of lifting episodes (DESIGN §7).
+"""Compare every method at equal budgets of lifting episodes (``docs/baselines.md``).
 
 How many lifting episodes does each method need to find a good hierarchy, and how good is what
 it finds? ZO and FO (the paper's learners, default options) see the per-step trace; every
@@ -7,7 +7,7 @@ baseline — the plain bandits (``random``, ``egreedy``, ``ucb1``, ``thompson``)
 
 Protocol: every method runs ``--seeds`` independent learning runs (seed index ``s``) under the same
 task parameters (the :class:`~ppssa_envs.LiftingParams` defaults, δz = 0.2, unless overridden),
-and run ``s`` of every method plays the same episodes (:func:`benchmarks.harness.episode_seed_table`
+and run ``s`` of every method plays the same episodes (:func:`ppssa_learners.loop.episode_seed_table`
 row ``s``). One run of length ``max(--budgets)`` per (method, seed) serves every budget: the
 metrics at budget ``b`` are read from its first ``b`` episodes — honest because none of these
 learners knows its budget, except DQN, whose ε schedule spans a fraction of ``total_timesteps``:
@@ -65,45 +65,25 @@ import ppssa_learners
 from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, ordering_to_str,
                                params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
-from benchmarks.harness import episode_seed_table, run_learning
 from benchmarks.oracle import Ranking, exhaustive_ranking, mean_and_ci
 from ppssa_envs import LiftingParams, all_orderings, lifting_task
 from ppssa_envs.tasks import LiftingTask
-from ppssa_learners.sb3_baselines import BUDGET_DEPENDENT
+from ppssa_learners.loop import episode_seed_table, run_learning
+from ppssa_learners.registry import EXTRA_INSTALL
 
 HELP = "compare ZO/FO with plain bandits, SB3 (PPO, A2C, DQN) and Optuna at equal budgets of lifting episodes"
 
 
-@dataclass(frozen=True)
-class MethodInfo:
-    name: str
-    group: str  # "paper", "bandit", "sb3", "optuna"
-    description: str
-
-    @property
-    def extra(self) -> str | None:
-        return self.group if self.group in ("sb3", "optuna") else None
-
-    @property
-    def budget_dependent(self) -> bool:
-        return self.group == "sb3" and BUDGET_DEPENDENT[self.name]
+def known_methods() -> list[str]:
+    """Every registered learner, in the registry's order (:func:`ppssa_learners.available`)."""
+    return ppssa_learners.available()
 
 
-METHODS: dict[str, MethodInfo] = {m.name: m for m in [
-    MethodInfo("zo", "paper", "zero-order learner (paper §II.B), default options"),
-    MethodInfo("fo", "paper", "first-order learner (paper §II.C), default options"),
-    MethodInfo("random", "bandit", "uniformly random orderings, greedy = best sample mean"),
-    MethodInfo("egreedy", "bandit", "ε-greedy on sample means, ε = 0.1"),
-    MethodInfo("ucb1", "bandit", "UCB1, c = 0.5"),
-    MethodInfo("thompson", "bandit", "Gaussian Thompson sampling, prior N(0, 1), noise 0.3"),
-    MethodInfo("ppo", "sb3", "Stable-Baselines3 PPO on the meta-env"),
-    MethodInfo("a2c", "sb3", "Stable-Baselines3 A2C on the meta-env"),
-    MethodInfo("dqn", "sb3", "Stable-Baselines3 DQN on the meta-env (one run per budget)"),
-    MethodInfo("optuna", "optuna", "Optuna TPE, one trial per episode"),
-]}
-PAPER_METHODS = tuple(name for name, m in METHODS.items() if m.group == "paper")
-EXTRA_INSTALL = {"sb3": "pip install torch==2.13.0 (CPU build) then pip install -e .[sb3]",
-                 "optuna": "pip install -e .[optuna]"}
+def trace_methods(methods: Sequence[str]) -> list[str]:
+    """The methods that read the trace (the paper's and this project's own learners)."""
+    return [m for m in methods if ppssa_learners.spec(m).uses_trace]
+
+
 DEFAULT_BUDGETS = (50, 200, 1000)
 RUNS_FIELDS = ("method", "seed", "run_budget", "episode", "ordering", "reward", "greedy", "greedy_value")
 RUNS_HEADER = ",".join(RUNS_FIELDS) + "\n"
@@ -119,7 +99,7 @@ N_BOOTSTRAP = 9999
 class CompareConfig:
     """Everything a comparison depends on (and what only steers how it runs)."""
 
-    methods: tuple[str, ...] = tuple(METHODS)
+    methods: tuple[str, ...] = field(default_factory=lambda: tuple(known_methods()))
     budgets: tuple[int, ...] = DEFAULT_BUDGETS
     seeds: int = 20
     sb3_seeds: int | None = None  # None: as many as ``seeds``
@@ -145,7 +125,7 @@ class CompareConfig:
             raise BenchmarkError(f"seed must be an integer >= 0, got {self.seed!r}")
 
     def n_seeds(self, method: str) -> int:
-        if METHODS[method].group == "sb3" and self.sb3_seeds is not None:
+        if ppssa_learners.spec(method).group == "sb3" and self.sb3_seeds is not None:
             return self.sb3_seeds
         return self.seeds
 
@@ -163,15 +143,16 @@ def _require_positive(name: str, value: Any, minimum: int = 1) -> None:
 
 def parse_methods(text: str) -> list[str]:
     """``"zo,ucb1"`` (or ``"all"``) -> method names in the canonical order; unknown names list the known."""
+    known = known_methods()
     names = [part.strip().lower() for part in str(text).split(",") if part.strip()]
     if not names:
-        raise BenchmarkError(f"no method given; known methods: {', '.join(METHODS)}")
+        raise BenchmarkError(f"no method given; known methods: {', '.join(known)}")
     if "all" in names:
-        return list(METHODS)
-    unknown = [n for n in names if n not in METHODS]
+        return known
+    unknown = [n for n in names if n not in known]
     if unknown:
-        raise BenchmarkError(f"unknown method(s) {', '.join(unknown)}; known methods: {', '.join(METHODS)}")
-    return [n for n in METHODS if n in names]
+        raise BenchmarkError(f"unknown method(s) {', '.join(unknown)}; known methods: {', '.join(known)}")
+    return [n for n in known if n in names]
 
 
 def parse_budgets(values: Any) -> tuple[int, ...]:
@@ -209,8 +190,8 @@ def _cli(parse: Callable[[str], Any]) -> Callable[[str], Any]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--methods", type=_cli(parse_methods), default=list(METHODS), metavar="M,M,...",
-                        help=f"methods to compare, comma-separated, or 'all' (default all: {', '.join(METHODS)})")
+    parser.add_argument("--methods", type=_cli(parse_methods), default=known_methods(), metavar="M,M,...",
+                        help=f"methods to compare, comma-separated, or 'all' (default all: {', '.join(known_methods())})")
     parser.add_argument("--budgets", type=_cli(parse_budgets), default=DEFAULT_BUDGETS, metavar="B,B,...",
                         help="budgets in lifting episodes, comma-separated (default 50,200,1000)")
     parser.add_argument("--seeds", type=positive_int, default=20, help="learning runs per method (default 20)")
@@ -262,7 +243,7 @@ def plan_units(config: CompareConfig) -> list[Unit]:
     """Every run of the comparison, in the canonical order of ``runs.csv``."""
     units = []
     for method in config.methods:
-        run_budgets = config.budgets if METHODS[method].budget_dependent else (max(config.budgets),)
+        run_budgets = config.budgets if ppssa_learners.spec(method).budget_dependent else (max(config.budgets),)
         for s in range(config.n_seeds(method)):
             units += [Unit(method, s, b) for b in run_budgets]
     return units
@@ -275,7 +256,7 @@ def learner_seed(seed: int, method: str, index: int) -> int:
 
 def check_extras(methods: Sequence[str]) -> None:
     """Import what the chosen methods need; a :class:`BenchmarkError` says which pip install brings it."""
-    groups = {METHODS[m].extra for m in methods} - {None}
+    groups = {ppssa_learners.spec(m).extra for m in methods} - {None}
     for group in sorted(groups):
         try:
             if group == "sb3":
@@ -287,18 +268,15 @@ def check_extras(methods: Sequence[str]) -> None:
 
                 require_optuna()
         except ImportError as error:
-            users = ", ".join(m for m in methods if METHODS[m].extra == group)
+            users = ", ".join(m for m in methods if ppssa_learners.spec(m).extra == group)
             raise BenchmarkError(f"methods {users} need the '{group}' extra ({EXTRA_INSTALL[group]}): {error}") from None
 
 
 def make_learner(unit: Unit, config: CompareConfig):
     seed = learner_seed(config.seed, unit.method, unit.seed)
     n = lifting_task.N_BEHAVIORS
-    if METHODS[unit.method].group == "sb3":
-        from ppssa_learners.sb3_baselines import SB3Learner
-
-        return SB3Learner(n, seed=seed, algorithm=unit.method, budget=unit.run_budget)
-    return ppssa_learners.make(unit.method, n_behaviors=n, seed=seed)
+    options = {"budget": unit.run_budget} if ppssa_learners.spec(unit.method).needs_budget else {}
+    return ppssa_learners.make(unit.method, n_behaviors=n, seed=seed, **options)
 
 
 class _Timed:
@@ -616,14 +594,15 @@ def summarize(config: CompareConfig, oracle: Ranking, data: dict, ledger: dict) 
         n = config.n_seeds(method)
         per_budget = {}
         for budget in config.budgets:
-            run_budget = budget if METHODS[method].budget_dependent else max(config.budgets)
+            run_budget = budget if ppssa_learners.spec(method).budget_dependent else max(config.budgets)
             keys = [(method, s, run_budget) for s in range(n)]
             per_budget[str(budget)] = budget_metrics(
                 np.array([data[key]["reward"] for key in keys]), np.array([data[key]["greedy"] for key in keys]),
                 oracle, budget, [ledger[key]["wall_s"][str(budget)] for key in keys],
                 seed=learner_seed(config.seed, f"bootstrap/{method}", budget))
-        methods[method] = {"group": METHODS[method].group, "description": METHODS[method].description,
-                           "seeds": n, "budget_dependent": METHODS[method].budget_dependent,
+        spec = ppssa_learners.spec(method)
+        methods[method] = {"group": spec.group, "description": spec.description, "uses_trace": spec.uses_trace,
+                           "seeds": n, "budget_dependent": spec.budget_dependent,
                            "budgets": per_budget}
     summary = {
         "config": {**config.identity(), "out": str(config.out), "batch": config.batch},
@@ -667,14 +646,14 @@ def _speed_key(entry: dict[str, Any]) -> tuple[float, float, float]:
 
 def fastest(summary: dict[str, Any], budget: int, metric: str = "episodes_to_95") -> dict[str, Any]:
     """Which method needs the fewest episodes (median of ``metric``) at ``budget``; the best
-    baseline (a method other than ZO/FO), the best paper method, and the ratio of their medians
-    (baseline / paper method: above 1 means the paper method is faster)."""
+    baseline (a method that sees only rewards), the best trace learner, and the ratio of their medians
+    (baseline / trace learner: above 1 means the trace learner is faster)."""
     entries = {m: s["budgets"][str(budget)][metric] for m, s in summary["methods"].items()}
     if not entries:
         return {}
     ranked = sorted(entries, key=lambda m: _speed_key(entries[m]))
-    baselines = [m for m in ranked if m not in PAPER_METHODS]
-    papers = [m for m in ranked if m in PAPER_METHODS]
+    papers = trace_methods(ranked)
+    baselines = [m for m in ranked if m not in papers]
 
     def info(m: str | None) -> dict[str, Any] | None:
         if m is None:
@@ -683,15 +662,15 @@ def fastest(summary: dict[str, Any], budget: int, metric: str = "episodes_to_95"
 
     result = {"budget": budget, "metric": metric, "fastest": info(ranked[0]),
               "best_baseline": info(baselines[0] if baselines else None),
-              "best_paper_method": info(papers[0] if papers else None)}
+              "best_trace_method": info(papers[0] if papers else None)}
     if baselines and papers:
         paper, base = entries[papers[0]]["median"], entries[baselines[0]]["median"]
         if paper is not None and base is not None:
-            result["baseline_over_paper_ratio"] = base / paper
+            result["baseline_over_trace_ratio"] = base / paper
         elif paper is not None:  # the best baseline's median run does not reach it within the budget
-            result["baseline_over_paper_ratio_at_least"] = budget / paper
+            result["baseline_over_trace_ratio_at_least"] = budget / paper
         elif base is not None:
-            result["paper_over_baseline_ratio_at_least"] = budget / base
+            result["trace_over_baseline_ratio_at_least"] = budget / base
     return result
 
 
@@ -706,7 +685,7 @@ def _fastest_sentence(f: dict[str, Any]) -> str:
     label = REACH_METRICS.get(f.get("metric"), "")
     if not f or f.get("fastest") is None or f["fastest"]["median_episodes"] is None:
         return f"By {label}: no method's median run reaches 95% within the largest budget."
-    best, base, paper = f["fastest"], f["best_baseline"], f["best_paper_method"]
+    best, base, paper = f["fastest"], f["best_baseline"], f["best_trace_method"]
     text = (f"By {label} (budget {f['budget']}): **{best['method']}** needs the fewest episodes to reach 95% of "
             f"the best value (median {best['median_episodes']:g}, {best['reached_share']:.0%} of its runs reach it).")
     if base is None or paper is None:
@@ -715,16 +694,16 @@ def _fastest_sentence(f: dict[str, Any]) -> str:
     def median(entry: dict[str, Any]) -> str:
         return f"> {f['budget']}" if entry["median_episodes"] is None else f"{entry['median_episodes']:g}"
 
-    text += (f" Best paper method: {paper['method']} ({median(paper)}); best baseline: {base['method']} "
+    text += (f" Best trace learner: {paper['method']} ({median(paper)}); best baseline: {base['method']} "
              f"({median(base)})")
-    if "baseline_over_paper_ratio" in f:
-        ratio = f["baseline_over_paper_ratio"]
-        text += (f": the baseline needs {ratio:.2f}× the episodes of the paper method." if ratio >= 1 else
-                 f": the paper method needs {1 / ratio:.2f}× the episodes of the baseline.")
-    elif "baseline_over_paper_ratio_at_least" in f:
-        text += f": the baseline needs more than {f['baseline_over_paper_ratio_at_least']:.1f}× the episodes."
-    elif "paper_over_baseline_ratio_at_least" in f:
-        text += f": the paper method needs more than {f['paper_over_baseline_ratio_at_least']:.1f}× the episodes."
+    if "baseline_over_trace_ratio" in f:
+        ratio = f["baseline_over_trace_ratio"]
+        text += (f": the baseline needs {ratio:.2f}× the episodes of the trace learner." if ratio >= 1 else
+                 f": the trace learner needs {1 / ratio:.2f}× the episodes of the baseline.")
+    elif "baseline_over_trace_ratio_at_least" in f:
+        text += f": the baseline needs more than {f['baseline_over_trace_ratio_at_least']:.1f}× the episodes."
+    elif "trace_over_baseline_ratio_at_least" in f:
+        text += f": the trace learner needs more than {f['trace_over_baseline_ratio_at_least']:.1f}× the episodes."
     else:
         text += "."
     return text
@@ -804,7 +783,7 @@ def plot(out: Path, config: CompareConfig, oracle: Ranking, data: dict) -> None:
         regret = oracle.best_value - oracle.mean[np.array([data[key]["greedy"] for key in keys])]
         rewards = np.array([data[key]["reward"] for key in keys])
         rewards = _moving_mean(rewards, window)
-        style = "-" if method in PAPER_METHODS else "--"
+        style = "-" if ppssa_learners.spec(method).uses_trace else "--"
         for name, values in (("regret.png", regret), ("learning_curves.png", rewards)):
             ax = figures[name][1]
             mean, half = mean_ci(values.T) if len(keys) > 1 else (values[0], np.zeros(length))

@@ -1,6 +1,6 @@
 """Reproduce the paper's experiment (§III, Fig. 3-5): ZO and FO learning the lifting hierarchy.
 
-Protocol (paper §III, DESIGN §6): ``--runs`` (100) learning runs of ``--episodes`` (50) episodes,
+Protocol (paper §III, ``docs/design.md`` §6): ``--runs`` (100) learning runs of ``--episodes`` (50) episodes,
 each episode from a random object configuration; α0 = 0.1 decaying by (36); performance = the
 episode's mean per-step reward. ZO runs with δz = 0.2 and FO with δz = 0.05 as in the paper, and
 both again under the other δz, so that the methods are also compared under the same reward. The
@@ -29,9 +29,10 @@ from tqdm.auto import tqdm
 import ppssa_learners
 from benchmarks.common import (add_params_arguments, machine_info, ordering_to_str, params_from_args,
                                positive_int, probability, write_json_atomic, write_text_atomic)
-from benchmarks.harness import episode_seed_table, evaluate_orderings, run_learning
 from benchmarks.oracle import exhaustive_ranking, mean_and_ci, mean_ci
 from ppssa_envs import HAND_DESIGNED, lifting_task
+from ppssa_learners.loop import episode_seed_table, evaluate_orderings, run_learning
+from ppssa_learners.scores import READINGS
 from ppssa_envs.tasks import LiftingTask
 
 HELP = "reproduce the paper's experiment (Fig. 3-5): ZO and FO vs the hand-designed ordering"
@@ -45,7 +46,7 @@ CURVE_FIELDS = ["method", "learner", "selection", "delta_z", "run", "episode", "
 class Method:
     learner: str  # "zo" or "fo"
     delta_z: float
-    selection: str  # "literal" or "weighted"
+    selection: str  # a reading of P(L_i controls): one of ppssa_learners.scores.READINGS
 
     @property
     def label(self) -> str:
@@ -57,7 +58,7 @@ class Method:
 
     @property
     def is_paper_setting(self) -> bool:
-        return self.selection == "literal" and self.uses_paper_delta_z
+        return self.selection == "conditional" and self.uses_paper_delta_z
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -65,9 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=positive_int, default=50, help="episodes per run (default 50)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episodes and learners (default 0)")
     parser.add_argument("--out", default="results/reproduce", help="output folder (default results/reproduce)")
-    parser.add_argument("--selection", choices=["literal", "weighted", "both"], default="both",
-                        help="selection rules to run: the paper's literal one, the weighted one, or both "
-                             "(default both; the literal one is the reproduction)")
+    parser.add_argument("--selection", choices=[*READINGS, "all"], default="all",
+                        help="readings of P(L_i controls) to run: conditional (the paper's, P(L_i | T): the "
+                             "reproduction), pooled, weighted, or all (default)")
     parser.add_argument("--explore", type=probability, default=0.2,
                         help="probability of a random change of the greedy ordering per episode (default 0.2)")
     parser.add_argument("--eval-episodes", type=positive_int, default=20,
@@ -78,14 +79,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--chunk", type=positive_int, default=50,
                         help="runs per batch; curves.csv is appended after each (default 50)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_params_arguments(parser)  # --delta-z is ignored here: each method has its own (see --help)
+    add_params_arguments(parser)  # --delta-z: every method under that δz only (default: both, crossed)
 
 
-def _methods(selection: str) -> list[Method]:
-    selections = ["literal", "weighted"] if selection == "both" else [selection]
+def _methods(selection: str, delta_z: float | None = None) -> list[Method]:
+    """ZO with δz = 0.2 and FO with δz = 0.05 (the paper's), and each under the other δz too;
+    with ``delta_z``, both under that δz only."""
+    selections = list(READINGS) if selection == "all" else [selection]
     methods = []
     for sel in selections:
-        methods += [Method("zo", 0.2, sel), Method("fo", 0.05, sel), Method("zo", 0.05, sel), Method("fo", 0.2, sel)]
+        if delta_z is not None:
+            methods += [Method("zo", delta_z, sel), Method("fo", delta_z, sel)]
+        else:
+            methods += [Method("zo", 0.2, sel), Method("fo", 0.05, sel), Method("zo", 0.05, sel), Method("fo", 0.2, sel)]
     return methods
 
 
@@ -105,7 +111,7 @@ def _append(path: Path, text: str) -> None:
 def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     started = time.perf_counter()
-    methods = _methods(args.selection)
+    methods = _methods(args.selection, args.delta_z)
     n_runs, n_episodes = args.runs, args.episodes
     seeds = episode_seed_table(args.seed, n_runs, n_episodes)
     eval_seeds = episode_seed_table(args.seed + 1_000_003, n_runs, args.eval_episodes)
@@ -264,7 +270,7 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
         plt.close(fig)
         write_bytes_atomic(out / name, buffer.getvalue())
 
-    selections = sorted({m.selection for m in methods}, key=["literal", "weighted"].index)
+    selections = sorted({m.selection for m in methods}, key=READINGS.index)
     fig, axes = plt.subplots(len(selections), 3, figsize=(16, 4.4 * len(selections)), squeeze=False)
     colors = {"zo": "tab:blue", "fo": "tab:red"}
     for row, selection in enumerate(selections):

@@ -7,16 +7,14 @@ both shapes (a ZO-shaped world, where the reward depends on the controlling beha
 layer, and an FO-shaped one, where it depends on the controlling and the next active behaviour),
 every method learns for ``--episodes`` episodes on the same episode seeds:
 
-* ``zo-literal``, ``zo-weighted``, ``fo-literal``, ``fo-weighted``: the paper's learners with the
-  paper's literal selection rule or the pattern-weighted one, sample-mean updates
+* ``zo-conditional``, ``zo-pooled``, ``fo-conditional``, ``fo-pooled``, ``fo-weighted``: the paper's
+  learners under each reading of ``P(L_i controls)`` (:mod:`ppssa_learners.scores`), sample-mean updates
   (``--schedule count``), exploration ``--explore``; greedy selection by ``--search``
   (default ``scalable``: the exact assignment or DP over placed sets where it fits, local search
   beyond, never enumeration; ``auto``: the learners' default, which enumerates up to 8!);
-* the plain bandits registered in :mod:`ppssa_learners` (``random``, ``egreedy``, ``ucb1``,
-  ``thompson``): skipped, and said so, when not registered or when they refuse the number of
-  arms (one per ordering);
-* ``random-search``: a uniformly random ordering each episode, the best observed episode reward
-  as the greedy ordering.
+* every registered trace learner of this project's own and every plain bandit (the registry's
+  ``"trace"`` and ``"bandit"`` groups); a bandit that refuses the number of arms (one per
+  ordering) is skipped, and said so; ``random-search`` keeps no arm table and runs at every ``n``.
 
 Measured per run: the exact value ``V_T`` of the greedy ordering after every episode; **regret**
 of the final greedy ordering against the exact optimum (the DP of
@@ -46,42 +44,25 @@ from tqdm.auto import tqdm
 import ppssa_learners
 from benchmarks.common import (BenchmarkError, machine_info, positive_int, probability, write_bytes_atomic,
                                write_json_atomic, write_text_atomic)
-from benchmarks.harness import episode_seed_table
 from ppssa_envs.synthetic import MAX_EXACT_BEHAVIORS, SyntheticTask
 from ppssa_learners.base import Learner
-from ppssa_learners.selection import ENUMERATION_LIMIT, resolve_search, select
+from ppssa_learners.loop import episode_seed_table
+from ppssa_learners.search import ENUMERATION_LIMIT, resolve_search, select
 
 HELP = "synthetic instances with exact values: regret and selection time of ZO, FO and baselines against n"
 
-DECOMPOSITION = ("zo-literal", "zo-weighted", "fo-literal", "fo-weighted")
-BANDITS = ("random", "egreedy", "ucb1", "thompson")
-RANDOM_SEARCH = "random-search"
-ALL_METHODS = DECOMPOSITION + BANDITS + (RANDOM_SEARCH,)
+#: the paper's learners under each reading of P(L_i controls) (ZO has no inner sum to weight)
+DECOMPOSITION = ("zo-conditional", "zo-pooled", "fo-conditional", "fo-pooled", "fo-weighted")
+
+
+def all_methods() -> tuple[str, ...]:
+    """The decomposition variants, then every registered trace learner and bandit (the registry's
+    SB3 and Optuna baselines are left out: they need an extra and minutes per instance)."""
+    others = [m for m in ppssa_learners.available() if ppssa_learners.spec(m).group in ("trace", "bandit")]
+    return DECOMPOSITION + tuple(others)
+
+
 REACH = 0.95
-
-
-class RandomOrderingSearch(Learner):
-    """Random search over orderings: a uniformly random ordering every episode; the greedy
-    ordering is the one with the best episode reward seen (works for any n: no arm table)."""
-
-    name = "random-search"
-
-    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None) -> None:
-        super().__init__(n_behaviors, n_layers, seed)
-        self.best: tuple[int, ...] = tuple(range(self.n_layers))
-        self.best_reward = -np.inf
-
-    def propose(self) -> tuple[int, ...]:
-        return tuple(int(x) for x in self.rng.permutation(self.n_behaviors)[:self.n_layers])
-
-    def greedy(self) -> tuple[int, ...]:
-        return self.best
-
-    def learn(self, ordering, reward, info) -> None:
-        ordering = self.check_episode(ordering, reward, info)
-        if reward > self.best_reward:
-            self.best, self.best_reward = ordering, float(reward)
-        self.episodes += 1
 
 
 # --------------------------------------------------------------------------- options
@@ -97,9 +78,10 @@ def _int_list(text: str) -> list[int]:
 
 def _methods(text: str) -> list[str]:
     names = [x.strip() for x in text.split(",") if x.strip()]
-    unknown = [x for x in names if x not in ALL_METHODS]
+    known = all_methods()
+    unknown = [x for x in names if x not in known]
     if unknown or not names:
-        raise argparse.ArgumentTypeError(f"unknown method(s) {unknown}; known: {', '.join(ALL_METHODS)}")
+        raise argparse.ArgumentTypeError(f"unknown method(s) {unknown}; known: {', '.join(known)}")
     return names
 
 
@@ -121,8 +103,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--search", choices=["scalable", "auto"], default="scalable",
                         help="ZO/FO greedy selection: scalable = exact assignment/DP where it fits, local search "
                              "beyond, never enumeration (default); auto = the learners' default")
-    parser.add_argument("--methods", type=_methods, default=list(ALL_METHODS),
-                        help=f"methods to run (default all: {','.join(ALL_METHODS)})")
+    parser.add_argument("--methods", type=_methods, default=list(all_methods()),
+                        help=f"methods to run (default all: {','.join(all_methods())})")
     parser.add_argument("--timing-repeats", type=positive_int, default=3,
                         help="repeats per entry of the selection-time table (default 3; the median is kept)")
     parser.add_argument("--seed", type=int, default=0, help="base seed of instances, episodes and learners")
@@ -145,19 +127,17 @@ class Run:
 
 
 def _make_learner(method: str, n: int, seed: int, args: argparse.Namespace) -> Learner:
-    if method == RANDOM_SEARCH:
-        return RandomOrderingSearch(n, seed=seed)
     if method in DECOMPOSITION:
         kind, form = method.split("-")
-        search = "auto" if args.search == "auto" else "exact"
-        learner = ppssa_learners.make(kind, n_behaviors=n, seed=seed, selection=form, explore=args.explore,
-                                      schedule=args.schedule, search=search)
-        if search == "exact":
-            try:
-                resolve_search(learner.objective(), "exact")
-            except ValueError:
-                learner.search = "local"  # no exact method fits: the heuristic
-        return learner
+        options = {"selection": form, "explore": args.explore, "schedule": args.schedule}
+        if args.search == "auto":
+            return ppssa_learners.make(kind, n_behaviors=n, seed=seed, search="auto", **options)
+        probe = ppssa_learners.make(kind, n_behaviors=n, seed=seed, search="exact", **options)
+        try:
+            resolve_search(probe.objective(), "exact")
+            return probe
+        except ValueError:  # no exact method fits: the heuristic
+            return ppssa_learners.make(kind, n_behaviors=n, seed=seed, search="local", **options)
     return ppssa_learners.make(method, n_behaviors=n, seed=seed)
 
 
@@ -175,10 +155,7 @@ def _run_group(task: SyntheticTask, learners: dict[str, list[Learner]], seeds: n
         batch = task.run(np.array(proposals), row_seeds[:, e], record=record)
         greedy = []
         for i, (method, r, learner) in enumerate(flat):
-            info = {"architecture": proposals[i]}
-            if record == "trace":
-                info["trace"] = batch.trace(i)
-            learner.learn(proposals[i], float(batch.episode_reward[i]), info)
+            learner.learn(proposals[i], float(batch.episode_reward[i]), batch.info(i))
             start = time.perf_counter()
             greedy.append(learner.greedy())
             timing[method][r, e] = (time.perf_counter() - start) * 1e3
@@ -198,14 +175,8 @@ def main(args: argparse.Namespace) -> int:
         raise BenchmarkError(f"--shapes takes zo and/or fo, got {args.shapes!r}")
     if args.noise < 0:
         raise BenchmarkError(f"--noise must be >= 0, got {args.noise}")
-    registered = set(ppssa_learners.available())
     skipped: dict[str, str] = {}
-    methods = []
-    for method in args.methods:
-        if method in BANDITS and method not in registered:
-            skipped[method] = "not registered in ppssa_learners"
-        else:
-            methods.append(method)
+    methods = list(args.methods)
 
     total = sum(len(methods) * len(shapes) * args.instances * args.seeds * args.episodes for _ in args.sizes)
     bar = tqdm(total=total, unit="ep", disable=args.no_progress, desc="synthetic")

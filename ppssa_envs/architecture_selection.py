@@ -21,7 +21,7 @@ hierarchical credit assignment — that asymmetry is what the benchmarks compare
 lexicographic order (``ppssa_envs.encode`` / ``ppssa_envs.decode``; ``env.unwrapped.decode_action``).
 
 `action_encoding="multidiscrete"`: `MultiDiscrete([n] * m)`, the behaviour index of each layer,
-top first. A replicated behaviour is always suppressed by its upper copy in a PPSSA (DESIGN §2),
+top first. A replicated behaviour is always suppressed by its upper copy in a PPSSA,
 so by default (`repeats="reject"`) an action that repeats a behaviour raises a `ValueError`.
 With `repeats="collapse"` (single env only) the paper's replicated representation is accepted and
 run as what it is equivalent to: the ordering with each lower copy removed (fewer layers);
@@ -46,12 +46,13 @@ per-robot reward (for lifting, paper (31)-(35); a failed episode scores its lost
 |------------------|--------------------------------------------------------------------------------|
 | `architecture`   | the ordering, a tuple of behaviour indices, top layer first                    |
 | `action`         | the action's ordering index                                                     |
-| `trace`          | dict of arrays over the episode's steps `t` and robots `r`: `active` (t, r, n) bool (every behaviour, index order), `controlling` (t, r) int controlling **layer** (−1 none), `next_active` (t, r) int next active layer (−1 none), `reward` (t, r) float (the steps that ran), `lost_reward` (horizon − t,) float: each step lost after the object slipped (empty otherwise) |
+| `trace`          | a `ppssa_envs.trace.Trace` over the episode's steps `t` and robots `r`: `active` (t, r, n) bool (every behaviour, index order), `controlling` (t, r) int controlling **layer** (−1 none), `next_active` (t, r) int next active layer (−1 none), `reward` (t, r) float (the steps that ran), `lost_reward` (horizon − t,) float: each step lost after the object slipped (empty otherwise). One object, so vector envs batch it as an object array whatever the episode lengths |
 | `success`        | the object reached the goal without slipping and with τ < τ0                  |
 | `failed`         | the object slipped                                                             |
 | `max_tilt`       | largest tilt of the episode (degrees)                                          |
 | `final_heights`  | (robots,) contact heights at the end                                           |
 | `episode_seed`   | the seed that drew the episode (replayable with `options={"episode_seed": s}`) |
+| `episode_reward` | the step's reward (the team's mean per-step reward), repeated for learners     |
 
 ## Starting State
 
@@ -80,7 +81,7 @@ Stepping again without a reset is allowed and runs another episode (a bandit has
 `gymnasium.make_vec("ppssa/ArchitectureSelection-v0", num_envs=N, vectorization_mode="vector_entry_point")`
 gives :class:`ArchitectureSelectionVectorEnv`, which runs the `N` episodes of a step in one call
 of the batch core. Its `info` holds batched arrays (`architecture` (N, m), `success` (N,), ...,
-and the padded trace with `n_steps`). Autoreset mode is `SAME_STEP` (each step is a whole
+`n_steps` (N,)) and `trace`, an object array of N `Trace`s. Autoreset mode is `SAME_STEP` (each step is a whole
 episode and the observation is constant, so there is nothing to reset); as in Gymnasium's
 `SyncVectorEnv`, every step also reports `final_obs` / `final_info` with their masks.
 
@@ -163,20 +164,6 @@ class _Selection:
     def _action_index(self, ordering: tuple[int, ...]) -> int:
         return encode(ordering, self.n_behaviors)
 
-    def _info(self, batch: EpisodeBatch, b: int, action_index: int, seed: int) -> dict[str, Any]:
-        info: dict[str, Any] = {
-            "architecture": tuple(int(x) for x in batch.orderings[b, 0]),
-            "action": action_index,
-            "episode_seed": seed,
-            "episode_reward": float(batch.episode_reward[b]),
-        }
-        if batch.active is not None:
-            info["trace"] = batch.trace(b)
-        for key, values in batch.outcome.items():
-            value = values[b]
-            info[key] = value.copy() if isinstance(value, np.ndarray) else value.item()
-        return info
-
 
 class ArchitectureSelectionEnv(_Selection, gym.Env):
     """Choose a PPSSA layer ordering; one step runs one whole episode. Spec: the module docstring."""
@@ -207,8 +194,7 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
         record = "full" if self.render_mode == "rgb_array" else self.record
         batch = self.task.run(np.array([ordering]), np.array([seed]), record=record)
         self._last_batch = batch
-        index = self._action_index(ordering)
-        info = self._info(batch, 0, index, seed)
+        info = {"action": self._action_index(ordering), **batch.info(0, episode_seed=seed)}
         return np.zeros(1, dtype=np.float32), float(batch.episode_reward[0]), True, False, info
 
     def render(self) -> np.ndarray | None:
@@ -274,10 +260,9 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
             "n_steps": batch.n_steps.copy(),
             **{k: v.copy() for k, v in batch.outcome.items()},
         }
-        if batch.active is not None:
-            info["trace"] = {"active": batch.active, "controlling": batch.controlling,
-                             "next_active": batch.next_active, "reward": batch.reward,
-                             "lost_reward": batch.lost_reward}
+        if batch.active is not None:  # one Trace per sub-env, as SyncVectorEnv would batch them
+            info["trace"] = np.empty(self.num_envs, dtype=object)
+            info["trace"][:] = [batch.trace(b) for b in range(self.num_envs)]
         obs = np.zeros((self.num_envs, 1), dtype=np.float32)
         terminated = np.ones(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)

@@ -49,7 +49,7 @@ that depend only on the *set* ``S`` of behaviours placed above, not on their ord
   final set ``F`` adds ``Σ_{c∈F} mu[c, 0] p_c Π_{F\\{c}} (1 - p_q)`` and ``idle · Π_F (1 - p_q)``
 
 (per mixture component, then averaged). So dynamic programming over the placed sets
-(:func:`ppssa_learners.selection.subset_dp`) is exact: ``Σ_k C(n, k) · n`` moves, about
+(:func:`ppssa_envs.subset_dp.subset_dp`) is exact: ``Σ_k C(n, k) · n`` moves, about
 ``2^n · n`` for ``m = n`` — 4·10^4 for ``n = 12``, 2·10^7 for ``n = 20`` (a second or two here),
 against 4.8·10^8 orderings for 12! and 2.4·10^18 for 20!. The per-set quantities
 (``Π (1 - p)``, and for FO ``Σ_c mu[c, ·] p_c Π_{S\\{c}} (1 - p)``) are carried from each set to
@@ -66,6 +66,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.seeding import episode_uniforms  # counter-based SplitMix64: per-episode streams
+from ppssa_envs.subset_dp import subset_dp
 from ppssa_envs.orderings import n_orderings
 from ppssa_envs.ppssa import NO_LAYER, arbitrate
 from ppssa_envs.tasks import EpisodeBatch, register_task
@@ -372,7 +373,6 @@ class SyntheticTask:
     def _best(self, m: int) -> tuple[tuple[int, ...], float]:
         if m in self._cache:
             return self._cache[m]
-        from ppssa_learners.selection import subset_dp  # the generic DP; envs don't import learners at import time
 
         inst = self.instance
         w, probs, mu = inst.weights, inst.component_probs, inst.means

@@ -1,9 +1,10 @@
 """Tasks the architecture-selection meta-environment can run, behind one small interface.
 
 A task runs a batch of whole episodes, episode ``b`` under ordering ``orderings[b]`` from episode
-seed ``seeds[b]``, and returns an :class:`EpisodeBatch`: the per-step trace (DESIGN §2) plus
-per-episode results. ``TASKS`` maps names (``task="lifting"``) to factories; outside code adds
-one with :func:`register_task`.
+seed ``seeds[b]``, and returns an :class:`EpisodeBatch`: the per-step trace
+(:class:`~ppssa_envs.trace.Trace`, ``docs/design.md`` §2) plus per-episode results.
+:data:`TASKS` (a :class:`~ppssa_envs.registry.Registry`) maps names (``task="lifting"``) to
+factories; outside code adds one with :func:`register_task`, which refuses a taken name.
 """
 
 from __future__ import annotations
@@ -14,7 +15,9 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from ppssa_envs import lifting_task
+from ppssa_envs.registry import Registry
 from ppssa_envs.rendering import draw_lifting_frame
+from ppssa_envs.trace import Trace
 
 __all__ = ["EpisodeBatch", "Task", "LiftingTask", "TASKS", "make_task", "register_task"]
 
@@ -50,21 +53,33 @@ class EpisodeBatch:
     def __len__(self) -> int:
         return int(self.episode_reward.shape[0])
 
-    def trace(self, b: int) -> dict[str, np.ndarray]:
-        """The trace of episode ``b`` over the steps it ran: ``active`` (t, r, n), ``controlling``,
-        ``next_active``, ``reward`` (t, r), and ``lost_reward`` (horizon - t,): the reward of each
-        step lost after an early end (empty when the episode ran to the horizon)."""
+    def trace(self, b: int) -> Trace:
+        """The :class:`~ppssa_envs.trace.Trace` of episode ``b`` over the steps it ran (robot 0's
+        ordering; per-robot orderings: see :meth:`Trace.robot`). ``lost_reward`` holds the reward
+        of each step lost after an early end (empty when the episode ran to the horizon)."""
         if self.active is None:
             raise ValueError("this batch was run without recording the trace")
         t = int(self.n_steps[b])
         lost = self.lost_reward[b, t:] if self.lost_reward is not None else np.zeros(0)
-        return {
-            "active": self.active[b, :t],
-            "controlling": self.controlling[b, :t],
-            "next_active": self.next_active[b, :t],
-            "reward": self.reward[b, :t],
-            "lost_reward": lost,
+        return Trace.from_arrays(self.orderings[b, 0], self.active[b, :t], self.controlling[b, :t],
+                                 self.next_active[b, :t], self.reward[b, :t], lost, check=False)
+
+    def info(self, b: int, episode_seed: int | None = None) -> dict[str, Any]:
+        """The ``info`` of episode ``b``, as the meta-environment hands it to learners: the
+        ``architecture``, the ``episode_reward``, the ``trace`` (when recorded), the task's
+        per-episode ``outcome`` entries, and the ``episode_seed`` when given."""
+        info: dict[str, Any] = {
+            "architecture": tuple(int(x) for x in self.orderings[b, 0]),
+            "episode_reward": float(self.episode_reward[b]),
         }
+        if episode_seed is not None:
+            info["episode_seed"] = int(episode_seed)
+        if self.active is not None:
+            info["trace"] = self.trace(b)
+        for key, values in self.outcome.items():
+            value = values[b]
+            info[key] = value.copy() if isinstance(value, np.ndarray) else value.item()
+        return info
 
 
 class Task(Protocol):
@@ -130,15 +145,19 @@ class LiftingTask:
         return {"task": self.name, **self.params.to_dict()}
 
 
-TASKS: dict[str, Callable[..., Task]] = {"lifting": LiftingTask}
+#: task name -> factory (``task="lifting"``); outside packages may add theirs through the
+#: entry-point group ``ppssa.tasks``
+TASKS: Registry[Callable[..., Task]] = Registry("task", entry_point_group="ppssa.tasks")
+TASKS.register("lifting", LiftingTask)
 
 
 def register_task(name: str, factory: Callable[..., Task]) -> None:
-    """Make ``task=name`` available to the meta-environment."""
-    TASKS[name] = factory
+    """Make ``task=name`` available to the meta-environment; a taken name is refused."""
+    TASKS.register(name, factory)
 
 
 def make_task(name: str, **kwargs: Any) -> Task:
-    if name not in TASKS:
-        raise ValueError(f"unknown task {name!r}; known tasks: {sorted(TASKS)}")
-    return TASKS[name](**kwargs)
+    """The task registered as ``name``, made with ``kwargs``; unknown names list the known ones."""
+    if not isinstance(name, str):
+        raise ValueError(f"task must be a registered task name or a Task object, got {name!r}")
+    return TASKS.get(name)(**kwargs)

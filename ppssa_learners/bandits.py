@@ -1,4 +1,4 @@
-"""Plain multi-armed bandits over the orderings: the fair non-deep reference (DESIGN §7).
+"""Plain multi-armed bandits over the orderings: the fair non-deep reference (``docs/baselines.md``).
 
 Every ordering is one arm (``n!/(n-m)!`` arms, 120 for the lifting task; an arm's index is
 :func:`ppssa_envs.encode` of its ordering). A bandit sees only the episode reward — the team's
@@ -29,11 +29,15 @@ Registered learners (``ppssa_learners.make(name, n_behaviors=5, seed=0, **option
 ``greedy()`` of every bandit is the best sample mean among the arms played so far (before any
 arm is played: the tie rule over all arms).
 
-**Ties** (``ties=``, all bandits): ``"lowest"`` (default) picks the lowest arm index among exact
-ties, the convention of :mod:`ppssa_learners.selection`; ``"random"`` picks by a seeded random
-priority over the arms, drawn once when the learner is created (so ties are broken at random but
+**Ties** (``ties=``, all bandits): ``"random"`` (default) picks by a seeded random priority over
+the arms, drawn once when the learner is created (so ties are broken uniformly at random but
 deterministically, and ``greedy()`` never consumes the learner's generator: calling it more or
-less often does not change the proposals).
+less often does not change the proposals), as the ZO/FO learners do; ``"lowest"`` picks the
+lowest arm index (kept to measure what index order did).
+
+``"random-search"`` (:class:`RandomOrderingSearch`) is random search without an arm table: a
+uniformly random ordering every episode, the greedy ordering the best single episode seen; it
+works for any ``n``.
 
 Bandits need one arm per ordering: beyond :data:`MAX_ARMS` orderings they refuse with a
 ``ValueError`` (use ZO or FO, which scale with the number of behaviours).
@@ -47,20 +51,16 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.orderings import all_orderings, encode
-from ppssa_learners.base import Learner, check_probability, check_rate
+from ppssa_envs.validation import check_number
+from ppssa_learners.base import Learner
 from ppssa_learners.registry import register
 
-__all__ = ["MAX_ARMS", "TIES", "OrderingBandit", "RandomSearch", "EpsilonGreedy", "UCB1", "GaussianThompson"]
+__all__ = ["MAX_ARMS", "TIES", "OrderingBandit", "RandomSearch", "EpsilonGreedy", "UCB1", "GaussianThompson",
+           "RandomOrderingSearch"]
 
 #: the most orderings a bandit accepts (one arm each); 8!/(8-8)! = 40320 fits, 9! does not
 MAX_ARMS = 50_000
-TIES = ("lowest", "random")
-
-
-def _finite(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
+TIES = ("random", "lowest")
 
 
 class OrderingBandit(Learner):
@@ -74,7 +74,7 @@ class OrderingBandit(Learner):
     uses_trace = False
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
-                 ties: str = "lowest") -> None:
+                 ties: str = "random") -> None:
         super().__init__(n_behaviors, n_layers, seed)
         if self.n_orderings > MAX_ARMS:
             raise ValueError(
@@ -150,7 +150,7 @@ class OrderingBandit(Learner):
         super().load_state_dict(state)
         self._set_options(**dict(state.get("options", {})))
 
-    def _set_options(self, ties: str = "lowest", **others: Any) -> None:
+    def _set_options(self, ties: str = "random", **others: Any) -> None:
         if ties not in TIES:
             raise ValueError(f"ties must be one of {TIES}, got {ties!r}")
         self.ties = ties
@@ -162,7 +162,7 @@ class OrderingBandit(Learner):
         return f"{type(self).__name__}(n_behaviors={self.n_behaviors}, n_layers={self.n_layers}, seed={self.seed}, {options})"
 
 
-@register("random")
+@register("random", group="bandit", description="uniformly random orderings, greedy = best sample mean")
 class RandomSearch(OrderingBandit):
     """Uniformly random orderings; greedy = the best sample mean so far."""
 
@@ -172,7 +172,7 @@ class RandomSearch(OrderingBandit):
         return int(self.rng.integers(self.n_orderings))
 
 
-@register("egreedy")
+@register("egreedy", group="bandit", description="ε-greedy on sample means, ε = 0.1")
 class EpsilonGreedy(OrderingBandit):
     """ε-greedy on the sample means (``epsilon`` in [0, 1], default 0.1).
 
@@ -183,9 +183,9 @@ class EpsilonGreedy(OrderingBandit):
     name = "egreedy"
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
-                 epsilon: float = 0.1, ties: str = "lowest") -> None:
+                 epsilon: float = 0.1, ties: str = "random") -> None:
         super().__init__(n_behaviors, n_layers, seed, ties=ties)
-        self.epsilon = check_probability("epsilon", epsilon)
+        self.epsilon = check_number("epsilon", epsilon, 0, 1)
 
     def _choose(self) -> int:
         explore = self.rng.random() < self.epsilon
@@ -198,11 +198,11 @@ class EpsilonGreedy(OrderingBandit):
         return {"epsilon": self.epsilon, **super().options()}
 
     def _set_options(self, epsilon: float = 0.1, **others: Any) -> None:
-        self.epsilon = check_probability("epsilon", epsilon)
+        self.epsilon = check_number("epsilon", epsilon, 0, 1)
         super()._set_options(**others)
 
 
-@register("ucb1")
+@register("ucb1", group="bandit", description="UCB1, c = 0.5")
 class UCB1(OrderingBandit):
     """UCB1: each arm once (seeded random order), then ``mean + c·sqrt(2 ln t / n)``.
 
@@ -213,9 +213,9 @@ class UCB1(OrderingBandit):
     name = "ucb1"
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
-                 c: float = 0.5, ties: str = "lowest") -> None:
+                 c: float = 0.5, ties: str = "random") -> None:
         super().__init__(n_behaviors, n_layers, seed, ties=ties)
-        self.c = check_rate("c", c, allow_zero=True, upper=None)
+        self.c = check_number("c", c, 0)
         self.initial_order = self.rng.permutation(self.n_orderings).astype(np.int64)
 
     def scores(self) -> np.ndarray:
@@ -235,14 +235,14 @@ class UCB1(OrderingBandit):
         return {"c": self.c, **super().options()}
 
     def _set_options(self, c: float = 0.5, **others: Any) -> None:
-        self.c = check_rate("c", c, allow_zero=True, upper=None)
+        self.c = check_number("c", c, 0)
         super()._set_options(**others)
 
     def _arrays(self) -> dict[str, Any]:
         return {**super()._arrays(), "initial_order": self.initial_order}
 
 
-@register("thompson")
+@register("thompson", group="bandit", description="Gaussian Thompson sampling, prior N(0, 1), noise 0.3")
 class GaussianThompson(OrderingBandit):
     """Gaussian Thompson sampling with a Normal prior and known noise (see the module docstring).
 
@@ -254,14 +254,14 @@ class GaussianThompson(OrderingBandit):
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  prior_mean: float = 0.0, prior_std: float = 1.0, noise_std: float = 0.3,
-                 ties: str = "lowest") -> None:
+                 ties: str = "random") -> None:
         super().__init__(n_behaviors, n_layers, seed, ties=ties)
         self._check(prior_mean, prior_std, noise_std)
 
     def _check(self, prior_mean: float, prior_std: float, noise_std: float) -> None:
-        self.prior_mean = _finite("prior_mean", prior_mean)
-        self.prior_std = check_rate("prior_std", prior_std, upper=None)
-        self.noise_std = check_rate("noise_std", noise_std, upper=None)
+        self.prior_mean = check_number("prior_mean", prior_mean)
+        self.prior_std = check_number("prior_std", prior_std, 0, low_open=True)
+        self.noise_std = check_number("noise_std", noise_std, 0, low_open=True)
 
     def posterior(self) -> tuple[np.ndarray, np.ndarray]:
         """Posterior mean and standard deviation of every arm's value."""
@@ -281,3 +281,29 @@ class GaussianThompson(OrderingBandit):
                      **others: Any) -> None:
         self._check(prior_mean, prior_std, noise_std)
         super()._set_options(**others)
+
+
+@register("random-search", group="bandit",
+          description="random search without an arm table (any n): greedy = best single episode")
+class RandomOrderingSearch(Learner):
+    """Random search over orderings: a uniformly random ordering every episode; the greedy
+    ordering is the one with the best episode reward seen (works for any n: no arm table)."""
+
+    name = "random-search"
+
+    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None) -> None:
+        super().__init__(n_behaviors, n_layers, seed)
+        self.best: tuple[int, ...] = tuple(range(self.n_layers))
+        self.best_reward = -np.inf
+
+    def propose(self) -> tuple[int, ...]:
+        return tuple(int(x) for x in self.rng.permutation(self.n_behaviors)[:self.n_layers])
+
+    def greedy(self) -> tuple[int, ...]:
+        return self.best
+
+    def learn(self, ordering, reward, info=None) -> None:
+        ordering = self.check_episode(ordering, reward, info)
+        if reward > self.best_reward:
+            self.best, self.best_reward = ordering, float(reward)
+        self.episodes += 1

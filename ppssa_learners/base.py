@@ -2,31 +2,15 @@
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from typing import Any
 
 import numpy as np
 
 from ppssa_envs.orderings import n_orderings, validate_ordering
+from ppssa_envs.validation import check_number, check_seed
 
-__all__ = ["Learner", "check_probability", "check_rate"]
-
-
-def check_rate(name: str, value: Any, *, allow_zero: bool = False, upper: float | None = 1.0) -> float:
-    """A finite number in (0, upper] (or [0, upper]); a clear error naming it otherwise."""
-    ok = isinstance(value, (int, float, np.number)) and not isinstance(value, bool) and math.isfinite(value)
-    if ok:
-        ok = (value >= 0 if allow_zero else value > 0) and (upper is None or value <= upper)
-    if not ok:
-        low = "[0" if allow_zero else "(0"
-        high = f"{upper}]" if upper is not None else "inf)"
-        raise ValueError(f"{name} must be a finite number in {low}, {high}, got {value!r}")
-    return float(value)
-
-
-def check_probability(name: str, value: Any) -> float:
-    return check_rate(name, value, allow_zero=True, upper=1.0)
+__all__ = ["Learner"]
 
 
 class Learner(ABC):
@@ -53,7 +37,7 @@ class Learner(ABC):
         self.n_orderings = n_orderings(self.n_behaviors, self.n_layers)  # validates n, m
         self.n_layers = int(self.n_layers)
         self.seed = seed
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(seed)  # an int, None, or a sequence of them (per-robot streams)
         self.episodes = 0  # learn() calls so far
 
     # ------------------------------------------------------------------ interface
@@ -103,8 +87,7 @@ class Learner(ABC):
     def check_episode(self, ordering: Any, reward: Any, info: dict[str, Any] | None) -> tuple[int, ...]:
         """Validate a learn() call: the ordering, a finite reward, an info that matches."""
         ordering = self.check_ordering(ordering)
-        if not isinstance(reward, (int, float, np.number)) or isinstance(reward, bool) or not math.isfinite(reward):
-            raise ValueError(f"reward must be a finite number, got {reward!r}")
+        check_number("reward", reward)
         if info is not None and "architecture" in info:
             architecture = tuple(int(x) for x in info["architecture"])
             if architecture != ordering:

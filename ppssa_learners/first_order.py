@@ -4,47 +4,33 @@ from __future__ import annotations
 
 import numpy as np
 
+from ppssa_envs.trace import Trace
 from ppssa_learners.registry import register
-from ppssa_learners.selection import Objective, make_objective, fo_literal_scores, fo_weighted_scores
 from ppssa_learners.value_learner import DecompositionLearner
 
 __all__ = ["FirstOrderLearner"]
 
 
-@register("fo")
+@register("fo", group="paper", description="first-order learner (paper §II.C): V[i > j] and V[i, 0], selection (22)")
 class FirstOrderLearner(DecompositionLearner):
     """FO: ``V_{i>j} = E[r | B_i controls, B_j is the next active behaviour]`` (16) and
     ``V_{i0} = E[r | B_i controls, nobody else is active]`` (19).
 
     Stored as an ``n × (n + 1)`` table (25): column 0 is ``V_i0``, column ``j + 1`` is ``V_{i>j}``.
     Credit: (23) when only the controlling behaviour is active, (24) otherwise, with the next
-    active behaviour. Selection: (22) (``selection="literal"``) or the pattern-weighted form.
+    active behaviour. Selection: (22) under the chosen reading of ``P(L_i controls)``.
     Options: see :class:`~ppssa_learners.value_learner.DecompositionLearner`.
     """
 
     name = "fo"
+    kind = "fo"
 
     def _table_shape(self) -> tuple[int, int]:
         return (self.n_behaviors, self.n_behaviors + 1)
 
-    def _entries(self, ordering, trace) -> np.ndarray:
+    def _entries(self, ordering: tuple[int, ...], trace: Trace) -> np.ndarray:
         order = np.asarray(ordering)
-        ctrl, nxt = trace["controlling"], trace["next_active"]
+        ctrl, nxt = trace.controlling, trace.next_active
         upper = order[np.maximum(ctrl, 0)]
         column = np.where(nxt >= 0, order[np.maximum(nxt, 0)] + 1, 0)  # (24), or (23) when none
         return np.where(ctrl >= 0, upper * (self.n_behaviors + 1) + column, -1)
-
-    def scores(self, orderings: np.ndarray | None = None) -> np.ndarray:
-        candidates = self._candidates(orderings)
-        if self.selection == "literal":
-            return fo_literal_scores(self.values, self.stats.layer_probabilities(), candidates)  # (22)
-        patterns, probs = self.stats.patterns()
-        return fo_weighted_scores(self.values, patterns, probs, candidates)
-
-    def objective(self) -> Objective:
-        if self.selection == "literal":
-            return make_objective("fo", "literal", self.values, self.n_behaviors, self.n_layers,
-                                  layer_probs=self.stats.layer_probabilities())
-        patterns, probs = self.stats.patterns()
-        return make_objective("fo", "weighted", self.values, self.n_behaviors, self.n_layers,
-                              patterns=patterns, probs=probs)

@@ -57,7 +57,7 @@ def require_optuna():
     return optuna
 
 
-@register("optuna")
+@register("optuna", group="optuna", description="Optuna TPE, one trial per episode", extra="optuna")
 class OptunaLearner(Learner):
     """A seeded TPE study over the orderings; one ``ask``/``tell`` per episode.
 

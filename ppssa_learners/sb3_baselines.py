@@ -1,4 +1,4 @@
-"""Stable-Baselines3 PPO, A2C and DQN on the architecture-selection meta-environment (DESIGN §7).
+"""Stable-Baselines3 PPO, A2C and DQN on the architecture-selection meta-environment (``docs/baselines.md``).
 
 The meta-environment (``ppssa/ArchitectureSelection-v0``) is a bandit: one step is one whole
 lifting episode, the observation is the constant ``[0.]`` and every episode ends after that one
@@ -10,9 +10,9 @@ Two ways to run one, with identical results for the same seed and episodes:
   ``gymnasium.make("ppssa/ArchitectureSelection-v0", record_trace=False, ...)``, wrapped so
   that episode ``k`` is the episode seed ``episode_seeds[k]`` and each step's action, reward and
   the deterministic action after the preceding update are recorded. It returns the same arrays
-  as :func:`benchmarks.harness.run_learning`.
+  as :func:`ppssa_learners.loop.run_learning`.
 * :class:`SB3Learner` — the same ``model.learn`` call behind the :class:`~ppssa_learners.base.Learner`
-  interface, so that :func:`benchmarks.harness.run_learning` can run many SB3 runs (and other
+  interface, so that :func:`ppssa_learners.loop.run_learning` can run many SB3 runs (and other
   learners) in lockstep, one batch-core call per episode index. ``model.learn`` runs in a worker
   thread whose environment hands each action to ``propose()`` and waits for ``learn()`` to hand
   back the reward; the two threads strictly alternate (never run at once), and the process-wide
@@ -63,6 +63,7 @@ import numpy as np
 
 from ppssa_envs.orderings import all_orderings
 from ppssa_learners.base import Learner
+from ppssa_learners.registry import register
 
 __all__ = [
     "ALGORITHMS",
@@ -168,14 +169,14 @@ def run_on_meta_env(algorithm: str, seed: int | None, budget: int, episode_seeds
     """``model.learn(total_timesteps=budget)`` on the meta-environment, episode ``k`` drawn from
     ``episode_seeds[k]``.
 
-    Returns ``(result, model)``: ``result`` a :class:`benchmarks.harness.LearningResult`-shaped
+    Returns ``(result, model)``: ``result`` a :class:`ppssa_learners.loop.LearningResult`
     object with ``rewards`` (1, budget), ``chosen`` and ``greedy`` (1, budget, m) (``learners``
     empty), ``model`` the trained SB3 model.
     """
     import gymnasium as gym
 
     import ppssa_envs  # noqa: F401  (registers the environment)
-    from benchmarks.harness import LearningResult
+    from ppssa_learners.loop import LearningResult
 
     require_sb3()
     _check_algorithm(algorithm)
@@ -397,3 +398,18 @@ class SB3Learner(Learner):
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         raise NotImplementedError("SB3 learners cannot load a state; see state_dict()")
+
+
+def _factory(algorithm: str):
+    def make(**options: Any) -> SB3Learner:
+        return SB3Learner(algorithm=algorithm, **options)
+
+    make.__qualname__ = f"SB3Learner[{algorithm}]"
+    return make
+
+
+for _algorithm, _description in (("ppo", "Stable-Baselines3 PPO on the meta-env"),
+                                  ("a2c", "Stable-Baselines3 A2C on the meta-env"),
+                                  ("dqn", "Stable-Baselines3 DQN on the meta-env (one run per budget)")):
+    register(_algorithm, _factory(_algorithm), group="sb3", uses_trace=False, description=_description,
+             needs_budget=True, budget_dependent=BUDGET_DEPENDENT[_algorithm], extra="sb3")

@@ -1,7 +1,7 @@
 """Per-robot learners: each robot of the team carries its own learner and its own ordering.
 
 By default one ordering serves the whole team and is credited with every robot's records
-(DESIGN §5). :class:`PerRobotLearners` is the alternative: robot ``r`` proposes its own ordering
+(``docs/design.md`` §5). :class:`PerRobotLearners` is the alternative: robot ``r`` proposes its own ordering
 and learns only from its own column of the trace. It drives the PettingZoo env through
 :class:`ppssa_envs.controller.PPSSAController` (a mapping agent -> ordering), or the batch core
 with ``(batch, robots, m)`` orderings.
@@ -9,11 +9,12 @@ with ``(batch, robots, m)`` orderings.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
+from ppssa_envs.trace import Trace
 from ppssa_learners.base import Learner
 from ppssa_learners.registry import make
 
@@ -47,22 +48,23 @@ class PerRobotLearners:
     def greedy(self) -> dict[str, tuple[int, ...]]:
         return {agent: learner.greedy() for agent, learner in self.learners.items()}
 
-    def learn(self, orderings: dict[str, tuple[int, ...]], trace: dict[str, np.ndarray], horizon: int) -> None:
-        """Credit robot ``r``'s learner with column ``r`` of a team trace (steps, robots, ...).
+    def learn(self, orderings: dict[str, tuple[int, ...]], trace: Trace | Mapping[str, Any], horizon: int) -> None:
+        """Credit robot ``r``'s learner with column ``r`` of a team trace (steps, robots, ...), a
+        :class:`~ppssa_envs.trace.Trace` or a mapping of its arrays (validated per robot).
 
         ``horizon`` turns a robot's summed reward into its per-step episode reward.
         """
         missing = set(self.agents) - set(orderings)
         if missing:
             raise ValueError(f"no ordering given for agent(s) {sorted(missing)}")
-        n_robots = np.shape(trace["controlling"])[1]
+        arrays = trace.as_dict() if isinstance(trace, Trace) else trace
+        n_robots = np.shape(arrays["controlling"])[1]
         if n_robots != len(self.agents):
             raise ValueError(f"the trace has {n_robots} robots, this team has {len(self.agents)} agents")
         for r, agent in enumerate(self.agents):
-            own = {key: np.asarray(trace[key])[:, r:r + 1] for key in ("active", "controlling", "next_active", "reward")}
-            own["lost_reward"] = np.asarray(trace.get("lost_reward", np.zeros(0)))
-            reward = float((own["reward"].sum() + own["lost_reward"].sum()) / horizon)
-            self.learners[agent].learn(orderings[agent], reward,
+            own = {key: np.asarray(arrays[key])[:, r:r + 1] for key in ("active", "controlling", "next_active", "reward")}
+            own = Trace.from_mapping(orderings[agent], {**own, "lost_reward": arrays.get("lost_reward")})
+            self.learners[agent].learn(orderings[agent], own.episode_reward(horizon),
                                        {"architecture": tuple(orderings[agent]), "trace": own})
 
     def state_dict(self) -> dict[str, Any]:

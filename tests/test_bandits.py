@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import ppssa_learners
-from benchmarks.harness import episode_seed_table, run_learning
+from ppssa_learners.loop import episode_seed_table, run_learning
 from ppssa_envs import decode, encode
 from ppssa_envs.tasks import LiftingTask
 from ppssa_learners.bandits import MAX_ARMS, UCB1, EpsilonGreedy, GaussianThompson, OrderingBandit
@@ -42,8 +42,9 @@ def test_sample_means_and_greedy_among_played_arms():
 
 
 def test_greedy_before_any_episode_follows_the_tie_rule():
-    assert ppssa_learners.make("egreedy", n_behaviors=5, seed=0).greedy() == arm(0)
-    learner = ppssa_learners.make("egreedy", n_behaviors=5, seed=0, ties="random")
+    assert ppssa_learners.make("egreedy", n_behaviors=5, seed=0, ties="lowest").greedy() == arm(0)
+    learner = ppssa_learners.make("egreedy", n_behaviors=5, seed=0)  # default: random ties
+    assert learner.ties == "random"
     assert learner.greedy() == arm(int(np.argmin(learner.priority)))
 
 

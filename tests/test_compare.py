@@ -91,15 +91,15 @@ def test_fastest_and_ratio():
     summary = {"methods": {m: {"budgets": {"100": entry(v)}} for m, v in medians.items()}}
     f = compare.fastest(summary, 100)
     assert f["fastest"]["method"] == "fo"
-    assert f["best_baseline"]["method"] == "ucb1" and f["best_paper_method"]["method"] == "fo"
-    assert f["baseline_over_paper_ratio"] == pytest.approx(5.0)
+    assert f["best_baseline"]["method"] == "ucb1" and f["best_trace_method"]["method"] == "fo"
+    assert f["baseline_over_trace_ratio"] == pytest.approx(5.0)
     sentence = compare._fastest_sentence(f)
-    assert "**fo**" in sentence and "5.00× the episodes of the paper method" in sentence
-    # a baseline faster than both paper methods
+    assert "**fo**" in sentence and "5.00× the episodes of the trace learner" in sentence
+    # a baseline faster than both trace learners
     summary["methods"]["ucb1"]["budgets"]["100"] = entry(4.0)
     f = compare.fastest(summary, 100)
-    assert f["fastest"]["method"] == "ucb1" and f["baseline_over_paper_ratio"] == pytest.approx(0.5)
-    assert "the paper method needs 2.00× the episodes of the baseline" in compare._fastest_sentence(f)
+    assert f["fastest"]["method"] == "ucb1" and f["baseline_over_trace_ratio"] == pytest.approx(0.5)
+    assert "the trace learner needs 2.00× the episodes of the baseline" in compare._fastest_sentence(f)
     # ties on the median: the larger share of runs that reach it wins
     summary["methods"]["zo"]["budgets"]["100"] = entry(4.0, share=0.9)
     assert compare.fastest(summary, 100)["fastest"]["method"] == "ucb1"
@@ -247,7 +247,7 @@ def run_cli(args, capsys):
 def test_unknown_method_lists_the_known_ones(capsys, tmp_path):
     code, err = run_cli(["--methods", "zo,sarsa", "--out", str(tmp_path)], capsys)
     assert code == 2
-    assert "sarsa" in err and "known methods: zo, fo, random, egreedy, ucb1, thompson, ppo, a2c, dqn, optuna" in err
+    assert "sarsa" in err and "known methods: zo, fo, random, egreedy, ucb1, thompson, random-search, ppo, a2c, dqn, optuna" in err
 
 
 @pytest.mark.parametrize("budgets", ["0", "50,-5", "ten", ""])

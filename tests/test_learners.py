@@ -20,14 +20,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ppssa_learners
-from benchmarks.harness import run_learning
+from ppssa_learners.loop import run_learning
 from ppssa_envs.architecture_selection import ArchitectureSelectionEnv
 from ppssa_envs.orderings import all_orderings, encode
 from ppssa_envs.ppssa import arbitrate
 from ppssa_envs.tasks import EpisodeBatch, LiftingTask
 from ppssa_learners import registry
 from ppssa_learners.base import Learner
-from ppssa_learners.credit import check_trace, random_change, update_values
+import ppssa_envs.registry
+from ppssa_envs.registry import Registry
+from ppssa_envs.trace import Trace
+from ppssa_learners.exploration import random_change
+from ppssa_learners.updates import update_values
 from ppssa_learners.first_order import FirstOrderLearner
 from ppssa_learners.zero_order import ZeroOrderLearner
 
@@ -131,10 +135,38 @@ def test_unknown_learner_lists_known_names():
         assert name in message
 
 
-def test_register_refuses_a_second_class_under_a_taken_name(monkeypatch):
-    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
+def test_register_refuses_a_second_class_under_a_taken_name():
     with pytest.raises(ValueError, match="'zo'"):
-        registry.register("zo", FirstOrderLearner)
+        registry.register("zo", FirstOrderLearner, group="paper")
+    assert ppssa_learners.spec("zo").factory is ZeroOrderLearner  # unchanged
+    registry.register("zo", ZeroOrderLearner, group="paper",  # the same entry again: a no-op
+                      description=ppssa_learners.spec("zo").description)
+
+
+def test_every_learner_carries_its_metadata():
+    for name in ppssa_learners.available():
+        spec = ppssa_learners.spec(name)
+        assert spec.name == name and spec.group in registry.GROUPS and spec.description
+        assert spec.extra is None or spec.extra in registry.EXTRA_INSTALL
+    assert ppssa_learners.spec("fo").uses_trace and not ppssa_learners.spec("ucb1").uses_trace
+    assert ppssa_learners.spec("dqn").budget_dependent and not ppssa_learners.spec("ppo").budget_dependent
+    assert ppssa_learners.spec("ppo").needs_budget and ppssa_learners.spec("ppo").extra == "sb3"
+
+
+def fresh_learner_registry(monkeypatch, entry_points):
+    """A copy of the learner registry whose entry-point group yields ``entry_points``."""
+    fresh = Registry("learner", entry_point_group=registry.ENTRY_POINT_GROUP, wrap=registry.LEARNERS._wrap)
+    for name, spec in registry.LEARNERS.items():
+        fresh.register(name, spec)
+    monkeypatch.setattr(registry, "LEARNERS", fresh)
+    calls = []
+
+    def fake_entry_points(**kwargs):
+        calls.append(kwargs)
+        return [ep for ep in entry_points if ep.group == kwargs.get("group")]
+
+    monkeypatch.setattr(ppssa_envs.registry, "entry_points", fake_entry_points)
+    return calls
 
 
 class ConstantLearner(Learner):
@@ -158,18 +190,11 @@ class ConstantLearner(Learner):
 
 
 def test_entry_point_learner_is_picked_up(monkeypatch):
-    calls = []
     eps = [importlib.metadata.EntryPoint(name="outside", value=f"{__name__}:ConstantLearner",
                                          group=registry.ENTRY_POINT_GROUP)]
-
-    def fake_entry_points(**kwargs):
-        calls.append(kwargs)
-        return [ep for ep in eps if ep.group == kwargs.get("group")]
-
-    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
-    monkeypatch.setattr(registry, "_entry_points_loaded", False)
-    monkeypatch.setattr(registry, "entry_points", fake_entry_points)
+    calls = fresh_learner_registry(monkeypatch, eps)
     assert "outside" in ppssa_learners.available()
+    assert ppssa_learners.spec("outside").group == "outside"
     learner = ppssa_learners.make("outside", n_behaviors=4, n_layers=2, seed=1, flavour="spicy")
     assert isinstance(learner, ConstantLearner)
     assert (learner.n_behaviors, learner.n_layers, learner.seed, learner.flavour) == (4, 2, 1, "spicy")
@@ -183,9 +208,7 @@ def test_entry_point_learner_is_picked_up(monkeypatch):
 def test_entry_point_does_not_shadow_a_builtin(monkeypatch):
     eps = [importlib.metadata.EntryPoint(name="zo", value=f"{__name__}:ConstantLearner",
                                          group=registry.ENTRY_POINT_GROUP)]
-    monkeypatch.setattr(registry, "_REGISTRY", dict(registry._REGISTRY))
-    monkeypatch.setattr(registry, "_entry_points_loaded", False)
-    monkeypatch.setattr(registry, "entry_points", lambda **kw: eps)
+    fresh_learner_registry(monkeypatch, eps)
     assert isinstance(ppssa_learners.make("zo", n_behaviors=5), ZeroOrderLearner)
 
 
@@ -240,7 +263,7 @@ def test_learning_rate_follows_36_across_episodes(name, sequential):
 
 def test_paper_defaults_alpha0_01():
     learner = ppssa_learners.make("zo", n_behaviors=5)
-    assert (learner.alpha0, learner.decay, learner.schedule, learner.selection) == (0.1, 0.99, "paper", "literal")
+    assert (learner.alpha0, learner.decay, learner.schedule, learner.selection) == (0.1, 0.99, "paper", "conditional")
     assert learner.alpha == pytest.approx(0.1)
     info = make_info((0, 1, 2, 3, 4), np.ones((1, 1, 5), dtype=bool), [[1.0]])
     for _ in range(10):
@@ -342,11 +365,11 @@ def test_update_values_equals_sequential_loop(size, data, alpha, schedule):
 
 
 # =========================================================================== selection rules
-def brute_zo_literal(V, P, n, m):
+def brute_zo_pooled(V, P, n, m):
     return [sum(V[i][T[i]] * P[i] for i in range(m)) for T in itertools.permutations(range(n), m)]
 
 
-def brute_fo_literal(V, P, n, m):
+def brute_fo_pooled(V, P, n, m):
     scores = []
     for T in itertools.permutations(range(n), m):
         total = 0.0
@@ -357,6 +380,29 @@ def brute_fo_literal(V, P, n, m):
             total += part * P[i]
         scores.append(total)
     return scores
+
+
+def brute_fo_conditional(V, patterns, probs, n, m):
+    """(22) with P(L_i controls | T): Σ_s p(s) · (V_{c0} + Σ_{q below c} V_{c>q}), from the definitions."""
+    scores = []
+    for T in itertools.permutations(range(n), m):
+        total = 0.0
+        for s, p in zip(patterns, probs):
+            bits = [bool((s >> b) & 1) for b in range(n)]
+            c, _ = plain_arbitration(bits, T)
+            if c < 0:
+                continue
+            total += p * (V[T[c]][0] + sum(V[T[c]][T[q] + 1] for q in range(c + 1, m)))
+        scores.append(total)
+    return scores
+
+
+def brute_rule(name, selection, V, P, patterns, probs, n, m):
+    if selection == "pooled":
+        return brute_zo_pooled(V, P, n, m) if name == "zo" else brute_fo_pooled(V, P, n, m)
+    if name == "fo" and selection == "conditional":
+        return brute_fo_conditional(V, patterns, probs, n, m)
+    return brute_weighted(V, patterns, probs, n, m, first_order=name == "fo")  # ZO: conditional = weighted
 
 
 def brute_weighted(V, patterns, probs, n, m, first_order):
@@ -391,17 +437,14 @@ def random_stats(learner, rng, n, m):
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("n, m", [(5, 5), (5, 3), (4, 2)])
 @pytest.mark.parametrize("name", ["zo", "fo"])
-@pytest.mark.parametrize("selection", ["literal", "weighted"])
+@pytest.mark.parametrize("selection", ["conditional", "pooled", "weighted"])
 def test_selection_against_brute_force(name, selection, n, m, seed):
     rng = np.random.default_rng([seed, n, m])
-    learner = ppssa_learners.make(name, n_behaviors=n, n_layers=m, selection=selection, explore=0.0)
+    learner = ppssa_learners.make(name, n_behaviors=n, n_layers=m, selection=selection, explore=0.0, ties="lowest")
     learner.values = rng.normal(size=learner.values.shape)
     P, patterns, probs = random_stats(learner, rng, n, m)
     V = learner.values.tolist()
-    if selection == "literal":
-        brute = brute_zo_literal(V, P, n, m) if name == "zo" else brute_fo_literal(V, P, n, m)
-    else:
-        brute = brute_weighted(V, patterns, probs, n, m, first_order=name == "fo")
+    brute = brute_rule(name, selection, V, P, patterns, probs, n, m)
     np.testing.assert_allclose(learner.scores(), brute, rtol=1e-10, atol=1e-12)
     best = list(itertools.permutations(range(n), m))[int(np.argmax(brute))]
     assert learner.greedy() == best
@@ -412,12 +455,12 @@ def test_selection_against_brute_force(name, selection, n, m, seed):
 
 
 @pytest.mark.parametrize("name", ["zo", "fo"])
-@pytest.mark.parametrize("selection", ["literal", "weighted"])
+@pytest.mark.parametrize("selection", ["conditional", "pooled", "weighted"])
 def test_selection_statistics_from_learned_traces(name, selection):
     """The probabilities the rules use are the frequencies in the traces learned from."""
     rng = np.random.default_rng(5)
     n = 5
-    learner = ppssa_learners.make(name, n_behaviors=n, selection=selection, seed=0)
+    learner = ppssa_learners.make(name, n_behaviors=n, selection=selection, seed=0, ties="lowest")
     layer_counts = np.zeros(n)
     pattern_counts: dict[int, int] = {}
     for _ in range(6):
@@ -436,18 +479,25 @@ def test_selection_statistics_from_learned_traces(name, selection):
     probs = [pattern_counts[s] / total for s in patterns]
     V = learner.values.tolist()
     P = (layer_counts / layer_counts.sum()).tolist()
-    if selection == "literal":
-        brute = brute_zo_literal(V, P, n, n) if name == "zo" else brute_fo_literal(V, P, n, n)
-    else:
-        brute = brute_weighted(V, patterns, probs, n, n, first_order=name == "fo")
+    brute = brute_rule(name, selection, V, P, patterns, probs, n, n)
     np.testing.assert_allclose(learner.scores(), brute, rtol=1e-10, atol=1e-12)
     assert learner.greedy() == list(itertools.permutations(range(n)))[int(np.argmax(brute))]
 
 
-def test_literal_layer_probability_is_uniform_before_any_record():
-    learner = ppssa_learners.make("zo", n_behaviors=3)
+def test_pooled_layer_probability_is_uniform_before_any_record():
+    learner = ppssa_learners.make("zo", n_behaviors=3, selection="pooled", ties="lowest")
     np.testing.assert_allclose(learner.stats.layer_probabilities(), [1 / 3] * 3)
     assert learner.greedy() == (0, 1, 2)  # all scores tie: the lowest ordering index
+
+
+@pytest.mark.parametrize("name", ["zo", "fo"])
+def test_ties_are_broken_uniformly_at_random_not_by_index(name):
+    # before any record every ordering ties: the greedy ordering must be uniform over all 3! = 6
+    picks = [ppssa_learners.make(name, n_behaviors=3, seed=s).greedy() for s in range(600)]
+    counts = np.array([picks.count(t) for t in itertools.permutations(range(3))])
+    assert (counts > 60).all(), counts  # 100 expected each; P(any < 60) is below 1e-4
+    learner = ppssa_learners.make(name, n_behaviors=3, seed=1)
+    assert all(learner.greedy() == learner.greedy() for _ in range(3))  # deterministic per learner
 
 
 # =========================================================================== exploration
@@ -539,7 +589,7 @@ def test_toy_task_has_a_unique_best_ordering():
 
 
 @pytest.mark.parametrize("name", ["zo", "fo"])
-@pytest.mark.parametrize("selection", ["literal", "weighted"])
+@pytest.mark.parametrize("selection", ["conditional", "pooled", "weighted"])
 def test_learners_converge_on_toy_task(name, selection):
     task = ToyTask()
     n_runs = 8
@@ -585,7 +635,7 @@ def lifting():
 
 
 @pytest.mark.parametrize("name", ["zo", "fo"])
-@pytest.mark.parametrize("selection", ["literal", "weighted"])
+@pytest.mark.parametrize("selection", ["conditional", "pooled", "weighted"])
 def test_saved_and_loaded_learner_continues_identically(name, selection, lifting):
     a = ppssa_learners.make(name, n_behaviors=5, seed=11, selection=selection, explore=0.5)
     drive(a, lifting, range(100, 112))
@@ -593,7 +643,7 @@ def test_saved_and_loaded_learner_continues_identically(name, selection, lifting
     saved = copy.deepcopy(state)
     continued = drive(a, lifting, range(200, 215))
     np.testing.assert_array_equal(state["values"], saved["values"])  # the state is a snapshot
-    b = ppssa_learners.make(name, n_behaviors=5, seed=999, selection="literal" if selection == "weighted" else "weighted",
+    b = ppssa_learners.make(name, n_behaviors=5, seed=999, selection="pooled" if selection != "pooled" else "weighted",
                             explore=0.1)
     b.load_state_dict(state)
     assert b.selection == selection and b.explore == 0.5 and b.episodes == 12
@@ -737,12 +787,14 @@ def test_learn_rejects_malformed_traces(fresh):
     assert_untouched(fresh)
 
 
-def test_check_trace_layer_range():
+def test_trace_from_mapping_validates_once():
     info = hand_info()
     info["trace"]["next_active"] = info["trace"]["next_active"].copy()
     info["trace"]["next_active"][0, 0] = 3
-    with pytest.raises(ValueError, match=r"\[-1, 3\)"):
-        check_trace(info, HAND_ORDERING, 3)
-    checked = check_trace(hand_info(), HAND_ORDERING, 3)
-    assert checked["active"].dtype == bool and checked["controlling"].dtype == np.int64
-    assert math.isclose(checked["reward"].sum(), np.sum(HAND_REWARD))
+    with pytest.raises(ValueError, match="next_active"):
+        Trace.from_mapping(HAND_ORDERING, info["trace"])
+    checked = Trace.from_mapping(HAND_ORDERING, hand_info()["trace"])
+    assert checked.active.dtype == bool and checked.controlling.dtype == np.int64
+    assert not checked.reward.flags.writeable
+    assert math.isclose(checked.reward.sum(), np.sum(HAND_REWARD))
+    assert Trace.from_mapping(HAND_ORDERING, checked) is checked  # a Trace is not checked again

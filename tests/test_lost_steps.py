@@ -71,13 +71,13 @@ def test_learners_see_the_horizon_through_the_lost_steps():
     batch = task.run(np.array([ordering] * seeds.size), seeds)
     b = int(np.flatnonzero(batch.outcome["failed"])[0])
     trace = batch.trace(b)
-    steps = trace["reward"].shape[0]
-    assert trace["lost_reward"].shape == (120 - steps,)
+    steps = trace.reward.shape[0]
+    assert trace.lost_reward.shape == (120 - steps,)
     # the trace, lost steps included, adds up to the episode reward over the horizon
-    total = trace["reward"].sum() + lt.N_ROBOTS * trace["lost_reward"].sum()
+    total = trace.reward.sum() + lt.N_ROBOTS * trace.lost_reward.sum()
     assert batch.episode_reward[b] == pytest.approx(total / (120 * lt.N_ROBOTS), abs=1e-12)
     # every record stays on the per-step reward scale: no lump of the whole lost horizon
-    assert np.abs(trace["reward"]).max() < 5 and np.abs(trace["lost_reward"]).max() < 5
+    assert np.abs(trace.reward).max() < 5 and np.abs(trace.lost_reward).max() < 5
     zo = ppssa_learners.make("zo", n_behaviors=5, schedule="count")
     zo.learn(ordering, float(batch.episode_reward[b]), {"architecture": ordering, "trace": trace})
     # with sample means, the decomposition weighted by the records' frequencies is V_T (4)

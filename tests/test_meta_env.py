@@ -17,6 +17,7 @@ from ppssa_envs import lifting_task
 from ppssa_envs.architecture_selection import ArchitectureSelectionEnv, ArchitectureSelectionVectorEnv
 from ppssa_envs.lifting_task import HAND_DESIGNED, LiftingParams, N_BEHAVIORS, N_ROBOTS
 from ppssa_envs.orderings import all_orderings, decode, encode
+from ppssa_envs.trace import Trace
 
 ENV_ID = "ppssa/ArchitectureSelection-v0"
 HORIZON = 60  # short episodes keep the suite fast; every check below holds for any horizon
@@ -63,7 +64,7 @@ def test_task_kwargs_reach_the_task():
     assert (params.delta_z, params.horizon) == (0.05, 17)
     env.reset(seed=0)
     info = env.step(0)[4]
-    assert info["trace"]["reward"].shape[0] <= 17
+    assert info["trace"].reward.shape[0] <= 17
 
 
 # --------------------------------------------------------------------------- env checkers
@@ -113,13 +114,13 @@ def test_n_layers_below_n_runs_episodes():
     assert terminated and math.isfinite(reward)
     assert info["architecture"] == ordering
     trace = info["trace"]
-    assert trace["active"].shape[1:] == (N_ROBOTS, N_BEHAVIORS)
+    assert trace.active.shape[1:] == (N_ROBOTS, N_BEHAVIORS)
     for key in ("controlling", "next_active"):
-        assert trace[key].min() >= -1 and trace[key].max() < 3
-    assert (trace["controlling"] >= 0).any()  # push_more is in T, so some layer controls
-    ctrl, nxt = highest_active_layers(trace["active"], ordering)
-    np.testing.assert_array_equal(trace["controlling"], ctrl)
-    np.testing.assert_array_equal(trace["next_active"], nxt)
+        assert getattr(trace, key).min() >= -1 and getattr(trace, key).max() < 3
+    assert (trace.controlling >= 0).any()  # push_more is in T, so some layer controls
+    ctrl, nxt = highest_active_layers(trace.active, ordering)
+    np.testing.assert_array_equal(trace.controlling, ctrl)
+    np.testing.assert_array_equal(trace.next_active, nxt)
     expected = lifting_task.simulate(ordering, [info["episode_seed"]], env.unwrapped.task.params)
     assert reward == pytest.approx(float(expected.episode_reward[0]), rel=1e-12, abs=1e-12)
 
@@ -151,7 +152,7 @@ def test_repeated_behaviour_collapsed_when_asked():
     assert info["architecture"] == (2, 1, 0)  # each lower copy removed, the upper one kept
     expected = lifting_task.simulate((2, 1, 0), [11], env.unwrapped.task.params, record="trace")
     assert reward == pytest.approx(float(expected.episode_reward[0]), rel=1e-12, abs=1e-12)
-    assert info["trace"]["controlling"].max() < 3
+    assert info["trace"].controlling.max() < 3
 
 
 def test_bad_repeats_and_encoding_options():
@@ -175,21 +176,21 @@ def test_info_keys_shapes_and_types():
     assert info["architecture"] == HAND_DESIGNED and isinstance(info["architecture"], tuple)
     assert all(type(b) is int for b in info["architecture"])
     trace = info["trace"]
-    assert set(trace) >= {"active", "controlling", "next_active", "reward"}
-    t = trace["active"].shape[0]
+    assert isinstance(trace, Trace) and trace.ordering == HAND_DESIGNED
+    t = trace.active.shape[0]
     assert 1 <= t <= HORIZON
-    assert trace["active"].shape == (t, 3, 5) and trace["active"].dtype == bool
+    assert trace.active.shape == (t, 3, 5) and trace.active.dtype == bool
     for key in ("controlling", "next_active"):
-        assert trace[key].shape == (t, 3) and np.issubdtype(trace[key].dtype, np.integer)
-        assert trace[key].min() >= -1 and trace[key].max() < 5
-    assert trace["reward"].shape == (t, 3) and np.issubdtype(trace["reward"].dtype, np.floating)
+        assert getattr(trace, key).shape == (t, 3) and np.issubdtype(getattr(trace, key).dtype, np.integer)
+        assert getattr(trace, key).min() >= -1 and getattr(trace, key).max() < 5
+    assert trace.reward.shape == (t, 3) and np.issubdtype(trace.reward.dtype, np.floating)
     assert isinstance(info["success"], bool) and isinstance(info["failed"], bool)
     assert isinstance(info["max_tilt"], float) and info["max_tilt"] >= 0
     assert np.asarray(info["final_heights"]).shape == (3,)
     # the trace is the PPSSA arbitration of the chosen ordering
-    ctrl, nxt = highest_active_layers(trace["active"], HAND_DESIGNED)
-    np.testing.assert_array_equal(trace["controlling"], ctrl)
-    np.testing.assert_array_equal(trace["next_active"], nxt)
+    ctrl, nxt = highest_active_layers(trace.active, HAND_DESIGNED)
+    np.testing.assert_array_equal(trace.controlling, ctrl)
+    np.testing.assert_array_equal(trace.next_active, nxt)
 
 
 @pytest.mark.parametrize("action", [0, 37, 119])
@@ -199,7 +200,7 @@ def test_reward_is_trace_mean_over_horizon(action):
     _, reward, _, _, info = env.step(action)
     horizon = env.unwrapped.task.horizon
     assert horizon == HORIZON
-    assert reward == pytest.approx(info["trace"]["reward"].sum() / (horizon * 3), rel=1e-12, abs=1e-12)
+    assert reward == pytest.approx(info["trace"].reward.sum() / (horizon * 3), rel=1e-12, abs=1e-12)
 
 
 def test_failed_episode_reward_still_over_whole_horizon():
@@ -215,10 +216,10 @@ def test_failed_episode_reward_still_over_whole_horizon():
             break
     assert failed is not None, "expected a failing episode with push_more on top"
     reward, info = failed
-    steps_run = info["trace"]["reward"].shape[0]
+    steps_run = info["trace"].reward.shape[0]
     assert steps_run < 200
-    assert info["trace"]["lost_reward"].shape == (200 - steps_run,)
-    total = info["trace"]["reward"].sum() + 3 * info["trace"]["lost_reward"].sum()
+    assert info["trace"].lost_reward.shape == (200 - steps_run,)
+    total = info["trace"].reward.sum() + 3 * info["trace"].lost_reward.sum()
     assert reward == pytest.approx(total / (200 * 3), rel=1e-12, abs=1e-12)
 
 
@@ -254,7 +255,7 @@ def test_episode_seed_option_matches_simulate():
         assert reward == float(expected.episode_reward[0])
         t = int(expected.n_steps[0])
         for key in ("active", "controlling", "next_active", "reward"):
-            np.testing.assert_array_equal(info["trace"][key], getattr(expected, key)[0, :t])
+            np.testing.assert_array_equal(getattr(info["trace"], key), getattr(expected, key)[0, :t])
         assert info["success"] == bool(expected.success[0])
         assert info["failed"] == bool(expected.failed[0])
         assert info["max_tilt"] == float(expected.max_tilt[0])
@@ -297,9 +298,10 @@ def test_native_vector_env_matches_single_env():
         assert rewards[k] == reward, (k, rewards[k], reward)
         assert tuple(info["architecture"][k]) == sinfo["architecture"] == decode(int(action), 5)
         t = int(info["n_steps"][k])
-        assert t == sinfo["trace"]["reward"].shape[0]
+        assert t == sinfo["trace"].reward.shape[0]
         for key in ("active", "controlling", "next_active", "reward"):
-            np.testing.assert_array_equal(info["trace"][key][k, :t], sinfo["trace"][key])
+            np.testing.assert_array_equal(getattr(info["trace"][k], key), getattr(sinfo["trace"], key))
+        assert info["trace"][k] == sinfo["trace"]
         assert bool(info["success"][k]) == sinfo["success"]
         assert bool(info["failed"][k]) == sinfo["failed"]
 

@@ -30,7 +30,7 @@ TINY = ["--runs", str(RUNS), "--episodes", str(EPISODES), "--oracle-episodes", "
 FIELDS = ["method", "learner", "selection", "delta_z", "run", "episode", "performance", "ordering", "greedy"]
 METHOD_KEYS = ["final_performance", "greedy_final_performance", "optimal_class_fraction",
                "hand_designed_fraction", "hand_designed_performance"]
-ALL_KEYS = [(learner, selection, dz) for selection in ("literal", "weighted")
+ALL_KEYS = [(learner, selection, dz) for selection in ("conditional", "pooled", "weighted")
             for learner, dz in (("zo", 0.2), ("fo", 0.05), ("zo", 0.05), ("fo", 0.2))]
 
 
@@ -49,7 +49,7 @@ def read_curves(path: Path) -> tuple[list[str], list[list[str]]]:
 
 def read_records(path: Path) -> tuple[list[str], list[dict[str, str]]]:
     """curves.csv as dicts, tolerating the known bug (see test_curves_csv_is_well_formed): method
-    labels such as ``zo[dz=0.2,literal]`` are written unquoted, so their comma splits them into
+    labels such as ``zo[dz=0.2,conditional]`` are written unquoted, so their comma splits them into
     two fields. Rejoining them keeps the checks below meaningful before and after a fix."""
     header, rows = read_curves(path)
     records = []
@@ -107,7 +107,7 @@ def test_summary_has_the_keys_per_method(tiny_run):
         for key in ("optimal_class_fraction", "hand_designed_fraction"):
             assert 0.0 <= method[key] <= 1.0
     paper = {(m["learner"], m["selection"], m["delta_z"]) for m in summary["methods"].values() if m["paper_setting"]}
-    assert paper == {("zo", "literal", 0.2), ("fo", "literal", 0.05)}  # the paper's δz per method
+    assert paper == {("zo", "conditional", 0.2), ("fo", "conditional", 0.05)}  # the paper's δz per method
 
 
 def test_curves_csv_is_well_formed(tiny_run):
@@ -194,7 +194,7 @@ def test_interrupted_run_leaves_finished_group_readable(monkeypatch, tmp_path, c
     complete row of the first group (δz = 0.05), and nothing of the second."""
     calls = interrupt_on_call(monkeypatch, 2)
     out = tmp_path / "interrupted"
-    status = cli_main(["reproduce", *TINY, "--selection", "literal", "--out", str(out),
+    status = cli_main(["reproduce", *TINY, "--selection", "conditional", "--out", str(out),
                        "--cache-dir", str(cache_dir)])
     assert status == 130 and calls == [1, 2]
     assert "interrupted" in capsys.readouterr().err
@@ -206,7 +206,7 @@ def test_interrupted_run_leaves_finished_group_readable(monkeypatch, tmp_path, c
         ordering_from_str(record["greedy"])
         key = ("hand_designed",) if record["method"] == "hand_designed" else key_of(record)
         methods.setdefault(key, []).append(record)
-    first_group = [("fo", "literal", 0.05), ("zo", "literal", 0.05)]
+    first_group = [("fo", "conditional", 0.05), ("zo", "conditional", 0.05)]
     assert sorted(methods) == sorted(first_group + [("hand_designed",)])
     for key in first_group:
         assert sorted((int(r["run"]), int(r["episode"])) for r in methods[key]) == [
@@ -221,10 +221,10 @@ def test_interrupted_mid_group_keeps_finished_chunks(monkeypatch, tmp_path, cach
     """With one run per chunk, an interrupt in the second chunk keeps run 0 of the first group."""
     interrupt_on_call(monkeypatch, 2)
     out = tmp_path / "chunked"
-    status = cli_main(["reproduce", *TINY, "--selection", "literal", "--chunk", "1", "--out", str(out),
+    status = cli_main(["reproduce", *TINY, "--selection", "conditional", "--chunk", "1", "--out", str(out),
                        "--cache-dir", str(cache_dir)])
     assert status == 130
     _, records = read_records(out / "curves.csv")
     learned = [r for r in records if r["method"] != "hand_designed"]
     assert len(learned) == 2 * EPISODES
-    assert {(key_of(r), r["run"]) for r in learned} == {(("fo", "literal", 0.05), "0"), (("zo", "literal", 0.05), "0")}
+    assert {(key_of(r), r["run"]) for r in learned} == {(("fo", "conditional", 0.05), "0"), (("zo", "conditional", 0.05), "0")}

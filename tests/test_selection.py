@@ -13,11 +13,12 @@ from hypothesis import strategies as st
 import ppssa_learners
 from ppssa_envs.orderings import all_orderings
 from ppssa_envs.ppssa import arbitrate
-from ppssa_learners import selection
-from ppssa_learners.selection import (ENUMERATION_LIMIT, make_objective, neighbours, resolve_search, select,
-                                      subset_dp)
+from ppssa_envs.subset_dp import subset_dp
+from ppssa_learners import scores
+from ppssa_learners.objectives import make_objective
+from ppssa_learners.search import ENUMERATION_LIMIT, neighbours, resolve_search, select
 
-RULES = [("zo", "literal"), ("zo", "weighted"), ("fo", "literal"), ("fo", "weighted")]
+RULES = [("zo", "pooled"), ("zo", "conditional"), ("fo", "pooled"), ("fo", "conditional"), ("fo", "weighted")]
 
 
 def random_objective(kind: str, form: str, n: int, m: int, seed: int, n_patterns: int = 40,
@@ -41,7 +42,11 @@ def test_exact_methods_equal_brute_force(size, seed, rule, integer):
     n, m = size
     objective = random_objective(*rule, n, m, seed, integer=integer)
     brute = objective.scores(all_orderings(n, m)).max()
-    methods = ["dp", "exact"] + (["assignment"] if rule == ("zo", "literal") else [])
+    methods = ["dp", "exact"] + (["assignment"] if rule == ("zo", "pooled") else [])
+    if rule == ("fo", "conditional") and m < n:  # no exact DP: "exact" enumerates, "dp" refuses
+        methods = ["exact"]
+        with pytest.raises(ValueError, match="m = n"):
+            select(objective, "dp")
     for method in methods:
         result = select(objective, method)
         assert result.exact
@@ -103,7 +108,7 @@ def test_enumerated_layers_equal_arbitrate(size, seed, n_patterns):
     n, m = size
     patterns = np.random.default_rng(seed).random((n_patterns, n)) < 0.4
     orderings = all_orderings(n, m)
-    ctrl, nxt = selection._enumerated_layers(n, m, patterns)
+    ctrl, nxt = scores._enumerated_layers(n, m, patterns)
     ref_ctrl, ref_next = arbitrate(np.broadcast_to(patterns, (orderings.shape[0],) + patterns.shape), orderings)
     assert np.array_equal(ctrl, ref_ctrl) and np.array_equal(nxt, ref_next)
 
@@ -124,12 +129,12 @@ def _original_weighted(kind, values, patterns, probs, orderings):
 
 
 @pytest.mark.parametrize("kind", ["zo", "fo"])
-@pytest.mark.parametrize("selection_form", ["literal", "weighted"])
+@pytest.mark.parametrize("selection_form", ["pooled", "weighted"])
 def test_greedy_for_small_n_is_the_original_enumeration(kind, selection_form):
     rng = np.random.default_rng(7)
     for trial in range(6):
         n = (5, 6, 3)[trial % 3]
-        learner = ppssa_learners.make(kind, n_behaviors=n, seed=trial, selection=selection_form)
+        learner = ppssa_learners.make(kind, n_behaviors=n, seed=trial, selection=selection_form, ties="lowest")
         assert learner.n_orderings <= ENUMERATION_LIMIT
         # tables with exact ties (integer values) and observed statistics
         learner.values[...] = rng.integers(-1, 2, size=learner.values.shape)
@@ -141,7 +146,7 @@ def test_greedy_for_small_n_is_the_original_enumeration(kind, selection_form):
             expected_scores = _original_weighted(kind, learner.values, patterns, probs, orderings)
             assert np.array_equal(learner.scores(), expected_scores)
         else:
-            expected_scores = learner.scores(np.array(orderings))  # literal scores are unchanged code
+            expected_scores = learner.scores(np.array(orderings))  # pooled scores are unchanged code
         expected = tuple(int(x) for x in orderings[int(np.argmax(expected_scores))])
         assert learner.greedy() == expected
         assert learner.last_selection == "enumerate"
@@ -171,8 +176,8 @@ def test_learner_search_option_and_state():
 
 def test_auto_picks_by_size():
     assert resolve_search(random_objective("fo", "weighted", 8, 8, 0), "auto") == "enumerate"
-    assert resolve_search(random_objective("zo", "literal", 12, 12, 0), "auto") == "assignment"
-    assert resolve_search(random_objective("fo", "literal", 12, 12, 0), "auto") == "dp"
+    assert resolve_search(random_objective("zo", "pooled", 12, 12, 0), "auto") == "assignment"
+    assert resolve_search(random_objective("fo", "pooled", 12, 12, 0), "auto") == "dp"
     assert resolve_search(random_objective("zo", "weighted", 16, 16, 0), "auto") == "dp"
     assert resolve_search(random_objective("fo", "weighted", 17, 17, 0), "auto") == "local"
     with pytest.raises(ValueError, match="too many to enumerate"):
@@ -198,16 +203,16 @@ def test_selection_for_twenty_behaviours_completes(rule):
     elapsed = time.perf_counter() - start
     assert elapsed < 5.0  # a functional bound (the benchmark reports the real timings)
     assert sorted(result.ordering) == list(range(n))
-    assert result.method == ("assignment" if rule == ("zo", "literal") else "local")
+    assert result.method == ("assignment" if rule == ("zo", "pooled") else "local")
     assert math.isfinite(result.score)
 
 
 def test_make_objective_errors():
     with pytest.raises(ValueError, match="shape"):
-        make_objective("zo", "literal", np.zeros((3, 3)), 4, 3, layer_probs=np.ones(3))
+        make_objective("zo", "pooled", np.zeros((3, 3)), 4, 3, layer_probs=np.ones(3))
     with pytest.raises(ValueError, match="layer_probs"):
-        make_objective("zo", "literal", np.zeros((3, 4)), 4, 3)
+        make_objective("zo", "pooled", np.zeros((3, 4)), 4, 3)
     with pytest.raises(ValueError, match="patterns"):
         make_objective("fo", "weighted", np.zeros((4, 5)), 4, 3)
     with pytest.raises(ValueError, match="unknown rule"):
-        make_objective("so", "literal", np.zeros((3, 4)), 4, 3, layer_probs=np.ones(3))
+        make_objective("so", "pooled", np.zeros((3, 4)), 4, 3, layer_probs=np.ones(3))

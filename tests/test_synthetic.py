@@ -10,7 +10,7 @@ import pytest
 
 import ppssa_envs  # noqa: F401  (registers the meta-env and task="synthetic")
 import ppssa_learners
-from benchmarks.harness import episode_seed_table, run_learning
+from ppssa_learners.loop import episode_seed_table, run_learning
 from ppssa_envs.orderings import all_orderings
 from ppssa_envs.ppssa import arbitrate
 from ppssa_envs.synthetic import SyntheticTask
@@ -129,7 +129,7 @@ def test_meta_env_runs_the_synthetic_task():
     env.reset(seed=0)
     _, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert terminated and not truncated and np.isfinite(reward)
-    assert info["trace"]["active"].shape == (12, 1, 8)
+    assert info["trace"].active.shape == (12, 1, 8)
     assert len(info["architecture"]) == 6 and np.isfinite(info["expected_reward"])
     json.dumps(env.unwrapped.task.config())
     learner = ppssa_learners.make("fo", n_behaviors=8, n_layers=6, seed=0)
@@ -184,7 +184,7 @@ def test_benchmark_command_writes_its_files(tmp_path):
 
     out = tmp_path / "synthetic"
     code = cli_main(["synthetic", "--sizes", "4,9", "--instances", "1", "--seeds", "2", "--episodes", "4",
-                     "--methods", "zo-weighted,fo-literal,ucb1,random-search", "--timing-repeats", "1",
+                     "--methods", "zo-conditional,fo-pooled,ucb1,random-search", "--timing-repeats", "1",
                      "--out", str(out), "--no-progress"])
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
