@@ -7,7 +7,7 @@ path). A command module exposes
 * ``main(args) -> int | None``: run with the parsed namespace (``None`` means success);
 * optionally ``HELP``: a one-line summary (else the first line of the module docstring).
 
-Adding a command is one line in :data:`COMMANDS` plus its module. Modules are imported lazily:
+Adding a command is one name in :data:`COMMANDS` plus its module ``benchmarks.<name>``. Modules are imported lazily:
 running a command imports only that command's module; ``--help`` imports all of them to list
 them (a module that fails to import is listed with the reason and refuses to run).
 
@@ -26,24 +26,22 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from benchmarks.common import BenchmarkError, prepare_out_dir
+from ppssa_envs.registry import Registry
 
-#: name -> module path of every command.
-COMMANDS: dict[str, str] = {
-    "rank": "benchmarks.rank",
-    "throughput": "benchmarks.throughput",
-    "reproduce": "benchmarks.reproduce",
-    "synthetic": "benchmarks.synthetic",
-    "compare": "benchmarks.compare",
-}
+#: name -> module path of every command (a registry like the tasks' and the learners': a taken
+#: name is refused)
+COMMANDS: Registry[str] = Registry("command")
+for _name in ("rank", "throughput", "reproduce", "synthetic", "compare"):
+    COMMANDS.register(_name, f"benchmarks.{_name}")
 
 PROG = "python -m benchmarks"
 
 
 def _load(name: str) -> ModuleType:
-    module = importlib.import_module(COMMANDS[name])
+    module = importlib.import_module(COMMANDS.get(name))
     for attribute in ("add_arguments", "main"):
         if not callable(getattr(module, attribute, None)):
-            raise ImportError(f"command module {COMMANDS[name]} has no {attribute}() function")
+            raise ImportError(f"command module {COMMANDS.get(name)} has no {attribute}() function")
     return module
 
 

@@ -233,22 +233,14 @@ def as_ordering(ordering: Any, names: Sequence[str] = BEHAVIOR_NAMES) -> tuple[i
 
 # --------------------------------------------------------------------------- parameters
 def params_to_dict(params: LiftingParams | None) -> dict[str, Any]:
-    """A JSON-ready dict of every field of ``params`` (defaults when None); tuples become lists."""
-    params = LiftingParams() if params is None else params
-    result = {}
-    for field in dataclasses.fields(params):
-        result[field.name] = to_jsonable(getattr(params, field.name))
-    return result
+    """A JSON-ready dict of every field of ``params`` (defaults when None): :meth:`LiftingParams.to_dict`."""
+    return (LiftingParams() if params is None else params).to_dict()
 
 
 def params_from_dict(data: Mapping[str, Any]) -> LiftingParams:
-    """Inverse of :func:`params_to_dict` (lists turn back into the tuples the fields expect)."""
-    known = {f.name: f for f in dataclasses.fields(LiftingParams)}
-    unknown = set(data) - set(known)
-    if unknown:
-        raise ValueError(f"unknown lifting parameter(s) {sorted(unknown)}; known: {sorted(known)}")
-    values = {k: (tuple(v) if isinstance(v, list) else v) for k, v in data.items()}
-    return LiftingParams(**values)
+    """Inverse of :func:`params_to_dict`: :meth:`LiftingParams.replace` on the defaults (which
+    names unknown fields and turns the JSON list of ``mass_range`` back into a tuple)."""
+    return LiftingParams().replace(**dict(data))
 
 
 def _parse_param_assignment(text: str) -> tuple[str, Any]:

@@ -1,5 +1,5 @@
 """The architecture-selection meta-environment ``ppssa/ArchitectureSelection-v0`` (single and native
-vector), against its module docstring (the spec), DESIGN §4 and issue 3."""
+vector), against its module docstring (the spec) and docs/design.md §4."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def make(**kwargs):
 
 
 def highest_active_layers(active: np.ndarray, ordering) -> tuple[np.ndarray, np.ndarray]:
-    """Controlling / next active layer of every (step, robot), by a plain loop (DESIGN §2)."""
+    """Controlling / next active layer of every (step, robot), by a plain loop (docs/design.md §2)."""
     t_max, robots, _ = active.shape
     ctrl = np.full((t_max, robots), -1)
     nxt = np.full((t_max, robots), -1)
