@@ -19,7 +19,7 @@ from ppssa_envs.registry import Registry
 from ppssa_envs.rendering import draw_lifting_frame
 from ppssa_envs.trace import Trace
 
-__all__ = ["EpisodeBatch", "Task", "LiftingTask", "TASKS", "make_task", "register_task"]
+__all__ = ["EpisodeBatch", "Task", "LiftingTask", "RelabelledTask", "TASKS", "make_task", "register_task"]
 
 
 @dataclass
@@ -143,6 +143,42 @@ class LiftingTask:
 
     def config(self) -> dict[str, Any]:
         return {"task": self.name, **self.params.to_dict()}
+
+
+class RelabelledTask:
+    """``task`` with its behaviours renumbered: behaviour ``k`` here is ``task``'s behaviour
+    ``permutation[k]``.
+
+    Orderings given to :meth:`run` and the orderings and activations it returns are in the new
+    numbering; the episodes are the same. A learner's results must not depend on how the
+    behaviours happen to be numbered (``docs/design.md`` §5): run it on a relabelled task, map
+    its orderings back with :meth:`to_original`, and compare (``tests/test_relabelling.py``).
+    """
+
+    def __init__(self, task: Task, permutation: Any) -> None:
+        permutation = np.asarray(permutation, dtype=np.int64)
+        if sorted(permutation.tolist()) != list(range(task.n_behaviors)):
+            raise ValueError(f"permutation must be a permutation of range({task.n_behaviors}), got {permutation.tolist()}")
+        self.task, self.permutation = task, permutation
+        self.inverse = np.argsort(permutation)
+        self.name = f"{task.name}[relabelled]"
+        self.n_behaviors, self.n_robots = task.n_behaviors, task.n_robots
+        self.behavior_names = tuple(task.behavior_names[j] for j in permutation)
+
+    def to_original(self, orderings: Any) -> np.ndarray:
+        """Orderings in the new numbering -> the same orderings in ``task``'s numbering."""
+        return self.permutation[np.asarray(orderings, dtype=np.int64)]
+
+    def run(self, orderings: np.ndarray, seeds: np.ndarray, record: str = "trace") -> EpisodeBatch:
+        batch = self.task.run(self.to_original(orderings), seeds, record=record)
+        return EpisodeBatch(
+            orderings=self.inverse[batch.orderings], episode_reward=batch.episode_reward, n_steps=batch.n_steps,
+            active=None if batch.active is None else batch.active[..., self.permutation],
+            controlling=batch.controlling, next_active=batch.next_active, reward=batch.reward,
+            outcome=batch.outcome, raw=batch.raw, lost_reward=batch.lost_reward)
+
+    def config(self) -> dict[str, Any]:
+        return {**self.task.config(), "relabelling": self.permutation.tolist()}
 
 
 #: task name -> factory (``task="lifting"``); outside packages may add theirs through the
