@@ -23,13 +23,14 @@ import math
 import os
 import platform
 import tempfile
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
 from ppssa_envs import BEHAVIOR_NAMES, LiftingParams, validate_ordering
+from ppssa_envs.validation import SEED_MAX
 
 __all__ = [
     "BenchmarkError",
@@ -306,15 +307,26 @@ def params_from_args(args: argparse.Namespace) -> LiftingParams:
 
 
 # --------------------------------------------------------------------------- argparse types
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def int_at_least(minimum: int) -> Callable[[str], int]:
+    """argparse type: an integer >= ``minimum`` (and at most the seed range, ``2**63 - 1``)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+        if not minimum <= value <= SEED_MAX:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{minimum}, {SEED_MAX}], got {value}")
+        return value
+
+    parse.__name__ = f"int_at_least_{minimum}"
+    return parse
+
+
+#: argparse types: counts >= 1, seeds >= 0, sample sizes >= 2
+positive_int = int_at_least(1)
+nonnegative_int = int_at_least(0)
+at_least_two = int_at_least(2)
 
 
 def probability(text: str) -> float:

@@ -27,11 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS, EPISODES = 2, 3
 TINY = ["--runs", str(RUNS), "--episodes", str(EPISODES), "--oracle-episodes", "20", "--eval-episodes", "2",
         "--horizon", "40", "--no-progress"]
-FIELDS = ["method", "learner", "selection", "delta_z", "run", "episode", "performance", "ordering", "greedy"]
+FIELDS = ["method", "learner", "variant", "delta_z", "run", "episode", "performance", "ordering", "greedy"]
 METHOD_KEYS = ["final_performance", "greedy_final_performance", "optimal_class_fraction",
                "hand_designed_fraction", "hand_designed_performance"]
-ALL_KEYS = [(learner, selection, dz) for selection in ("conditional", "pooled", "weighted")
-            for learner, dz in (("zo", 0.2), ("fo", 0.05), ("zo", 0.05), ("fo", 0.2))]
+ALL_KEYS = [(m.learner, m.variant, m.delta_z) for m in reproduce._methods(sensitivity=True)]
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -62,8 +61,8 @@ def read_records(path: Path) -> tuple[list[str], list[dict[str, str]]]:
 
 
 def key_of(record: dict) -> tuple[str, str, float]:
-    """A learning method as (learner, selection, δz), independent of how its label is spelled."""
-    return record["learner"], record["selection"], float(record["delta_z"])
+    """A learning method as (learner, variant, δz), independent of how its label is spelled."""
+    return record["learner"], record["variant"], float(record["delta_z"])
 
 
 @pytest.fixture(scope="module")
@@ -89,14 +88,18 @@ def test_writes_every_output(tiny_run):
     report = (tiny_run / "report.md").read_text(encoding="utf-8")
     assert report.startswith("#")
     summary = json.loads((tiny_run / "summary.json").read_text(encoding="utf-8"))
-    for label in summary["methods"]:
-        assert label in report
+    for label, method in summary["methods"].items():
+        if method["variant"] == "default":
+            assert label in report
+        else:  # a row of the sensitivity table
+            assert f"| {method['delta_z']:g} | {method['variant']} |" in report, label
+    assert "## Sensitivity" in report and "## The paper's claims" in report
     assert not list(tiny_run.glob(".*.tmp"))  # no temporary files left behind
 
 
 def test_summary_has_the_keys_per_method(tiny_run):
     summary = json.loads((tiny_run / "summary.json").read_text(encoding="utf-8"))
-    keys = [(m["learner"], m["selection"], m["delta_z"]) for m in summary["methods"].values()]
+    keys = [(m["learner"], m["variant"], m["delta_z"]) for m in summary["methods"].values()]
     assert sorted(keys) == sorted(ALL_KEYS)
     assert summary["protocol"]["runs"] == RUNS and summary["protocol"]["episodes"] == EPISODES
     assert summary["protocol"]["alpha0"] == 0.1 and summary["protocol"]["decay"] == 0.99
@@ -106,8 +109,8 @@ def test_summary_has_the_keys_per_method(tiny_run):
             assert isinstance(method[key], (int, float)) and math.isfinite(method[key]), (label, key)
         for key in ("optimal_class_fraction", "hand_designed_fraction"):
             assert 0.0 <= method[key] <= 1.0
-    paper = {(m["learner"], m["selection"], m["delta_z"]) for m in summary["methods"].values() if m["paper_setting"]}
-    assert paper == {("zo", "conditional", 0.2), ("fo", "conditional", 0.05)}  # the paper's δz per method
+    paper = {(m["learner"], m["variant"], m["delta_z"]) for m in summary["methods"].values() if m["paper_setting"]}
+    assert paper == {("zo", "default", 0.2), ("fo", "default", 0.05)}  # the paper's δz per method
 
 
 def test_curves_csv_is_well_formed(tiny_run):
@@ -139,7 +142,7 @@ def test_curves_csv_rows_and_summary_agree(tiny_run):
     summary = json.loads((tiny_run / "summary.json").read_text(encoding="utf-8"))
     last = min(5, EPISODES)
     for label, method in summary["methods"].items():
-        key = (method["learner"], method["selection"], method["delta_z"])
+        key = (method["learner"], method["variant"], method["delta_z"])
         assert labels[key] == {label}  # the CSV's method column is the summary's key
         perf = np.zeros((RUNS, EPISODES))
         for r in by_method[key]:
@@ -194,7 +197,7 @@ def test_interrupted_run_leaves_finished_group_readable(monkeypatch, tmp_path, c
     complete row of the first group (δz = 0.05), and nothing of the second."""
     calls = interrupt_on_call(monkeypatch, 2)
     out = tmp_path / "interrupted"
-    status = cli_main(["reproduce", *TINY, "--selection", "conditional", "--out", str(out),
+    status = cli_main(["reproduce", *TINY, "--no-sensitivity", "--out", str(out),
                        "--cache-dir", str(cache_dir)])
     assert status == 130 and calls == [1, 2]
     assert "interrupted" in capsys.readouterr().err
@@ -206,14 +209,14 @@ def test_interrupted_run_leaves_finished_group_readable(monkeypatch, tmp_path, c
         ordering_from_str(record["greedy"])
         key = ("hand_designed",) if record["method"] == "hand_designed" else key_of(record)
         methods.setdefault(key, []).append(record)
-    first_group = [("fo", "conditional", 0.05), ("zo", "conditional", 0.05)]
+    first_group = [("fo", "default", 0.05), ("zo", "default", 0.05)]
     assert sorted(methods) == sorted(first_group + [("hand_designed",)])
     for key in first_group:
         assert sorted((int(r["run"]), int(r["episode"])) for r in methods[key]) == [
             (r, e) for r in range(RUNS) for e in range(EPISODES)]
     assert len(methods[("hand_designed",)]) == 2 * RUNS * EPISODES
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert sorted((m["learner"], m["selection"], m["delta_z"]) for m in summary["methods"].values()) == first_group
+    assert sorted((m["learner"], m["variant"], m["delta_z"]) for m in summary["methods"].values()) == first_group
     assert not (out / "report.md").exists()
 
 
@@ -221,10 +224,10 @@ def test_interrupted_mid_group_keeps_finished_chunks(monkeypatch, tmp_path, cach
     """With one run per chunk, an interrupt in the second chunk keeps run 0 of the first group."""
     interrupt_on_call(monkeypatch, 2)
     out = tmp_path / "chunked"
-    status = cli_main(["reproduce", *TINY, "--selection", "conditional", "--chunk", "1", "--out", str(out),
+    status = cli_main(["reproduce", *TINY, "--no-sensitivity", "--chunk", "1", "--out", str(out),
                        "--cache-dir", str(cache_dir)])
     assert status == 130
     _, records = read_records(out / "curves.csv")
     learned = [r for r in records if r["method"] != "hand_designed"]
     assert len(learned) == 2 * EPISODES
-    assert {(key_of(r), r["run"]) for r in learned} == {(("fo", "conditional", 0.05), "0"), (("zo", "conditional", 0.05), "0")}
+    assert {(key_of(r), r["run"]) for r in learned} == {(("fo", "default", 0.05), "0"), (("zo", "default", 0.05), "0")}
