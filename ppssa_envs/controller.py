@@ -26,6 +26,11 @@ class PPSSAController:
     the next active layer; :meth:`record_rewards` adds the step's rewards (with the env's infos:
     the step's own reward, the lost steps after a slip kept apart). :meth:`trace` returns
     them as arrays shaped like the meta-environment's ``info["trace"]``.
+
+    :meth:`act` accepts the env's float32 observations; the behaviours then see float32-rounded
+    heights and tilt, which can flip a threshold (``z ≥ z_goal``, ``τ > τ0``) within float32
+    rounding of it. Acting on the env's ``exact_observations()`` (as :func:`run_episode` does)
+    reproduces the batch core bit for bit. Actions are float64 arrays of shape ``(1,)``.
     """
 
     def __init__(self, orderings: Sequence[int] | Mapping[str, Sequence[int]],
@@ -73,14 +78,16 @@ class PPSSAController:
 
     def record_rewards(self, rewards: Mapping[str, float], infos: Mapping[str, dict] | None = None) -> None:
         """Record a step's rewards. With the env's ``infos``, the step's own reward
-        (``step_reward``) is recorded and the steps lost after a slip are kept apart
-        (``lost_reward``), as in the batch core's trace."""
+        (``step_reward``) is recorded and the steps lost after a slip are kept apart, as in the
+        batch core's trace: the env's info gives their count (``lost_steps``) after step
+        ``step``, and each lost step ``j`` scored ``lifting_task.lost_step_reward(j)``."""
         infos = infos or {}
         own = [infos.get(a, {}).get("step_reward", rewards.get(a, 0.0)) for a in self.agents]
         self._rewards.append(np.array(own, dtype=np.float64))
-        lost = next((i["lost_reward"] for i in infos.values() if "lost_reward" in i), None)
-        if lost is not None:
-            self._lost = np.asarray(lost, dtype=np.float64)
+        info = next((i for i in infos.values() if i.get("lost_steps", 0) > 0), None)
+        if info is not None:  # the same for every robot
+            first = int(info["step"]) + 1
+            self._lost = task.lost_step_reward(np.arange(first, first + int(info["lost_steps"])), self.params)
 
     def trace(self) -> dict[str, np.ndarray]:
         """``active`` (t, r, n) bool, ``controlling`` / ``next_active`` (t, r) int, ``reward`` (t, r),
@@ -97,19 +104,29 @@ class PPSSAController:
 
 def run_episode(env: Any, controller: PPSSAController, seed: int | None = None,
                 options: dict | None = None, frames: bool = False) -> dict[str, Any]:
-    """Run one episode of a lifting env under ``controller``; return its trace and trajectory."""
+    """Run one episode of a lifting env under ``controller``; return its trace and trajectory.
+
+    The controller acts on the env's float64 observations (``exact_observations()``, where the
+    env has them) and the trajectory ``z``/``tilt`` is the float64 state (``exact_state()``), so
+    the episode is bit-identical to ``lifting_task.simulate`` of the same ordering and episode seed.
+    """
+    base = getattr(env, "unwrapped", env)
+    exact_obs = getattr(base, "exact_observations", None)
+    exact_state = getattr(base, "exact_state", env.state)
     controller.reset()
     observations, _ = env.reset(seed=seed, options=options)
-    heights, tilts, images = [env.state()[:3]], [env.state()[6]], []
+    state = exact_state()
+    heights, tilts, images = [state[:3]], [state[6]], []
     if frames:
         images.append(env.render())
     infos: dict = {}
     while env.agents:
-        actions = controller.act(observations)
+        actions = controller.act(exact_obs() if exact_obs is not None else observations)
         observations, rewards, _, _, infos = env.step(actions)
         controller.record_rewards(rewards, infos)
-        heights.append(env.state()[:3])
-        tilts.append(env.state()[6])
+        state = exact_state()
+        heights.append(state[:3])
+        tilts.append(state[6])
         if frames:
             images.append(env.render())
     last = next(iter(infos.values()), {})
@@ -120,5 +137,5 @@ def run_episode(env: Any, controller: PPSSAController, seed: int | None = None,
         "failed": bool(last.get("failed", False)),
         "success": bool(last.get("success", False)),
         "frames": images,
-        "episode_seed": env.episode_seed,
+        "episode_seed": base.episode_seed,
     }

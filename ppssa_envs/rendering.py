@@ -1,6 +1,10 @@
-"""A small numpy rasteriser for the lifting task's ``rgb_array`` frames (no GUI dependency)."""
+"""A small numpy rasteriser for the lifting task's ``rgb_array`` frames (no GUI dependency), and
+the pygame window of ``render_mode="human"`` (pygame imported only when a window opens)."""
 
 from __future__ import annotations
+
+import os
+from typing import Any
 
 import numpy as np
 
@@ -70,3 +74,48 @@ def draw_lifting_frame(z: np.ndarray, tilt: float, z_goal: float, tau0: float, t
         y = ground - mark / full * (ground - 30)
         _fill(canvas, gauge_x0 - 4, y - 1, gauge_x1 + 4, y + 1, (0, 0, 0))
     return canvas
+
+
+class LiftingWindow:
+    """A pygame window showing ``rgb_array`` frames at ``fps`` frames per second.
+
+    pygame (``pip install "ppssa[render]"``) is imported when the first window opens; without a
+    display, ``SDL_VIDEODRIVER=dummy`` gives a headless window (what the tests use). pygame has one
+    display per process, so every window of a process shares it.
+    """
+
+    def __init__(self, fps: float, caption: str = "ppssa") -> None:
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")  # no banner on stdout
+        try:
+            import pygame
+        except ImportError as error:
+            from gymnasium.error import DependencyNotInstalled
+
+            raise DependencyNotInstalled(
+                'render_mode="human" needs pygame, which is not installed: pip install "ppssa[render]" '
+                '(or use render_mode="rgb_array")'
+            ) from error
+        if not fps > 0:
+            raise ValueError(f"fps must be > 0, got {fps!r}")
+        self._pygame: Any = pygame
+        self.fps = float(fps)
+        pygame.display.init()
+        pygame.display.set_caption(caption)
+        self._screen = pygame.display.set_mode((WIDTH, HEIGHT))
+        self._clock = pygame.time.Clock()
+
+    def show(self, frame: np.ndarray) -> None:
+        """Draw one ``(HEIGHT, WIDTH, 3)`` uint8 frame and wait for the frame rate."""
+        pygame = self._pygame
+        if self._screen is None:
+            raise RuntimeError("show() called on a closed window")
+        pygame.event.pump()  # keeps the window responsive
+        surface = pygame.surfarray.make_surface(np.ascontiguousarray(frame.transpose(1, 0, 2)))
+        self._screen.blit(surface, (0, 0))
+        pygame.display.flip()
+        self._clock.tick(self.fps)
+
+    def close(self) -> None:
+        if self._screen is not None:
+            self._pygame.display.quit()
+            self._screen = None

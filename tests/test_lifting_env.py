@@ -12,7 +12,7 @@ import ppssa_envs  # noqa: F401  (registers ppssa/Lifting-v0)
 from ppssa_envs import lifting_task as lt
 from ppssa_envs.controller import PPSSAController, run_episode
 from ppssa_envs.lifting_task import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
-from ppssa_envs.lifting_v0 import AGENTS, LiftingParallelEnv, parallel_env
+from ppssa_envs.lifting_v0 import AGENTS, LiftingParallelEnv, height_limit, parallel_env
 from ppssa_envs.ppssa import arbitrate
 
 ENV_ID = "ppssa/Lifting-v0"
@@ -66,13 +66,20 @@ def test_spaces_per_agent():
         assert obs_space is env.observation_space(agent)  # same object on every call
         assert act_space is env.action_space(agent)
         assert isinstance(obs_space, spaces.Box) and obs_space.shape == (5,)
-        assert obs_space.dtype == np.float64
+        assert obs_space.dtype == np.float32 and act_space.dtype == np.float32
         np.testing.assert_array_equal(obs_space.low, np.zeros(5))
-        np.testing.assert_array_equal(obs_space.high, [np.inf, 100.0, 90.0, 1.0, 1.0])
+        # height: 0.3 + 200 steps * 0.01 s * min(100, 8), rounded up to float32
+        np.testing.assert_array_equal(obs_space.high[1:], [100.0, 90.0, 1.0, 1.0])
+        assert obs_space.high[0] == np.float32(height_limit(env.params)) >= 16.3
+        assert obs_space.high[0] == pytest.approx(16.3, rel=1e-6)
+        assert obs_space.is_bounded("both")
         assert isinstance(act_space, spaces.Box) and act_space.shape == (1,)
         np.testing.assert_array_equal(act_space.low, [0.0])
         np.testing.assert_array_equal(act_space.high, [100.0])
     assert make(v_command_limit=20.0).action_space("robot_0").high[0] == 20.0
+    slow = make(v_command_limit=4.0, horizon=50).observation_space("robot_0")
+    assert slow.high[0] == pytest.approx(0.3 + 50 * 0.01 * 4.0, rel=1e-6) and slow.high[1] == 4.0
+    assert len({id(env.observation_space(a)) for a in AGENTS}) == 3  # each agent its own object
     with pytest.raises(ValueError, match="'robot_7'"):
         env.observation_space("robot_7")
     with pytest.raises(ValueError, match="'robot_7'"):
@@ -90,8 +97,9 @@ def test_observations_state_and_state_space():
     steps = 0
     while env.agents:
         state = env.state()
-        assert state.shape == (7,) and state.dtype == np.float64
+        assert state.shape == (7,) and state.dtype == np.float32
         assert env.state_space.contains(state)
+        np.testing.assert_array_equal(state, env.exact_state().astype(np.float32))
         rows = np.stack([observations[a] for a in AGENTS])
         np.testing.assert_array_equal(state[:3], rows[:, 0])  # heights
         np.testing.assert_array_equal(state[3:6], rows[:, 1])  # velocities
@@ -99,7 +107,8 @@ def test_observations_state_and_state_space():
         lowest, highest = lt.extremes(state[:3])
         np.testing.assert_array_equal(rows[:, 3], lowest)
         np.testing.assert_array_equal(rows[:, 4], highest)
-        assert state[6] == pytest.approx(float(lt.tilt_degrees(state[None, :3], env.params)[0]))
+        exact = env.exact_state()
+        assert exact[6] == float(lt.tilt_degrees(exact[None, :3], env.params)[0])
         for agent in AGENTS:
             assert env.observation_space(agent).contains(observations[agent])
         observations, *_ = env.step(controller.act(observations))
@@ -124,6 +133,11 @@ def _actions(**changes):
     (_actions(robot_1=float("inf")), r"robot_1 is inf"),
     (_actions(robot_0="fast"), r"robot_0 .*'fast'"),
     (_actions(robot_1={"v": 1.0}), r"robot_1 .*\{'v': 1\.0\}"),
+    (_actions(robot_1=True), r"robot_1 .*True"),
+    (_actions(robot_1=np.array([True])), r"robot_1 .*True"),
+    (_actions(robot_2=1 + 2j), r"robot_2 .*\(1\+2j\)"),
+    (_actions(robot_0=b"1"), r"robot_0 .*b'1'"),
+    (_actions(**{"7": 1.0}), r"unknown agent\(s\) \['7'\]"),
     (_actions(robot_9=1.0), r"unknown agent\(s\) \['robot_9'\]"),
     ({"robot_0": 1.0, "robot_1": 1.0}, r"missing .*\['robot_2'\]"),
     ({}, r"missing .*\['robot_0', 'robot_1', 'robot_2'\]"),
@@ -167,8 +181,6 @@ def test_bad_episode_seed_option(bad):
 
 # --------------------------------------------------------------------------- rendering
 def test_unknown_render_mode_raises():
-    with pytest.raises(ValueError, match="'human'"):
-        make(render_mode="human")
     with pytest.raises(ValueError, match="'ansi'"):
         parallel_env(render_mode="ansi")
 
@@ -351,8 +363,13 @@ def test_termination_on_failure():
         assert infos[agent]["step_reward"] == trace.reward[0, n - 1, i]
         assert rewards[agent] == trace.reward[0, n - 1, i] + tail
         assert rewards[agent] == pytest.approx(step_only[i] + tail, abs=1e-12)
-        np.testing.assert_array_equal(infos[agent]["lost_reward"], trace.lost_reward[0, n:])
-        assert infos[agent]["lost_reward"].sum() == pytest.approx(tail, abs=1e-9)
+        assert infos[agent]["lost_reward"] == tail and infos[agent]["lost_steps"] == env.params.horizon - n
+        assert rewards[agent] == infos[agent]["step_reward"] + infos[agent]["lost_reward"]
+        assert infos[agent]["lost_reward"] == pytest.approx(trace.lost_reward[0, n:].sum(), abs=1e-9)
+    # the controller's trace recovers the per-step lost rewards of the batch core, bit for bit
+    out = run_episode(make(), PPSSAController(PUSH_ON_TOP), options={"episode_seed": seed})
+    assert out["trace"]["lost_reward"].shape == (env.params.horizon - n,)
+    np.testing.assert_array_equal(out["trace"]["lost_reward"], trace.lost_reward[0, n:])
 
 
 def test_truncation_at_the_horizon():
