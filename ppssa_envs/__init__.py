@@ -26,6 +26,8 @@ __version__ = "0.1.0"
 
 if "ppssa/Lifting-v0" not in pettingzoo.parallel_registry:
     pettingzoo.register("parallel", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:parallel_env")
+if "ppssa/Lifting-v0" not in pettingzoo.aec_registry:
+    pettingzoo.register("aec", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:env")
 
 if "ppssa/ArchitectureSelection-v0" not in gymnasium.registry:
     gymnasium.register(
