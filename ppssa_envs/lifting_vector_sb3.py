@@ -1,0 +1,146 @@
+"""``LiftingSB3VecEnv``: the vectorised lifting task as a Stable-Baselines3 ``VecEnv``.
+
+One row per robot of ``num_copies`` episodes (``num_envs = 3 * num_copies``), one policy shared
+by the robots; the full spec (spaces, rewards, infos, seeding, autoreset) is the docstring of
+:mod:`ppssa_envs.lifting_vector`. Importing this module imports Stable-Baselines3 (and torch):
+install the ``sb3`` extra.
+
+Example (PPO with one policy for every robot of 16 episodes at a time)::
+
+    from stable_baselines3 import PPO
+    from ppssa_envs.lifting_vector import sb3_vec_env
+
+    venv = sb3_vec_env(num_copies=16)          # 48 robot rows
+    model = PPO("MlpPolicy", venv, n_steps=64, seed=0).learn(total_timesteps=6_144)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+try:
+    from stable_baselines3.common.vec_env import VecEnv
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices
+except ImportError as error:  # pragma: no cover - exercised only without the extra
+    raise ImportError(
+        "ppssa_envs.lifting_vector_sb3 (LiftingSB3VecEnv, sb3_vec_env) needs Stable-Baselines3: install torch first "
+        '(pip install torch==2.13.0, the CPU build, see README), then pip install "ppssa[sb3]"'
+    ) from error
+
+from ppssa_envs import lifting_task as task
+from ppssa_envs.lifting_v0 import INFO_KEYS, N_OBS
+from ppssa_envs.lifting_vector import N_ROBOTS, LiftingBatch, _check_seed
+
+__all__ = ["LiftingSB3VecEnv"]
+
+
+class LiftingSB3VecEnv(VecEnv):
+    """SB3 ``VecEnv`` of ``num_copies`` lifting episodes, one row per robot; see
+    :mod:`ppssa_envs.lifting_vector` for the spec.
+
+    ``get_attr`` / ``set_attr`` / ``env_method`` address this env as a whole (the rows share
+    one simulation): ``get_attr(name)`` returns this env's attribute once per requested row,
+    ``env_method(name)`` calls the method once and returns its result once per requested row.
+    """
+
+    def __init__(self, num_copies: int = 1, params: task.LiftingParams | None = None, **overrides: Any) -> None:
+        self.core = LiftingBatch(num_copies, params, **overrides)
+        self.params = self.core.params
+        self.num_copies = self.core.num_copies
+        self.render_mode = None
+        self._actions: np.ndarray | None = None
+        self._base_seed: int | None = None  # set by seed(), used by the next reset()
+        super().__init__(N_ROBOTS * self.num_copies, self.core.single_observation_space,
+                         self.core.single_action_space)
+
+    # ------------------------------------------------------------------ seeding
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed the copies' episode streams from ``seed`` at the next :meth:`reset` (SB3 calls this
+        for ``PPO(..., seed=s)``). Returns SB3's per-row seeds ``seed + row`` for compatibility;
+        copy ``c`` gets the stream of ``SeedSequence(seed)`` word ``c``."""
+        if seed is None:  # as SB3 does: a random seed, so the streams are reproducible from it
+            seed = int(np.random.randint(0, np.iinfo(np.uint32).max, dtype=np.uint32))
+        self._base_seed = _check_seed(seed)
+        self._seeds = [self._base_seed + row for row in range(self.num_envs)]
+        return self._seeds
+
+    # ------------------------------------------------------------------ VecEnv API
+    def reset(self) -> np.ndarray:
+        options = self._options[0] if self._options else {}
+        self.core.reset_all(seed=self._base_seed, options=options or None)
+        self._base_seed = None
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = self._info_dicts(self.core.info_columns())
+        return self.core.observations().reshape(self.num_envs, N_OBS)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        if self.core.state is None:
+            raise RuntimeError("step() called before reset()")
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        command = self.core.commands_from(self._actions)
+        self._actions = None
+        result = self.core.step(command)
+        infos = self._info_dicts(self.core.info_columns(result))
+        ended = result["failed"] | result["truncated"]
+        truncated_rows = np.repeat(result["truncated"], N_ROBOTS).tolist()
+        for info, truncated in zip(infos, truncated_rows):
+            info["TimeLimit.truncated"] = truncated
+        observations = self.core.observations().reshape(self.num_envs, N_OBS)
+        if ended.any():  # SB3 resets in the same step and keeps the last observation in the info
+            copies = np.flatnonzero(ended)
+            rows = (copies[:, None] * N_ROBOTS + np.arange(N_ROBOTS)).ravel()
+            for row in rows.tolist():
+                infos[row]["terminal_observation"] = observations[row].copy()
+            self.core.start(copies)
+            fresh = self.core.observations().reshape(self.num_envs, N_OBS)
+            observations[rows] = fresh[rows]
+            for row, info in zip(rows.tolist(), self._info_dicts(self.core.info_columns(None, copies))):
+                self.reset_infos[row] = info
+        dones = np.repeat(ended, N_ROBOTS)
+        return observations, result["reward"].reshape(-1), dones, infos
+
+    def _info_dicts(self, columns: dict[str, np.ndarray]) -> list[dict[str, Any]]:
+        values = [columns[key].tolist() for key in INFO_KEYS]
+        return [dict(zip(INFO_KEYS, row)) for row in zip(*values)]
+
+    def close(self) -> None:
+        pass
+
+    # ------------------------------------------------------------------ attribute access
+    def _rows(self, indices: VecEnvIndices) -> list[int]:
+        rows = list(self._get_indices(indices))
+        bad = [i for i in rows if not (isinstance(i, (int, np.integer)) and 0 <= i < self.num_envs)]
+        if bad:
+            raise ValueError(f"indices {bad} are not rows of this vector env (0 .. {self.num_envs - 1})")
+        return rows
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self, attr_name)
+        return [value for _ in self._rows(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        self._rows(indices)
+        setattr(self, attr_name, value)
+
+    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result for _ in self._rows(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._rows(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        raise NotImplementedError(
+            "LiftingSB3VecEnv does not render; watch an episode with lifting_v0.parallel_env(render_mode=...)"
+        )
+
+    def __repr__(self) -> str:
+        return f"LiftingSB3VecEnv(num_copies={self.num_copies}, num_envs={self.num_envs})"
