@@ -85,8 +85,8 @@ class LiftingSB3VecEnv(VecEnv):
             raise RuntimeError("step() called before reset()")
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
-        command = self.core.commands_from(self._actions)
-        self._actions = None
+        actions, self._actions = self._actions, None  # a rejected step leaves nothing pending
+        command = self.core.commands_from(actions)
         result = self.core.step(command)
         infos = self._info_dicts(self.core.info_columns(result))
         ended = result["failed"] | result["truncated"]
