@@ -157,7 +157,9 @@ towards its centroid by `cg_spread` (0.6). Every episode is drawn from its own *
   from it; later `reset()` calls continue that generator (PettingZoo's seeding convention);
 * `reset()` on an env that was **never seeded** draws every episode seed from fresh OS entropy.
   So copies of an unseeded env (pickled, deep-copied, forked — as SuperSuit's
-  `concat_vec_envs_v1` makes them) play different episodes, never the same ones.
+  `concat_vec_envs_v1` makes them) play different episodes, never the same ones. Copies of a
+  seeded env continue the same generator and play the same episodes (as copies of a seeded
+  Gymnasium env do).
 
 ## Episode End
 
@@ -174,6 +176,29 @@ window, drawn by `reset()` and every `step()` at `1/ΔT` frames per second, as G
 PettingZoo's envs do; `render()` then returns None; `close()` closes the window). `"human"` needs
 pygame (`pip install "ppssa[render]"`); headless machines can set `SDL_VIDEODRIVER=dummy`. One
 window per process (pygame's limit): several human-rendered envs draw into the same window.
+
+## Vector envs, SuperSuit and Stable-Baselines3
+
+For training one policy shared by the robots, :mod:`ppssa_envs.lifting_vector` is the supported
+path: `LiftingVectorEnv(num_copies=N)` (a Gymnasium `VectorEnv`) and `sb3_vec_env(num_copies=N)`
+(an SB3 `VecEnv`) step the `3 N` robots of `N` episodes in one batch-core call, seed every copy
+separately and reproducibly (`PPO(..., seed=s)` works) and keep the terminal infos.
+
+PettingZoo's SB3 tutorial path works too (`supersuit.pettingzoo_env_to_vec_env_v1`, then
+`concat_vec_envs_v1(..., base_class="stable_baselines3")`; `normalize_obs_v0` accepts the finite
+bounds), within what SuperSuit 3.11 can do:
+
+* `concat_vec_envs_v1` makes its copies by pickling the env. Copies of an env that was never
+  seeded draw their own episodes (fresh entropy at every reset); copies of an env already reset
+  with a seed (the tutorial's `env.reset(seed=seed)` before converting) carry the same generator
+  and **replay the same episodes**. Convert the env unseeded, or seed the copies through
+  SuperSuit's inner Gymnasium vector env, `venv.venv.reset(seed=s)` (copy `i` gets `s + i`).
+* `PPO(..., seed=s)` raises `AttributeError: 'ConcatVecEnv' object has no attribute 'seed'`
+  (SuperSuit's vector env has no `seed()`); seed as above and without `seed=`.
+* On an episode's last step SuperSuit merges the next episode's reset info into the step's
+  info: the keys are this env's, but `failed`, `success`, `step`, ... hold the new episode's
+  values (`terminal_observation` is kept). It also passes no `TimeLimit.truncated`, so SB3 does
+  not bootstrap the value of truncated episodes.
 
 ## Arguments
 

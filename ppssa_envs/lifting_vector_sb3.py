@@ -36,6 +36,8 @@ from ppssa_envs.lifting_vector import N_ROBOTS, LiftingBatch, _check_seed
 
 __all__ = ["LiftingSB3VecEnv"]
 
+_STEP_KEYS = INFO_KEYS + ("TimeLimit.truncated",)  # every row of every step
+
 
 class LiftingSB3VecEnv(VecEnv):
     """SB3 ``VecEnv`` of ``num_copies`` lifting episodes, one row per robot; see
@@ -88,11 +90,10 @@ class LiftingSB3VecEnv(VecEnv):
         actions, self._actions = self._actions, None  # a rejected step leaves nothing pending
         command = self.core.commands_from(actions)
         result = self.core.step(command)
-        infos = self._info_dicts(self.core.info_columns(result))
+        columns = self.core.info_columns(result)
+        columns["TimeLimit.truncated"] = np.repeat(result["truncated"], N_ROBOTS)
+        infos = self._info_dicts(columns, _STEP_KEYS)
         ended = result["failed"] | result["truncated"]
-        truncated_rows = np.repeat(result["truncated"], N_ROBOTS).tolist()
-        for info, truncated in zip(infos, truncated_rows):
-            info["TimeLimit.truncated"] = truncated
         observations = self.core.observations().reshape(self.num_envs, N_OBS)
         if ended.any():  # SB3 resets in the same step and keeps the last observation in the info
             copies = np.flatnonzero(ended)
@@ -107,9 +108,11 @@ class LiftingSB3VecEnv(VecEnv):
         dones = np.repeat(ended, N_ROBOTS)
         return observations, result["reward"].reshape(-1), dones, infos
 
-    def _info_dicts(self, columns: dict[str, np.ndarray]) -> list[dict[str, Any]]:
-        values = [columns[key].tolist() for key in INFO_KEYS]
-        return [dict(zip(INFO_KEYS, row)) for row in zip(*values)]
+    @staticmethod
+    def _info_dicts(columns: dict[str, np.ndarray], keys: tuple[str, ...] = INFO_KEYS) -> list[dict[str, Any]]:
+        # SB3 wants one dict per row: built from Python lists in one pass (the cost of this facade)
+        values = [columns[key].tolist() for key in keys]
+        return [dict(zip(keys, row)) for row in zip(*values)]
 
     def close(self) -> None:
         pass

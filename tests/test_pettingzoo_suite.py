@@ -12,6 +12,9 @@ import weakref
 import numpy as np
 import pettingzoo
 import pytest
+import supersuit as ss
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pettingzoo.test import (
     api_test,
     max_cycles_test,
@@ -197,6 +200,22 @@ def test_pushing_flat_out_for_the_whole_horizon_stays_below_the_height_bound():
     assert (top <= lifting_v0.height_limit(env.params)).all()
 
 
+@settings(max_examples=25, deadline=None)
+@given(dt=st.floats(1e-3, 0.1), horizon=st.integers(1, 300), v_command_limit=st.floats(0.5, 200.0),
+       v_unloaded=st.floats(0.5, 50.0), initial_height_max=st.floats(0.0, 5.0), seed=st.integers(0, 2**32))
+def test_the_height_bound_holds_for_any_parameters(dt, horizon, v_command_limit, v_unloaded, initial_height_max, seed):
+    env = lifting_v0.parallel_env(dt=dt, horizon=horizon, v_command_limit=v_command_limit, v_unloaded=v_unloaded,
+                                  initial_height_max=initial_height_max, load_slowdown=0.0, cg_spread=0.0,
+                                  tilt_limit=89.0)
+    observations, _ = env.reset(seed=seed)
+    while env.agents:  # every robot at the top of the box: the fastest rise there is
+        observations, *_ = env.step({a: env.action_space(a).high.copy() for a in env.agents})
+    for agent in AGENTS:
+        assert env.observation_space(agent).contains(observations[agent])
+    assert env.state_space.contains(env.state())
+    assert (env.exact_state()[:3] <= lifting_v0.height_limit(env.params)).all()
+
+
 def test_float32_sample_at_a_limit_that_float32_rounds_up_is_accepted_and_clipped():
     env = lifting_v0.parallel_env(v_command_limit=0.1)
     high = env.action_space("robot_0").high
@@ -259,3 +278,32 @@ def test_bad_params_and_largest_episode_seed():
     assert infos["robot_0"]["episode_seed"] == 2**64 - 1
     with pytest.raises(ValueError, match=r"\[0, 2\*\*64\)"):
         env.reset(options={"episode_seed": 2**64})
+
+
+# --------------------------------------------------------------------------- SuperSuit
+def _copy_seeds(infos):
+    return [info["episode_seed"] for info in infos][::3]  # one per copy (its three robots share it)
+
+
+def test_supersuit_wrappers_and_which_copies_play_their_own_episodes():
+    env = ss.normalize_obs_v0(lifting_v0.parallel_env())  # refuses infinite observation bounds
+    observations, _ = env.reset()
+    assert all(0.0 <= obs.min() and obs.max() <= 1.0 and obs.dtype == np.float32 for obs in observations.values())
+
+    # unseeded before copying: every copy draws its own episodes, at every reset
+    venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 4, num_cpus=0, base_class="gymnasium")
+    obs, infos = venv.reset()
+    assert obs.shape == (12, 5) and len(set(_copy_seeds(infos))) == 4
+    assert not set(_copy_seeds(venv.reset()[1])) & set(_copy_seeds(infos))
+    venv.step(np.ones((12, 1), dtype=np.float32))
+
+    # seeding the copies through SuperSuit: copy i gets seed s + i, reproducible and different
+    first = _copy_seeds(venv.reset(seed=3)[1])
+    assert first == _copy_seeds(venv.reset(seed=3)[1]) and len(set(first)) == 4
+
+    # seeded *before* copying (as PettingZoo's SB3 tutorial does): the copies carry the same
+    # generator and replay the same episodes -- documented in lifting_v0's docstring
+    seeded = lifting_v0.parallel_env()
+    seeded.reset(seed=0)
+    replaying = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(seeded), 3, num_cpus=0)
+    assert len(set(_copy_seeds(replaying.reset()[1]))) == 1

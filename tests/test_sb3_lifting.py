@@ -154,16 +154,6 @@ def _supersuit_vec_env(copies):
     return ss.concat_vec_envs_v1(venv, copies, num_cpus=0, base_class="stable_baselines3")
 
 
-def test_supersuit_copies_play_their_own_episodes():
-    venv = _supersuit_vec_env(4)
-    obs = venv.reset()
-    assert obs.shape == (12, 5) and obs.dtype == np.float32 and 0.0 <= obs.min() and obs.max() <= 1.0
-    seeds = [info["episode_seed"] for info in venv.reset_infos]
-    assert len(set(seeds)) == 4  # the copies were pickled from one unseeded env, yet differ
-    venv.reset()
-    assert not {info["episode_seed"] for info in venv.reset_infos} & set(seeds)
-
-
 def test_supersuit_path_trains_and_what_it_cannot_do():
     venv = _supersuit_vec_env(2)
     # SuperSuit 3.11's ConcatVecEnv has no seed(), which PPO(..., seed=s) calls
