@@ -1,5 +1,6 @@
 """PPSSA environments: the purely parallel subsumption architecture, the three-robot lifting task
-(PettingZoo parallel env ``ppssa/Lifting-v0``) and, registered for ``gymnasium.make``, the
+(PettingZoo env ``ppssa/Lifting-v0``, parallel and AEC; many episodes at once as a Gymnasium or SB3
+vector env in :mod:`ppssa_envs.lifting_vector`) and, registered for ``gymnasium.make``, the
 architecture-selection meta-environment.
 """
 
