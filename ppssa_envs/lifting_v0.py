@@ -440,7 +440,7 @@ class LiftingParallelEnv(ParallelEnv):
         limit, accepted = self.params.v_command_limit, self._action_high
         for i, agent in enumerate(self.possible_agents):
             value = actions[agent]
-            if type(value) is np.ndarray and value.shape == (1,) and value.dtype in (np.float32, np.float64):
+            if type(value) is np.ndarray and value.shape == (1,) and value.dtype.char in "fd":  # float32/64
                 v = float(value[0])  # the common case, checked without a conversion
                 if 0.0 <= v <= accepted:  # (False for NaN)
                     command[i] = min(v, limit)
