@@ -1,5 +1,6 @@
 """PPSSA environments: the purely parallel subsumption architecture, the three-robot lifting task
-(PettingZoo parallel env ``ppssa/Lifting-v0``) and, registered for ``gymnasium.make``, the
+(PettingZoo env ``ppssa/Lifting-v0``, parallel and AEC; many episodes at once as a Gymnasium or SB3
+vector env in :mod:`ppssa_envs.lifting_vector`) and, registered for ``gymnasium.make``, the
 architecture-selection meta-environment.
 """
 
@@ -26,6 +27,8 @@ __version__ = "0.1.0"
 
 if "ppssa/Lifting-v0" not in pettingzoo.parallel_registry:
     pettingzoo.register("parallel", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:parallel_env")
+if "ppssa/Lifting-v0" not in pettingzoo.aec_registry:
+    pettingzoo.register("aec", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:env")
 
 if "ppssa/ArchitectureSelection-v0" not in gymnasium.registry:
     gymnasium.register(
