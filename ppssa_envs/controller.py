@@ -10,6 +10,7 @@ import numpy as np
 from ppssa_envs import lifting_task as task
 from ppssa_envs.orderings import validate_ordering
 from ppssa_envs.ppssa import NO_LAYER, arbitrate
+from ppssa_envs.trace import Trace
 
 __all__ = ["PPSSAController", "run_episode"]
 
@@ -89,17 +90,19 @@ class PPSSAController:
             first = int(info["step"]) + 1
             self._lost = task.lost_step_reward(np.arange(first, first + int(info["lost_steps"])), self.params)
 
-    def trace(self) -> dict[str, np.ndarray]:
-        """``active`` (t, r, n) bool, ``controlling`` / ``next_active`` (t, r) int, ``reward`` (t, r),
-        ``lost_reward`` (steps lost after a slip,)."""
+    def trace(self) -> Trace:
+        """The episode's :class:`~ppssa_envs.trace.Trace` so far: ``active`` (t, r, n) bool,
+        ``controlling`` / ``next_active`` (t, r) int, ``reward`` (t, r), ``lost_reward`` (steps
+        lost after a slip,). Its ``ordering`` is robot 0's (with per-robot orderings, take each
+        robot's records with :meth:`Trace.robot`)."""
         n_robots, n = len(self.agents), task.N_BEHAVIORS
-        return {
-            "active": np.array(self._active, dtype=bool).reshape(-1, n_robots, n),
-            "controlling": np.array(self._controlling, dtype=np.int64).reshape(-1, n_robots),
-            "next_active": np.array(self._next, dtype=np.int64).reshape(-1, n_robots),
-            "reward": np.array(self._rewards, dtype=np.float64).reshape(-1, n_robots),
-            "lost_reward": self._lost.copy(),
-        }
+        return Trace.from_arrays(
+            self.orderings[0],
+            np.array(self._active, dtype=bool).reshape(-1, n_robots, n),
+            np.array(self._controlling, dtype=np.int64).reshape(-1, n_robots),
+            np.array(self._next, dtype=np.int64).reshape(-1, n_robots),
+            np.array(self._rewards, dtype=np.float64).reshape(-1, n_robots),
+            self._lost.copy(), check=False)  # arbitrated here, by the tested arbitrate()
 
 
 def run_episode(env: Any, controller: PPSSAController, seed: int | None = None,

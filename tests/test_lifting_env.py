@@ -223,11 +223,11 @@ def _compare_with_simulate(ordering, episode_seed, params=None, **env_kwargs):
     n = int(trace.n_steps[0])
     got = out["trace"]
     assert out["episode_seed"] == episode_seed
-    assert got["reward"].shape == (n, 3)
-    np.testing.assert_array_equal(got["reward"], trace.reward[0, :n])
-    np.testing.assert_array_equal(got["active"], trace.active[0, :n])
-    np.testing.assert_array_equal(got["controlling"], trace.controlling[0, :n])
-    np.testing.assert_array_equal(got["next_active"], trace.next_active[0, :n])
+    assert got.reward.shape == (n, 3)
+    np.testing.assert_array_equal(got.reward, trace.reward[0, :n])
+    np.testing.assert_array_equal(got.active, trace.active[0, :n])
+    np.testing.assert_array_equal(got.controlling, trace.controlling[0, :n])
+    np.testing.assert_array_equal(got.next_active, trace.next_active[0, :n])
     np.testing.assert_array_equal(out["z"], trace.z[0, :n + 1])
     np.testing.assert_array_equal(out["tilt"], trace.tilt[0, :n + 1])
     assert out["failed"] == bool(trace.failed[0])
@@ -246,7 +246,7 @@ def test_controller_through_env_equals_simulate_on_a_failing_episode():
     seed = seed_where(PUSH_ON_TOP, failed=True)
     out, trace = _compare_with_simulate(PUSH_ON_TOP, seed)
     assert out["failed"] and trace.failed[0]
-    assert len(out["trace"]["reward"]) == trace.n_steps[0] < lt.LiftingParams().horizon
+    assert len(out["trace"].reward) == trace.n_steps[0] < lt.LiftingParams().horizon
 
 
 def test_controller_with_names_equals_indices():
@@ -254,7 +254,7 @@ def test_controller_with_names_equals_indices():
     out, _ = _compare_with_simulate(names, 5)
     env = make()
     by_index = run_episode(env, PPSSAController(HAND_DESIGNED), options={"episode_seed": 5})
-    np.testing.assert_array_equal(out["trace"]["reward"], by_index["trace"]["reward"])
+    np.testing.assert_array_equal(out["trace"].reward, by_index["trace"].reward)
 
 
 @pytest.mark.parametrize("changes", [{"hurry_up_literal": True}, {"delta_z": 0.05, "horizon": 120},
@@ -273,21 +273,21 @@ def test_per_robot_orderings_trace_follows_each_robots_own_ordering():
     controller = PPSSAController(PER_ROBOT, env.params)
     out = run_episode(env, controller, options={"episode_seed": 0})
     got = out["trace"]
-    n = len(got["reward"])
+    n = len(got.reward)
     assert n > 0
     for i, agent in enumerate(AGENTS):
         ordering = np.array(PER_ROBOT[agent])
-        ctrl, nxt = arbitrate(got["active"][:, i][None], ordering[None])
-        np.testing.assert_array_equal(got["controlling"][:, i], ctrl[0])
-        np.testing.assert_array_equal(got["next_active"][:, i], nxt[0])
+        ctrl, nxt = arbitrate(got.active[:, i][None], ordering[None])
+        np.testing.assert_array_equal(got.controlling[:, i], ctrl[0])
+        np.testing.assert_array_equal(got.next_active[:, i], nxt[0])
     # robot_1 has push_more (always active) on top: it always controls
-    np.testing.assert_array_equal(got["controlling"][:, 1], 0)
+    np.testing.assert_array_equal(got.controlling[:, 1], 0)
     # the same as one team with three different architectures in simulate
     trace = lt.simulate(np.array([[PER_ROBOT[a] for a in AGENTS]]), [0], env.params)
     k = int(trace.n_steps[0])
     assert k == n
-    np.testing.assert_array_equal(got["reward"], trace.reward[0, :k])
-    np.testing.assert_array_equal(got["controlling"], trace.controlling[0, :k])
+    np.testing.assert_array_equal(got.reward, trace.reward[0, :k])
+    np.testing.assert_array_equal(got.controlling, trace.controlling[0, :k])
     np.testing.assert_array_equal(out["z"], trace.z[0, :k + 1])
 
 
@@ -310,7 +310,7 @@ def test_reset_with_the_same_seed_gives_identical_trajectories():
         assert other["episode_seed"] == runs[0]["episode_seed"]
         np.testing.assert_array_equal(other["z"], runs[0]["z"])
         np.testing.assert_array_equal(other["tilt"], runs[0]["tilt"])
-        np.testing.assert_array_equal(other["trace"]["reward"], runs[0]["trace"]["reward"])
+        np.testing.assert_array_equal(other["trace"].reward, runs[0]["trace"].reward)
     different = run_episode(env_a, PPSSAController(HAND_DESIGNED), seed=43)
     assert different["episode_seed"] != runs[0]["episode_seed"]
     assert not np.array_equal(different["z"][0], runs[0]["z"][0])
@@ -368,8 +368,8 @@ def test_termination_on_failure():
         assert infos[agent]["lost_reward"] == pytest.approx(trace.lost_reward[0, n:].sum(), abs=1e-9)
     # the controller's trace recovers the per-step lost rewards of the batch core, bit for bit
     out = run_episode(make(), PPSSAController(PUSH_ON_TOP), options={"episode_seed": seed})
-    assert out["trace"]["lost_reward"].shape == (env.params.horizon - n,)
-    np.testing.assert_array_equal(out["trace"]["lost_reward"], trace.lost_reward[0, n:])
+    assert out["trace"].lost_reward.shape == (env.params.horizon - n,)
+    np.testing.assert_array_equal(out["trace"].lost_reward, trace.lost_reward[0, n:])
 
 
 def test_truncation_at_the_horizon():

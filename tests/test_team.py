@@ -25,10 +25,10 @@ def test_each_robot_learns_only_from_its_own_records():
         learner = team.learners[agent]
         order = orderings[agent]
         # every credited entry of robot r's table is one of the (layer, behaviour) pairs robot r used
-        used = {(int(layer), order[layer]) for layer in trace["controlling"][:, r] if layer >= 0}
+        used = {(int(layer), order[layer]) for layer in trace.controlling[:, r] if layer >= 0}
         touched = {tuple(ix) for ix in np.argwhere(learner.visits > 0)}
         assert touched == {(layer, behavior) for layer, behavior in used}
-        assert learner.visits.sum() == (trace["controlling"][:, r] >= 0).sum()
+        assert learner.visits.sum() == (trace.controlling[:, r] >= 0).sum()
 
 
 def test_per_robot_orderings_match_the_batch_core():
@@ -39,8 +39,8 @@ def test_per_robot_orderings_match_the_batch_core():
         order = np.array([[episode["orderings"][a] for a in env.possible_agents]])
         batch = lt.simulate(order, [e], env.params)
         steps = int(batch.n_steps[0])
-        np.testing.assert_array_equal(batch.reward[0, :steps], episode["trace"]["reward"])
-        np.testing.assert_array_equal(batch.controlling[0, :steps], episode["trace"]["controlling"])
+        np.testing.assert_array_equal(batch.reward[0, :steps], episode["trace"].reward)
+        np.testing.assert_array_equal(batch.controlling[0, :steps], episode["trace"].controlling)
 
 
 def test_seeded_teams_are_identical_and_robots_differ():
