@@ -56,7 +56,9 @@ per-robot reward (for lifting, paper (31)-(35); a failed episode scores its lost
 
 ## Starting State
 
-Nothing to start: every step draws a fresh episode. `reset(seed=s)` seeds the generator that
+Nothing to start: every step draws a fresh episode. The reset info has the step info's keys and
+types with "no episode yet" values (`action` −1, `architecture` of −1s, a `trace` of 0 steps,
+zero outcomes, `episode_seed` the fixed next one or −1). `reset(seed=s)` seeds the generator that
 draws the episode seeds; `reset(options={"episode_seed": e})` fixes the next episode.
 
 ## Episode End
@@ -81,13 +83,31 @@ Stepping again without a reset is allowed and runs another episode (a bandit has
 `gymnasium.make_vec("ppssa/ArchitectureSelection-v0", num_envs=N, vectorization_mode="vector_entry_point")`
 gives :class:`ArchitectureSelectionVectorEnv`, which runs the `N` episodes of a step in one call
 of the batch core. Its `info` holds batched arrays (`architecture` (N, m), `success` (N,), ...,
-`n_steps` (N,)) and `trace`, an object array of N `Trace`s. Autoreset mode is `SAME_STEP` (each step is a whole
-episode and the observation is constant, so there is nothing to reset); as in Gymnasium's
-`SyncVectorEnv`, every step also reports `final_obs` / `final_info` with their masks.
+`n_steps` (N,)) and `trace`, an object array of N `Trace`s.
+
+Autoreset: every step is a whole episode and nothing carries over, so there is nothing to reset;
+the default `autoreset_mode=AutoresetMode.DISABLED` says so, and stepping again without a reset
+is allowed. Gymnasium's vector wrappers accept it, observation wrappers included
+(`FlattenObservation`, `DtypeObservation`, `TransformObservation`, `NormalizeReward`,
+`ClipReward`, `DictInfoToList`; tested), except:
+
+* `NormalizeObservation` demands `NEXT_STEP`: a NEXT_STEP bandit would spend every other step on
+  a reset, and normalising a constant observation means nothing;
+* `RecordEpisodeStatistics` reads `DISABLED` as `NEXT_STEP` (it expects a reset after every
+  termination), so its episode lengths are only right with `autoreset_mode="same_step"` (or a
+  `reset()` between steps).
+
+`autoreset_mode=AutoresetMode.SAME_STEP` (or `"same_step"`) reports every step as Gymnasium's
+`SyncVectorEnv` does in that mode (`final_obs` / `final_info` with their masks); Gymnasium's
+observation wrappers refuse that mode. `gym.make_vec(..., vectorization_mode="sync" | "async")`
+works too (with Gymnasium's own `NEXT_STEP` autoreset: every other step resets).
 
 ## Version History
 
-* v0: Initial release.
+* v0: Initial release. Later changes within v0 (the results of an episode do not change):
+  `info["trace"]` is a `Trace` object (it was a dict of arrays, which broke `SyncVectorEnv` /
+  `AsyncVectorEnv` when episode lengths differed); reset and step infos carry the same keys;
+  the vector env's autoreset mode defaults to `DISABLED` (it was `SAME_STEP`).
 """
 
 from __future__ import annotations
@@ -102,6 +122,8 @@ from gymnasium.vector.utils import batch_space
 
 from ppssa_envs.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
 from ppssa_envs.tasks import EpisodeBatch, Task, make_task
+from ppssa_envs.trace import Trace
+from ppssa_envs.validation import check_int
 
 __all__ = ["ArchitectureSelectionEnv", "ArchitectureSelectionVectorEnv"]
 
@@ -133,6 +155,7 @@ class _Selection:
         self._single_observation_space = spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
         self._next_episode_seed: int | None = None
         self._last_batch: EpisodeBatch | None = None
+        self._info_template: dict[str, Any] | None = None
 
     def decode_action(self, action: Any) -> tuple[int, ...]:
         """The ordering an action stands for (validated; a clear error for a bad action)."""
@@ -183,7 +206,39 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._next_episode_seed = _episode_seed_option(options)
-        return np.zeros(1, dtype=np.float32), {}
+        return np.zeros(1, dtype=np.float32), self._reset_info()
+
+    def _reset_info(self) -> dict[str, Any]:
+        """The step info's keys with the same types, for "no episode yet": action -1, an
+        architecture of -1s, a trace of 0 steps, zero outcomes; the episode seed of the next
+        step when fixed, else -1. (Libraries that build their info spec from the reset info
+        then accept the step infos.)"""
+        if self._info_template is None:  # one probe episode tells the task's outcome keys and types
+            ordering = tuple(range(self.n_layers))
+            probe = {"action": 0, **self.task.run(np.array([ordering]), np.array([0]), record=self.record).info(0, 0)}
+            template: dict[str, Any] = {}
+            for key, value in probe.items():
+                if isinstance(value, Trace):
+                    empty = np.zeros((0,) + value.active.shape[1:], dtype=bool)
+                    value = Trace.from_arrays((-1,) * self.n_layers, empty, empty[..., 0].astype(np.int64),
+                                              empty[..., 0].astype(np.int64), empty[..., 0].astype(np.float64),
+                                              check=False)
+                elif isinstance(value, tuple):
+                    value = (-1,) * len(value)
+                elif isinstance(value, np.ndarray):
+                    value = np.zeros_like(value)
+                elif isinstance(value, (bool, np.bool_)):
+                    value = type(value)(False)
+                elif isinstance(value, int) and key in ("action", "episode_seed"):
+                    value = -1
+                else:
+                    value = type(value)(0)
+                template[key] = value
+            self._info_template = template
+        info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._info_template.items()}
+        if self._next_episode_seed is not None:
+            info["episode_seed"] = self._next_episode_seed
+        return info
 
     def step(self, action: Any):
         ordering = self.decode_action(action)
@@ -208,15 +263,21 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
 class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
     """``num_envs`` architecture-selection bandits stepped in one batch-core call."""
 
-    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.DISABLED}
 
     def __init__(self, num_envs: int = 1, task: str | Task = "lifting", n_layers: int | None = None,
                  action_encoding: str = "discrete", record_trace: bool = True,
-                 render_mode: str | None = None, **task_kwargs: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+                 render_mode: str | None = None, autoreset_mode: AutoresetMode | str = AutoresetMode.DISABLED,
+                 **task_kwargs: Any) -> None:
+        num_envs = check_int("num_envs", num_envs, 1)
         if render_mode is not None:
             raise ValueError("the vector architecture-selection env does not render")
+        modes = {AutoresetMode.DISABLED: AutoresetMode.DISABLED, AutoresetMode.SAME_STEP: AutoresetMode.SAME_STEP,
+                 "disabled": AutoresetMode.DISABLED, "same_step": AutoresetMode.SAME_STEP}
+        if not isinstance(autoreset_mode, (str, AutoresetMode)) or autoreset_mode not in modes:
+            raise ValueError(f"autoreset_mode must be AutoresetMode.DISABLED or AutoresetMode.SAME_STEP "
+                             f"(or 'disabled' / 'same_step'), got {autoreset_mode!r}")
+        self.metadata = {**type(self).metadata, "autoreset_mode": modes[autoreset_mode]}
         self._setup(task, n_layers, action_encoding, record_trace, task_kwargs)
         self.num_envs = int(num_envs)
         self.render_mode = None
@@ -266,11 +327,13 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
         obs = np.zeros((self.num_envs, 1), dtype=np.float32)
         terminated = np.ones(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
-        # SAME_STEP autoreset, as Gymnasium's SyncVectorEnv reports it: every sub-env ended this
-        # step, its final observation and info are under "final_obs" / "final_info" (the same
-        # episode results are also at the top level, where a bandit user looks for them)
-        info["final_obs"], info["_final_obs"] = obs.copy(), terminated.copy()
-        info["final_info"], info["_final_info"] = {k: v for k, v in info.items() if k not in ("final_obs", "_final_obs")}, terminated.copy()
+        if self.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP:
+            # as Gymnasium's SyncVectorEnv reports it: every sub-env ended this step, its final
+            # observation and info are under "final_obs" / "final_info" (the same episode results
+            # are also at the top level, where a bandit user looks for them)
+            info["final_obs"], info["_final_obs"] = obs.copy(), terminated.copy()
+            info["final_info"] = {k: v for k, v in info.items() if k not in ("final_obs", "_final_obs")}
+            info["_final_info"] = terminated.copy()
         return obs, batch.episode_reward.astype(np.float64), terminated, truncated, info
 
 

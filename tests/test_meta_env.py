@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -87,7 +88,7 @@ def test_default_spaces():
     assert env.observation_space == spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
     obs, info = env.reset(seed=0)
     assert obs.dtype == np.float32 and obs.shape == (1,) and env.observation_space.contains(obs)
-    assert info == {}
+    assert info["action"] == -1 and info["trace"].n_steps == 0  # the step keys, "no episode yet"
 
 
 def test_multidiscrete_option():
@@ -367,10 +368,60 @@ def test_vector_env_reports_same_step_autoreset_like_sync_vector_env():
     from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
     envs = RecordEpisodeStatistics(gym.make_vec("ppssa/ArchitectureSelection-v0", num_envs=3,
-                                                vectorization_mode="vector_entry_point", horizon=30))
+                                                vectorization_mode="vector_entry_point", horizon=30,
+                                                autoreset_mode="same_step"))
     envs.reset(seed=0)
     _, reward, terminated, _, info = envs.step(np.array([0, 5, 71]))
     assert terminated.all() and info["_final_obs"].all() and info["_final_info"].all()
     np.testing.assert_array_equal(info["final_info"]["architecture"], info["architecture"])
     np.testing.assert_allclose(info["episode"]["r"], reward)  # one-step episodes
     assert (info["episode"]["l"] == 1).all()
+
+
+@pytest.mark.parametrize("wrap", ["flatten", "dtype", "transform", "normalize_reward", "clip_reward",
+                                  "dict_info_to_list"])
+def test_vector_env_works_with_gymnasium_vector_wrappers(wrap):
+    from gymnasium.wrappers import vector as vw
+
+    wrappers = {
+        "flatten": vw.FlattenObservation,
+        "dtype": lambda e: vw.DtypeObservation(e, np.float64),
+        "transform": lambda e: vw.TransformObservation(e, lambda o: o + 1.0, e.observation_space),
+        "normalize_reward": vw.NormalizeReward,
+        "clip_reward": lambda e: vw.ClipReward(e, -1.0, 1.0),
+        "dict_info_to_list": vw.DictInfoToList,
+    }
+    envs = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", horizon=30)
+    assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.DISABLED
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="overflow encountered in cast")  # Gymnasium 1.4, Box(float32)
+        wrapped = wrappers[wrap](envs)
+        wrapped.reset(seed=0)
+        for _ in range(3):  # stepping again without a reset: every step is a fresh episode
+            obs, reward, terminated, truncated, info = wrapped.step(wrapped.action_space.sample())
+    assert terminated.all() and not truncated.any() and np.isfinite(reward).all()
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_sync_and_async_with_the_trace(mode):
+    envs = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode=mode, horizon=60)
+    envs.reset(seed=0)
+    lengths = set()
+    for step in range(4):  # episodes of different lengths (push_more on top slips early)
+        _, reward, terminated, _, info = envs.step(np.array([0, encode(HAND_DESIGNED, 5), 7]))
+        assert np.isfinite(reward).all()
+        assert terminated.all() == (step % 2 == 0)  # Gymnasium's NEXT_STEP: every other step resets
+        if terminated.all():
+            assert all(isinstance(t, Trace) for t in info["trace"])
+            lengths |= {t.n_steps for t in info["trace"]}
+    assert len(lengths) > 1, lengths
+    envs.close()
+
+
+def test_reset_and_step_infos_have_the_same_keys_and_types():
+    env = gym.make(ENV_ID, horizon=30)
+    _, reset_info = env.reset(seed=0)
+    _, _, _, _, step_info = env.step(env.action_space.sample())
+    assert reset_info.keys() == step_info.keys()
+    for key in step_info:
+        assert type(reset_info[key]) is type(step_info[key]), key
