@@ -25,7 +25,7 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from benchmarks.common import BenchmarkError, prepare_out_dir
+from benchmarks.common import BenchmarkError, claim_out_dir
 from ppssa_envs.registry import Registry
 
 #: name -> module path of every command (a registry like the tasks' and the learners': a taken
@@ -74,6 +74,10 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         module.add_arguments(command_parser)
+        # every command writes into --out: a folder that holds results is refused without --force
+        command_parser.add_argument("--force", action="store_true",
+                                    help="overwrite the results already in --out (otherwise refused; "
+                                         "where supported, --resume continues an interrupted run instead)")
         command_parser.set_defaults(_module=module, _import_error=None)
     return parser
 
@@ -91,8 +95,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         if getattr(args, "out", None) is not None:
-            prepare_out_dir(args.out)
-        result = module.main(args)
+            with claim_out_dir(args.out, force=getattr(args, "force", False), resume=getattr(args, "resume", False)):
+                result = module.main(args)
+        else:
+            result = module.main(args)
     except BenchmarkError as error:
         print(f"{PROG} {args.command}: error: {error}", file=sys.stderr)
         return 2

@@ -83,12 +83,14 @@ def prepare_out_dir(path: str | os.PathLike) -> Path:
     Returns the folder as a :class:`~pathlib.Path`. Raises :class:`OutputDirError` naming the
     path when it cannot be created (e.g. a parent is a regular file) or is not writable.
     """
+    if not str(path).strip():
+        raise OutputDirError("the output folder name is empty; give --out a folder")
     out = Path(path).expanduser()
-    if out.exists() and not out.is_dir():
-        raise OutputDirError(f"output folder {str(out)!r} exists and is not a folder")
     try:
+        if out.exists() and not out.is_dir():
+            raise OutputDirError(f"output folder {str(out)!r} exists and is not a folder")
         out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
+    except OSError as error:  # a parent that is a file, a name too long, no permission, ...
         raise OutputDirError(
             f"cannot create output folder {str(out)!r}: {error.strerror or error}"
         ) from error
@@ -104,6 +106,71 @@ def prepare_out_dir(path: str | os.PathLike) -> Path:
             f"output folder {str(out)!r} is not writable: {error.strerror or error}"
         ) from error
     return out
+
+
+#: what a run keeps in its output folder besides its results (not "results" themselves)
+LOCK_NAME = ".lock"
+
+
+def existing_results(out: Path) -> list[str]:
+    """Names of the result files already in ``out`` (hidden files and folders aside)."""
+    if not out.is_dir():
+        return []
+    return sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+
+
+@contextlib.contextmanager
+def claim_out_dir(path: str | os.PathLike, *, force: bool = False, resume: bool = False) -> Iterator[Path]:
+    """Prepare ``path`` (:func:`prepare_out_dir`), refuse to write over results, and hold a lock.
+
+    * A folder that already holds results is refused unless ``resume`` (continue an interrupted
+      run: the command checks that it is one) or ``force`` (overwrite) is given; the error names
+      both and suggests a new folder.
+    * A lock file (``.lock``, with this process's id) is created atomically; a second run into
+      the same folder stops at once with an error naming the running one. A lock whose process
+      no longer exists (a crashed run) is taken over. The lock is removed on the way out.
+    """
+    out = prepare_out_dir(path)
+    lock = out / LOCK_NAME
+    for _ in range(2):
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            break
+        except FileExistsError:
+            try:
+                owner = int(lock.read_text(encoding="utf-8").strip() or "0")
+            except (OSError, ValueError):
+                owner = 0
+            if owner and _process_alive(owner):
+                raise OutputDirError(f"another run (process {owner}) is writing into {str(out)!r}; wait for it "
+                                     "to finish or choose another --out") from None
+            with contextlib.suppress(FileNotFoundError):
+                lock.unlink()  # a stale lock, left by a run that no longer exists
+    else:  # pragma: no cover - a race with another run taking the stale lock at the same moment
+        raise OutputDirError(f"could not lock {str(out)!r}; another run may be starting there")
+    try:
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        found = existing_results(out)
+        if found and not (force or resume):
+            shown = ", ".join(found[:5]) + (" ..." if len(found) > 5 else "")
+            raise OutputDirError(
+                f"output folder {str(out)!r} already holds results ({shown}); pass --resume to continue an "
+                "interrupted run (where the command supports it), --force to overwrite, or choose a new --out")
+        yield out
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            lock.unlink()
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 # --------------------------------------------------------------------------- atomic writes

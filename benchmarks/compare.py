@@ -334,18 +334,27 @@ def _append(path: Path, text: str) -> None:
         os.fsync(handle.fileno())
 
 
+def _read_text(path: Path) -> str:
+    """A ledger or CSV file's text; what cannot be read is one line naming the file."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else type(error).__name__
+        raise BenchmarkError(f"{path} cannot be read ({reason}); it is not a file this command wrote: "
+                             "remove it, or rerun with --force to start afresh") from None
+
+
 def _read_runs(path: Path) -> dict[tuple[str, int, int], list[str]]:
     """The lines of ``runs.csv`` grouped by run; a truncated last line is dropped."""
     groups: dict[tuple[str, int, int], list[str]] = {}
     if not path.exists():
         return groups
-    with open(path, encoding="utf-8") as handle:
-        text = handle.read()
+    text = _read_text(path)
     lines = text.splitlines(keepends=True)
     if lines and lines[0] == RUNS_HEADER:
         lines = lines[1:]
     elif lines:
-        raise BenchmarkError(f"{path} does not start with the runs.csv header; rerun without --resume")
+        raise BenchmarkError(f"{path} does not start with the runs.csv header; rerun with --force to start afresh")
     for line in lines:
         parts = line.rstrip("\n").split(",")
         if not line.endswith("\n") or len(parts) != len(RUNS_FIELDS):
@@ -363,13 +372,13 @@ def _load_ledger(out: Path, config: CompareConfig) -> dict[tuple[str, int, int],
     path = out / LEDGER
     if not path.exists():
         return None
-    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    lines = _read_text(path).splitlines(keepends=True)
     try:
         header = json.loads(lines[0]) if lines else None
     except json.JSONDecodeError:
         header = None
     if not isinstance(header, dict) or "config" not in header:
-        raise BenchmarkError(f"{path} has no readable configuration line; rerun without --resume")
+        raise BenchmarkError(f"{path} has no readable configuration line; rerun with --force to start afresh")
     expected = json.loads(json.dumps(config.identity()))
     if header["config"] != expected:
         differ = sorted(k for k in set(expected) | set(header["config"])
@@ -381,11 +390,15 @@ def _load_ledger(out: Path, config: CompareConfig) -> dict[tuple[str, int, int],
     for number, line in enumerate(lines[1:], start=2):
         try:
             entry = json.loads(line)
-            done[(entry["method"], int(entry["seed"]), int(entry["run_budget"]))] = entry
+            key = (entry["method"], int(entry["seed"]), int(entry["run_budget"]))
+            if not (isinstance(entry["rows"], int) and isinstance(entry["sha256"], str)
+                    and isinstance(entry["wall_s"], dict) and isinstance(entry["learner_s"], (int, float))):
+                raise TypeError("a field of the wrong type")
+            done[key] = entry
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             if number == len(lines) and not line.endswith("\n"):
                 break  # the last line, cut short by an interrupt
-            raise BenchmarkError(f"{path} line {number} is corrupt; rerun without --resume") from None
+            raise BenchmarkError(f"{path} line {number} is corrupt; rerun with --force to start afresh") from None
     return done
 
 
