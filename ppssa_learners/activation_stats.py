@@ -57,6 +57,18 @@ class ActivationStats:
                 "pattern_counts": self.pattern_counts.copy()}
 
     def load(self, state: dict[str, Any]) -> None:
-        self.layer_counts = np.array(state["layer_counts"], dtype=np.int64)
-        self.pattern_keys = np.array(state["pattern_keys"], dtype=np.int64)
-        self.pattern_counts = np.array(state["pattern_counts"], dtype=np.int64)
+        """Adopt ``state`` (from :meth:`state`), validated: counts non-negative, layer counts one
+        per layer, pattern keys sorted, distinct and within the ``2^n`` patterns."""
+        try:
+            layer_counts = np.array(state["layer_counts"], dtype=np.int64)
+            keys = np.array(state["pattern_keys"], dtype=np.int64)
+            counts = np.array(state["pattern_counts"], dtype=np.int64)
+        except (KeyError, TypeError, ValueError, OverflowError) as error:
+            raise ValueError(f"state['stats'] is not activation statistics: {error!r}") from None
+        if layer_counts.shape != (self.n_layers,) or (layer_counts < 0).any():
+            raise ValueError(f"state['stats']['layer_counts'] must be {self.n_layers} counts >= 0, got {layer_counts}")
+        if keys.ndim != 1 or counts.shape != keys.shape or (counts < 0).any():
+            raise ValueError("state['stats'] pattern_keys and pattern_counts must be equal-length, counts >= 0")
+        if keys.size and (keys.min() < 0 or keys.max() >= 2**self.n_behaviors or (np.diff(keys) <= 0).any()):
+            raise ValueError(f"state['stats']['pattern_keys'] must be sorted distinct patterns in [0, 2^{self.n_behaviors})")
+        self.layer_counts, self.pattern_keys, self.pattern_counts = layer_counts, keys, counts

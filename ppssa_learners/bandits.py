@@ -146,9 +146,19 @@ class OrderingBandit(Learner):
         state["options"] = self.options()
         return state
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self._set_options(**dict(state.get("options", {})))
+    def _load(self, state) -> None:
+        options = state.get("options", {})
+        if not isinstance(options, dict):
+            raise ValueError(f"state['options'] must be a dict of the bandit's options, got {options!r}")
+        super()._load(state)
+        try:
+            self._set_options(**options)
+        except TypeError as error:
+            raise ValueError(f"state['options'] is not this bandit's: {error}") from None
+        for key in ("priority", "initial_order"):  # permutations of the arms
+            order = getattr(self, key, None)
+            if order is not None and not np.array_equal(np.sort(order), np.arange(self.n_orderings)):
+                raise ValueError(f"state[{key!r}] must be a permutation of the {self.n_orderings} arms")
 
     def _set_options(self, ties: str = "random", **others: Any) -> None:
         if ties not in TIES:

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ppssa_envs.orderings import n_orderings, validate_ordering
-from ppssa_envs.validation import check_number, check_seed
+from ppssa_envs.validation import check_int, check_number
 
 __all__ = ["Learner"]
 
@@ -59,26 +61,42 @@ class Learner(ABC):
                 "episodes": self.episodes, "rng": self.rng.bit_generator.state, **self._arrays()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        if state.get("name") != self.name:
-            raise ValueError(f"state is for learner {state.get('name')!r}, not {self.name!r}")
+        """Continue from a :meth:`state_dict`. Everything is validated before anything is
+        assigned: a state that is rejected (``ValueError`` naming the field) leaves the learner
+        exactly as it was."""
+        if not isinstance(state, Mapping):
+            raise ValueError(f"a learner state is a mapping from state_dict(), got {type(state).__name__}")
+        staged = copy.deepcopy(self)  # load into a copy; adopt it only when all of it passed
+        staged._load(state)
+        self.__dict__.update(staged.__dict__)
+
+    def _load(self, state: Mapping[str, Any]) -> None:
+        """Validate and apply ``state`` (override: call ``super()._load(state)`` first)."""
+        missing = [k for k in ("name", "n_behaviors", "n_layers", "episodes", "rng", *self._arrays()) if k not in state]
+        if missing:
+            raise ValueError(f"the learner state lacks {missing}")
+        if state["name"] != self.name:
+            raise ValueError(f"state is for learner {state['name']!r}, not {self.name!r}")
         if (state["n_behaviors"], state["n_layers"]) != (self.n_behaviors, self.n_layers):
             raise ValueError(
                 f"state is for n={state['n_behaviors']}, m={state['n_layers']}; this learner has "
                 f"n={self.n_behaviors}, m={self.n_layers}"
             )
-        self.episodes = int(state["episodes"])
-        self.rng.bit_generator.state = state["rng"]
+        self.episodes = check_int("state['episodes']", state["episodes"], 0)
+        try:
+            self.rng.bit_generator.state = state["rng"]
+        except (TypeError, ValueError, KeyError) as error:
+            raise ValueError(f"state['rng'] is not a state of this learner's generator: {error}") from None
         for key, value in self._arrays().items():
             if isinstance(value, np.ndarray):
-                if np.shape(state[key]) != value.shape:
-                    raise ValueError(f"state[{key!r}] has shape {np.shape(state[key])}, expected {value.shape}")
-                setattr(self, key, np.array(state[key], dtype=value.dtype))
+                setattr(self, key, _checked_array(key, state[key], value))
             else:
                 setattr(self, key, type(value)(state[key]))
 
     def _arrays(self) -> dict[str, Any]:
         """The learner's own state, by attribute name (override)."""
         return {}
+
 
     # ------------------------------------------------------------------ helpers
     def check_ordering(self, ordering: Any) -> tuple[int, ...]:
@@ -99,3 +117,19 @@ class Learner(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_behaviors={self.n_behaviors}, n_layers={self.n_layers}, seed={self.seed})"
+
+
+def _checked_array(key: str, loaded: Any, current: np.ndarray) -> np.ndarray:
+    """``loaded`` as an array shaped and typed like ``current``: finite, and (integer arrays:
+    counts, visits) non-negative; a ``ValueError`` naming ``key`` otherwise."""
+    try:
+        array = np.array(loaded, dtype=current.dtype)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"state[{key!r}] is not an array of {current.dtype}") from None
+    if array.shape != current.shape:
+        raise ValueError(f"state[{key!r}] has shape {array.shape}, expected {current.shape}")
+    if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
+        raise ValueError(f"state[{key!r}] contains NaN or infinite values")
+    if np.issubdtype(array.dtype, np.integer) and (array < 0).any():
+        raise ValueError(f"state[{key!r}] contains negative entries")
+    return array

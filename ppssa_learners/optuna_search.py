@@ -152,9 +152,9 @@ class OptunaLearner(Learner):
         state["study"] = pickle.dumps((self.study, self._trial, self._proposal))
         return state
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
+    def _load(self, state) -> None:
         """Load a state from :meth:`state_dict` (it unpickles the study: load only your own states)."""
-        super().load_state_dict(state)
+        super()._load(state)
         if state["options"] != {"space": self.space, "n_startup_trials": self.n_startup_trials,
                                 "multivariate": self.multivariate}:
             raise ValueError(f"state has options {state['options']}, this learner has "

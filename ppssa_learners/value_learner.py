@@ -17,7 +17,7 @@ import numpy as np
 
 from ppssa_envs.orderings import all_orderings
 from ppssa_envs.trace import Trace
-from ppssa_envs.validation import check_choice, check_number
+from ppssa_envs.validation import check_choice, check_int, check_number
 from ppssa_learners.activation_stats import ActivationStats
 from ppssa_learners.base import Learner
 from ppssa_learners.exploration import random_change
@@ -222,14 +222,22 @@ class DecompositionLearner(Learner):
         state["values"], state["visits"] = self.values.copy(), self.visits.copy()
         return state
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        super().load_state_dict(state)
-        self.stats.load(state["stats"])
-        options = state.get("options", {})
-        type(self)(self.n_behaviors, self.n_layers, **options)  # the same validation as __init__
+    def _load(self, state) -> None:
+        missing = [k for k in ("stats", "options", "tie_seed", "greedy_last") if k not in state]
+        if missing:
+            raise ValueError(f"the learner state lacks {missing}")
+        options = state["options"]
+        if not isinstance(options, dict):
+            raise ValueError(f"state['options'] must be a dict of the learner's options, got {options!r}")
+        try:
+            type(self)(self.n_behaviors, self.n_layers, **options)  # the same validation as __init__
+        except TypeError as error:
+            raise ValueError(f"state['options'] is not this learner's: {error}") from None
+        super()._load(state)
         for key, value in options.items():
             setattr(self, key, value)
-        self.tie_seed, self._priority = int(state["tie_seed"]), None
+        self.stats.load(state["stats"])
+        self.tie_seed, self._priority = check_int("state['tie_seed']", state["tie_seed"], 0), None
         self._greedy_cache = None
-        last = state.get("greedy_last")
-        self._greedy_last = None if last is None else tuple(int(x) for x in last)
+        last = state["greedy_last"]
+        self._greedy_last = None if last is None else self.check_ordering(last)
