@@ -63,7 +63,7 @@ import numpy as np
 
 import ppssa_learners
 from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, ordering_to_str,
-                               params_from_args, params_to_dict, positive_int, prepare_out_dir,
+                               nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.oracle import Ranking, exhaustive_ranking, mean_and_ci
 from ppssa_envs import LiftingParams, all_orderings, lifting_task
@@ -197,7 +197,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=positive_int, default=20, help="learning runs per method (default 20)")
     parser.add_argument("--sb3-seeds", type=positive_int, default=None,
                         help="learning runs for ppo, a2c and dqn (default: as --seeds)")
-    parser.add_argument("--seed", type=int, default=0,
+    parser.add_argument("--seed", type=nonnegative_int, default=0,
                         help="seed of the episodes, the learners and the oracle's episodes (default 0)")
     parser.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
     parser.add_argument("--resume", action="store_true",

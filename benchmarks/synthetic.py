@@ -32,6 +32,7 @@ Writes ``summary.json``, ``table.md`` and ``synthetic.png`` (regret and selectio
 from __future__ import annotations
 
 import argparse
+import math
 import io
 import time
 from dataclasses import dataclass
@@ -42,7 +43,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import ppssa_learners
-from benchmarks.common import (BenchmarkError, machine_info, positive_int, probability, write_bytes_atomic,
+from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, positive_int, probability, write_bytes_atomic,
                                write_json_atomic, write_text_atomic)
 from ppssa_envs.synthetic import MAX_EXACT_BEHAVIORS, SyntheticTask
 from ppssa_learners.base import Learner
@@ -107,7 +108,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"methods to run (default all: {','.join(all_methods())})")
     parser.add_argument("--timing-repeats", type=positive_int, default=3,
                         help="repeats per entry of the selection-time table (default 3; the median is kept)")
-    parser.add_argument("--seed", type=int, default=0, help="base seed of instances, episodes and learners")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="base seed of instances, episodes and learners")
     parser.add_argument("--out", default="results/synthetic", help="output folder (default results/synthetic)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -173,8 +174,8 @@ def main(args: argparse.Namespace) -> int:
     shapes = [s.strip() for s in args.shapes.split(",") if s.strip()]
     if not shapes or any(s not in ("zo", "fo") for s in shapes):
         raise BenchmarkError(f"--shapes takes zo and/or fo, got {args.shapes!r}")
-    if args.noise < 0:
-        raise BenchmarkError(f"--noise must be >= 0, got {args.noise}")
+    if not (math.isfinite(args.noise) and args.noise >= 0):
+        raise BenchmarkError(f"--noise must be a finite number >= 0, got {args.noise}")
     skipped: dict[str, str] = {}
     methods = list(args.methods)
 

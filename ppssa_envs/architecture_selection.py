@@ -123,7 +123,7 @@ from gymnasium.vector.utils import batch_space
 from ppssa_envs.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
 from ppssa_envs.tasks import EpisodeBatch, Task, make_task
 from ppssa_envs.trace import Trace
-from ppssa_envs.validation import check_int
+from ppssa_envs.validation import EPISODE_SEED_MAX, check_int, check_seed
 
 __all__ = ["ArchitectureSelectionEnv", "ArchitectureSelectionVectorEnv"]
 
@@ -136,17 +136,26 @@ class _Selection:
 
     def _setup(self, task: str | Task, n_layers: int | None, action_encoding: str,
                record_trace: bool, task_kwargs: dict[str, Any], repeats: str = "reject") -> None:
+        if not isinstance(task, str) and not callable(getattr(task, "run", None)):
+            raise ValueError(f"task must be a registered task name or a Task object (with run()), got {task!r}")
+        if not isinstance(task, str) and task_kwargs:
+            raise ValueError(f"task parameters {sorted(task_kwargs)} apply to a task given by name, not to {task!r}")
         self.task: Task = make_task(task, **task_kwargs) if isinstance(task, str) else task
         n = self.task.n_behaviors
         self.n_behaviors = n
         self.n_layers = n if n_layers is None else n_layers
         self.n_orderings = n_orderings(n, self.n_layers)  # validates n_layers
+        if action_encoding == "discrete" and self.n_orderings > _SEED_HIGH:
+            raise ValueError(f"n={n}, m={self.n_layers} has {self.n_orderings} orderings, more than a Discrete "
+                             "action space holds (int64); use action_encoding='multidiscrete'")
         if action_encoding not in ENCODINGS:
             raise ValueError(f"action_encoding must be one of {ENCODINGS}, got {action_encoding!r}")
         self.action_encoding = action_encoding
         if repeats not in ("reject", "collapse"):
             raise ValueError(f"repeats must be 'reject' or 'collapse', got {repeats!r}")
         self.repeats = repeats
+        if not isinstance(record_trace, (bool, np.bool_)):
+            raise ValueError(f"record_trace must be True or False, got {record_trace!r}")
         self.record = "trace" if record_trace else "none"
         self._single_action_space = (
             spaces.Discrete(self.n_orderings) if action_encoding == "discrete"
@@ -204,7 +213,7 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
         self.observation_space = self._single_observation_space
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=check_seed("seed", seed))
         self._next_episode_seed = _episode_seed_option(options)
         return np.zeros(1, dtype=np.float32), self._reset_info()
 
@@ -288,8 +297,8 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
         self._orderings = all_orderings(self.n_behaviors, self.n_layers) if self.n_orderings <= 1_000_000 else None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
-        self._next_episode_seed = _episode_seed_option(options)
+        super().reset(seed=check_seed("seed", seed))
+        self._next_episode_seed = _episode_seed_option(options, self.num_envs)
         return np.zeros((self.num_envs, 1), dtype=np.float32), {}
 
     def step(self, actions: Any):
@@ -309,7 +318,7 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
                 raise ValueError(f"actions must have shape ({self.num_envs}, {self.n_layers}), got {actions.shape}")
             orderings = np.array([self.decode_action(a) for a in actions])
         if self._next_episode_seed is not None:
-            seeds = self._next_episode_seed + np.arange(self.num_envs, dtype=np.int64)
+            seeds = np.uint64(self._next_episode_seed) + np.arange(self.num_envs, dtype=np.uint64)
             self._next_episode_seed = None
         else:
             seeds = self.np_random.integers(_SEED_HIGH, size=self.num_envs)
@@ -337,10 +346,13 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
         return obs, batch.episode_reward.astype(np.float64), terminated, truncated, info
 
 
-def _episode_seed_option(options: dict | None) -> int | None:
-    if not options or "episode_seed" not in options:
+def _episode_seed_option(options: dict | None, count: int = 1) -> int | None:
+    """The fixed episode seed of ``reset(options={"episode_seed": s})``: an integer with
+    ``s + count - 1 <= 2**64 - 1`` (a vector env of ``count`` sub-envs plays ``s, s+1, ...``)."""
+    if options is None:
         return None
-    seed = options["episode_seed"]
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"options['episode_seed'] must be an integer >= 0, got {seed!r}")
-    return int(seed)
+    if not isinstance(options, dict):
+        raise ValueError(f"options must be a dict such as {{'episode_seed': 7}}, got {options!r}")
+    if "episode_seed" not in options:
+        return None
+    return check_int("options['episode_seed']", options["episode_seed"], 0, EPISODE_SEED_MAX - (count - 1))

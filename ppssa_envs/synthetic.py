@@ -67,6 +67,7 @@ import numpy as np
 
 from ppssa_envs.seeding import episode_uniforms  # counter-based SplitMix64: per-episode streams
 from ppssa_envs.subset_dp import subset_dp
+from ppssa_envs.validation import check_int, check_number
 from ppssa_envs.orderings import n_orderings
 from ppssa_envs.ppssa import NO_LAYER, arbitrate
 from ppssa_envs.tasks import EpisodeBatch, register_task
@@ -78,25 +79,6 @@ SHAPES = ("zo", "fo")
 MAX_PATTERN_BEHAVIORS = 16
 #: the largest n for which best() runs the exact DP (2^n sets)
 MAX_EXACT_BEHAVIORS = 20
-
-
-def _check_int(name: str, value: Any, low: int, high: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low or (
-            high is not None and value > high):
-        bound = f"[{low}, {high}]" if high is not None else f">= {low}"
-        raise ValueError(f"{name} must be an integer {bound}, got {value!r}")
-    return int(value)
-
-
-def _check_number(name: str, value: Any, low: float | None = None, high: float | None = None) -> float:
-    ok = isinstance(value, (int, float, np.number)) and not isinstance(value, bool) and math.isfinite(value)
-    if ok and ((low is not None and value < low) or (high is not None and value > high)):
-        ok = False
-    if not ok:
-        bounds = f" in [{low}, {high}]" if low is not None and high is not None else (
-            f" >= {low}" if low is not None else "")
-        raise ValueError(f"{name} must be a finite number{bounds}, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -148,26 +130,25 @@ class SyntheticTask:
                  activation_probs: Any = None, correlation: float = 0.0, means: Any = None,
                  reward_scale: float = 1.0, idle_reward: float = 0.0, horizon: int = 20,
                  robots: int = 1) -> None:
-        n = _check_int("n_behaviors", n_behaviors, 1)
+        n = check_int("n_behaviors", n_behaviors, 1)
         self.n_behaviors = n
         if n_layers is not None:
-            if isinstance(n_layers, bool) or not isinstance(n_layers, (int, np.integer)) or not 1 <= n_layers <= n:
-                raise ValueError(f"n_layers must be an integer in [1, n_behaviors={n}] (m <= n), got {n_layers!r}")
+            check_int(f"n_layers (m <= n_behaviors = {n})", n_layers, 1, n)
         self.n_layers = n if n_layers is None else int(n_layers)
-        self.instance_seed = _check_int("instance_seed", instance_seed, 0)
+        self.instance_seed = check_int("instance_seed", instance_seed, 0)
         if shape not in SHAPES:
             raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
         self.shape = shape
-        self.noise = _check_number("noise (a standard deviation)", noise, 0.0)
-        self.p_low = _check_number("p_low (a probability)", p_low, 0.0, 1.0)
-        self.p_high = _check_number("p_high (a probability)", p_high, 0.0, 1.0)
+        self.noise = check_number("noise (a standard deviation)", noise, 0.0)
+        self.p_low = check_number("p_low (a probability)", p_low, 0.0, 1.0)
+        self.p_high = check_number("p_high (a probability)", p_high, 0.0, 1.0)
         if self.p_low > self.p_high:
             raise ValueError(f"p_low must be <= p_high, got p_low={p_low!r} > p_high={p_high!r}")
-        self.correlation = _check_number("correlation", correlation, 0.0, 1.0)
-        self.reward_scale = _check_number("reward_scale", reward_scale, 0.0)
-        self.idle_reward = _check_number("idle_reward", idle_reward)
-        self.horizon = _check_int("horizon", horizon, 1)
-        self.n_robots = _check_int("robots", robots, 1)
+        self.correlation = check_number("correlation", correlation, 0.0, 1.0)
+        self.reward_scale = check_number("reward_scale", reward_scale, 0.0)
+        self.idle_reward = check_number("idle_reward", idle_reward)
+        self.horizon = check_int("horizon", horizon, 1)
+        self.n_robots = check_int("robots", robots, 1)
         self.behavior_names = tuple(f"b{j}" for j in range(n))
 
         rng = np.random.default_rng(self.instance_seed)

@@ -14,11 +14,13 @@ from typing import Any
 import numpy as np
 
 __all__ = ["is_integer", "is_number", "check_int", "check_number", "check_choice", "check_seed",
-           "SEED_MAX"]
+           "SEED_MAX", "EPISODE_SEED_MAX"]
 
 #: seeds and episode seeds are integers in ``[0, SEED_MAX]`` everywhere (what numpy's generators
 #: and the per-episode SplitMix64 streams accept without wrapping)
 SEED_MAX = 2**63 - 1
+#: an episode seed names one episode (per-episode SplitMix64 streams take any 64-bit value)
+EPISODE_SEED_MAX = 2**64 - 1
 
 
 def is_integer(value: Any) -> bool:

@@ -425,3 +425,53 @@ def test_reset_and_step_infos_have_the_same_keys_and_types():
     assert reset_info.keys() == step_info.keys()
     for key in step_info:
         assert type(reset_info[key]) is type(step_info[key]), key
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"task": None}, "task must be"),
+    ({"params": {"delta_z": 0.1}}, "LiftingParams"),
+    ({"record_trace": "no"}, "record_trace"),
+    ({"task": "synthetic", "n_behaviors": 5.7}, "n_behaviors"),
+    ({"task": "synthetic", "n_behaviors": 21}, "multidiscrete"),
+])
+def test_bad_construction_arguments_are_named(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(ENV_ID, **kwargs)
+
+
+def test_twenty_one_behaviours_work_with_multidiscrete():
+    env = gym.make(ENV_ID, task="synthetic", n_behaviors=21, action_encoding="multidiscrete", horizon=5)
+    env.reset(seed=0)
+    _, reward, *_ = env.step(np.arange(21))
+    assert np.isfinite(reward)
+
+
+@pytest.mark.parametrize("reset, match", [
+    ({"seed": -1}, "seed"), ({"seed": 1.5}, "seed"), ({"seed": "abc"}, "seed"),
+    ({"options": "episode_seed"}, "options must be a dict"), ({"options": {"episode_seed": 2**64}}, "episode_seed"),
+])
+def test_bad_reset_arguments_are_named(reset, match):
+    env = gym.make(ENV_ID)
+    with pytest.raises(ValueError, match=match):
+        env.reset(**reset)
+
+
+def test_vector_env_takes_large_fixed_episode_seeds_without_wrapping():
+    envs = gym.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point", horizon=20)
+    envs.reset(options={"episode_seed": 2**63 - 2})
+    info = envs.step(np.zeros(4, dtype=np.int64))[4]
+    assert [int(s) for s in info["episode_seed"]] == [2**63 - 2 + k for k in range(4)]
+    single = gym.make(ENV_ID, horizon=20)
+    single.reset(options={"episode_seed": 2**63 + 1})  # the vector env's 4th sub-env's episode
+    envs.reset(options={"episode_seed": 2**63 - 2})
+    assert single.step(0)[1] == envs.step(np.zeros(4, dtype=np.int64))[1][3]
+    with pytest.raises(ValueError, match="episode_seed"):
+        envs.reset(options={"episode_seed": 2**64 - 2})  # 2**64 - 2 + 3 would overflow
+
+
+@pytest.mark.parametrize("action", [True, 1 + 2j, b"x", 3.0, "7", None])
+def test_actions_of_the_wrong_type_are_refused(action):
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(action)
