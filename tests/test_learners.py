@@ -382,31 +382,16 @@ def brute_fo_pooled(V, P, n, m):
     return scores
 
 
-def brute_fo_conditional(V, patterns, probs, n, m):
-    """(22) with P(L_i controls | T): Σ_s p(s) · (V_{c0} + Σ_{q below c} V_{c>q}), from the definitions."""
-    scores = []
-    for T in itertools.permutations(range(n), m):
-        total = 0.0
-        for s, p in zip(patterns, probs):
-            bits = [bool((s >> b) & 1) for b in range(n)]
-            c, _ = plain_arbitration(bits, T)
-            if c < 0:
-                continue
-            total += p * (V[T[c]][0] + sum(V[T[c]][T[q] + 1] for q in range(c + 1, m)))
-        scores.append(total)
-    return scores
-
-
 def brute_rule(name, selection, V, P, patterns, probs, n, m):
     if selection == "pooled":
         return brute_zo_pooled(V, P, n, m) if name == "zo" else brute_fo_pooled(V, P, n, m)
-    if name == "fo" and selection == "conditional":
-        return brute_fo_conditional(V, patterns, probs, n, m)
-    return brute_weighted(V, patterns, probs, n, m, first_order=name == "fo")  # ZO: conditional = weighted
+    return brute_patterns(V, patterns, probs, n, m, name, selection)
 
 
-def brute_weighted(V, patterns, probs, n, m, first_order):
-    """Σ_s p(s) · (value credited in pattern s under T), from the definitions."""
+def brute_patterns(V, patterns, probs, n, m, name, selection):
+    """Σ_s p(s) · (what the rule credits in pattern s under T), from the definitions: ZO
+    V[c][T(c)] (conditional = weighted); FO conditional V_{T(c)0} + Σ_{q below c} V_{T(c)>T(q)}
+    (22); FO weighted V_{T(c)>T(q)} with q the next active layer (0 column when none)."""
     scores = []
     for T in itertools.permutations(range(n), m):
         total = 0.0
@@ -415,10 +400,12 @@ def brute_weighted(V, patterns, probs, n, m, first_order):
             c, q = plain_arbitration(bits, T)
             if c < 0:
                 continue
-            if first_order:
-                total += p * V[T[c]][0 if q < 0 else T[q] + 1]
-            else:
+            if name == "zo":
                 total += p * V[c][T[c]]
+            elif selection == "conditional":
+                total += p * (V[T[c]][0] + sum(V[T[c]][T[k] + 1] for k in range(c + 1, m)))
+            else:
+                total += p * V[T[c]][0 if q < 0 else T[q] + 1]
         scores.append(total)
     return scores
 
