@@ -29,6 +29,7 @@ Behaviour indices, fixed for the whole project::
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import asdict, dataclass, fields
 from functools import lru_cache
 from typing import Any
@@ -65,6 +66,7 @@ __all__ = [
     "lost_tail_table",
     "advance",
     "simulate",
+    "compiled_core_available",
 ]
 
 N_ROBOTS = 3
@@ -495,11 +497,17 @@ def _validated_orderings(orderings: Any, batch: int) -> np.ndarray:
     return np.ascontiguousarray(array)
 
 
+# --------------------------------------------------------------------------- simulate: shared parts
+RECORDS = ("full", "trace", "none")
+BACKENDS = ("auto", "compiled", "numpy")
+
+
 def simulate(
     orderings: Any,
     seeds: Any,
     params: LiftingParams | None = None,
     record: str = "full",
+    backend: str = "auto",
 ) -> LiftingTrace:
     """Run a batch of whole episodes, episode ``b`` under ``orderings[b]`` from ``seeds[b]``.
 
@@ -510,131 +518,302 @@ def simulate(
         params: task parameters (defaults if None).
         record: ``"full"`` keeps the trace and trajectories, ``"trace"`` the trace but not the
             trajectories, ``"none"`` only rewards and episode statistics (fastest).
+        backend: ``"numpy"``: the reference implementation in this module, a step-wise loop of
+            :func:`observe`, the arbitration tables, :func:`commands` and :func:`advance`;
+            ``"compiled"``: the numba kernel of :mod:`ppssa_envs.lifting_kernel` (the ``fast``
+            extra), bit-identical to the reference and an order of magnitude faster;
+            ``"auto"`` (default): the compiled kernel when numba is installed and the kernel
+            compiles and passes its check, else numpy (with one warning per process).
+            ``"compiled"`` raises when the kernel is unavailable.
     """
     params = LiftingParams() if params is None else params
-    if record not in ("full", "trace", "none"):
+    if record not in RECORDS:
         raise ValueError(f"record must be 'full', 'trace' or 'none', got {record!r}")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
     seeds = _episode_seeds(seeds)
-    batch, horizon = seeds.size, params.horizon
-    order = _validated_orderings(orderings, batch)
-    # Arbitration as table look-ups: for every (episode, robot) and each of the 2**5 activation
-    # patterns, the controlling layer, its behaviour and the next active layer, flattened so a
-    # step needs one gather each.
-    n_patterns = 2**N_BEHAVIORS
+    order = _validated_orderings(orderings, seeds.size)
+    config = sample_episodes(seeds, params)
+    core = None if backend == "numpy" else _COMPILED_CORE.get(required=backend == "compiled")
+    if core is None:
+        return _simulate_numpy(order, config, params, record)
+    return _simulate_compiled(order, config, params, record, core)
+
+
+@dataclass(frozen=True)
+class _ArbitrationTables:
+    """Arbitration as table look-ups: for every distinct ordering and each of the 2**5 activation
+    patterns, the controlling layer, its behaviour and the next active layer, flattened so a
+    step needs one gather each; ``base[b, i]`` is where robot ``i`` of episode ``b`` finds its
+    ordering's 32 entries."""
+
+    controlling: np.ndarray
+    next_active: np.ndarray
+    behavior: np.ndarray
+    base: np.ndarray  # (B, 3) int64
+    can_be_idle: bool  # some pattern that occurs activates no layer (push_more not in T)
+
+
+def _arbitration_tables(order: np.ndarray) -> _ArbitrationTables:
+    batch = order.shape[0]
     rows = order.reshape(-1, order.shape[2])
     keys = rows @ (N_BEHAVIORS ** np.arange(rows.shape[1], dtype=np.int64))  # an int per ordering
     _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     unique = rows[first]
     ctrl_u, next_u = arbitration_tables(unique, N_BEHAVIORS)  # (U, 32) each
     behavior_u = np.where(ctrl_u >= 0, np.take_along_axis(unique, np.maximum(ctrl_u, 0), axis=1), 0)
-    base = (inverse.reshape(batch, N_ROBOTS) * n_patterns).astype(np.int64)
-    ctrl_flat, next_flat, behavior_flat = ctrl_u.ravel(), next_u.ravel(), behavior_u.ravel()
-    # push_more is always active, so only the odd patterns (bit PUSH_MORE set) occur
-    can_be_idle = bool((ctrl_u[:, 1::2] == NO_LAYER).any())
-    state = initial_state(sample_episodes(seeds, params), params)
+    return _ArbitrationTables(
+        controlling=ctrl_u.ravel(),
+        next_active=next_u.ravel(),
+        behavior=behavior_u.ravel(),
+        base=(inverse.reshape(batch, N_ROBOTS) * 2**N_BEHAVIORS).astype(np.int64),
+        # push_more is always active, so only the odd patterns (bit PUSH_MORE set) occur
+        can_be_idle=bool((ctrl_u[:, 1::2] == NO_LAYER).any()),
+    )
+
+
+def _lost_rewards(n_steps: np.ndarray, failed: np.ndarray, params: LiftingParams) -> np.ndarray:
+    """``(B, H)`` reward of every step lost after a slip (0 where it ran or nothing was lost)."""
+    ks = np.arange(1, params.horizon + 1)
+    lost_reward = np.where(ks > n_steps[:, None], lost_step_reward(ks, params), 0.0)
+    lost_reward[~failed] = 0.0
+    return lost_reward
+
+
+def _trace(order: np.ndarray, params: LiftingParams, lost_tail: np.ndarray, reward_sum: np.ndarray,
+           final_z: np.ndarray, final_tilt: np.ndarray, tilt_sum: np.ndarray,
+           **arrays: np.ndarray | None) -> LiftingTrace:
+    """The :class:`LiftingTrace` of per-step and per-episode results (``arrays``: its fields)."""
+    horizon, n_steps, failed = params.horizon, arrays["n_steps"], arrays["failed"]
+    final_ok = (np.abs(final_z - params.z_goal) < 0.5).all(axis=1) & (final_tilt < params.tau0)
+    return LiftingTrace(
+        orderings=order,
+        final_heights=final_z,
+        success=~failed & final_ok,
+        mean_tilt=tilt_sum / np.maximum(n_steps, 1),
+        # the lost steps, one after another, as advance() adds them on the slip step
+        episode_reward=(reward_sum + N_ROBOTS * lost_tail[np.where(failed, n_steps, horizon)])
+        / (horizon * N_ROBOTS),
+        **arrays,
+    )
+
+
+# --------------------------------------------------------------------------- simulate: numpy
+class _NumpyRecorder:
+    """The result arrays of the numpy path: per step (padded to the horizon) and per episode."""
+
+    def __init__(self, batch: int, horizon: int, record: str, state: LiftingState) -> None:
+        self.keep_trace, self.keep_traj = record in ("full", "trace"), record == "full"
+        self.reward = np.zeros((batch, horizon, N_ROBOTS))
+        self.active = self.controlling = self.next_active = None
+        self.z = self.v = self.tilt = None
+        if self.keep_trace:
+            self.active = np.zeros((batch, horizon, N_ROBOTS, N_BEHAVIORS), dtype=bool)
+            self.controlling = np.full((batch, horizon, N_ROBOTS), NO_LAYER, dtype=np.int64)
+            self.next_active = np.full((batch, horizon, N_ROBOTS), NO_LAYER, dtype=np.int64)
+        if self.keep_traj:
+            self.z = np.zeros((batch, horizon + 1, N_ROBOTS))
+            self.v = np.zeros((batch, horizon + 1, N_ROBOTS))
+            self.tilt = np.zeros((batch, horizon + 1))
+            self.z[:, 0], self.v[:, 0], self.tilt[:, 0] = state.z, state.v, state.tilt
+        # per-episode results, filled in when an episode ends (slips) or at the horizon
+        self.final_z = np.zeros((batch, N_ROBOTS))
+        self.final_tilt = np.zeros(batch)
+        self.n_steps = np.zeros(batch, dtype=np.int64)
+        self.failed = np.zeros(batch, dtype=bool)
+        self.fail_step = np.full(batch, -1, dtype=np.int64)
+        self.max_tilt = np.zeros(batch)
+        self.tilt_sum = np.zeros(batch)
+
+    def record_step(self, rows: Any, t: int, reward: np.ndarray, predicates: list[np.ndarray],
+                    controlling: np.ndarray, next_active: np.ndarray | None, state: LiftingState) -> None:
+        """Write step ``t`` of the running episodes ``rows`` (a slice or index array)."""
+        self.reward[rows, t] = reward
+        if self.keep_trace:
+            self.active[rows, t] = np.stack(predicates, axis=-1)
+            self.controlling[rows, t] = controlling
+            self.next_active[rows, t] = next_active
+        if self.keep_traj:
+            self.z[rows, t + 1], self.v[rows, t + 1], self.tilt[rows, t + 1] = state.z, state.v, state.tilt
+
+    def retire(self, episodes: np.ndarray, gone: np.ndarray, t: int, state: LiftingState,
+               max_tilt: np.ndarray, tilt_sum: np.ndarray) -> None:
+        """Write the results of working rows ``gone`` (bool; batch rows ``episodes``) after step ``t``."""
+        self.final_z[episodes], self.final_tilt[episodes] = state.z[gone], state.tilt[gone]
+        self.n_steps[episodes], self.failed[episodes] = state.step[gone], state.failed[gone]
+        self.max_tilt[episodes], self.tilt_sum[episodes] = max_tilt[gone], tilt_sum[gone]
+        if self.keep_traj:  # an ended episode's trajectory stays at its last state
+            self.z[episodes, t + 2:] = state.z[gone][:, None]
+            self.v[episodes, t + 2:] = state.v[gone][:, None]
+            self.tilt[episodes, t + 2:] = state.tilt[gone][:, None]
+
+
+def _numpy_commands(state: LiftingState, tables: _ArbitrationTables, base: np.ndarray,
+                    params: LiftingParams) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+    """One step's arbitration: ``(predicates, lookup, controlling, v_command)``, arrays ``(B, 3)``."""
+    obs = observe(state)
+    predicates = [b.is_active(**obs) for b in behaviors(params)]
+    pattern = predicates[0].view(np.uint8).copy()  # bit j set when B_j is active (n <= 8)
+    for j in range(1, N_BEHAVIORS):
+        pattern |= predicates[j].view(np.uint8) << j
+    lookup = base + pattern  # (live, 3) index into the tables
+    controlling = tables.controlling[lookup]
+    behavior = tables.behavior[lookup]
+    proposals = np.stack([b.command(**obs) for b in behaviors(params)]).reshape(N_BEHAVIORS, -1)
+    chosen = proposals[behavior.ravel(), np.arange(behavior.size)].reshape(behavior.shape)
+    # nobody active (possible only when push_more is not in T): the previous command stays
+    v_command = np.where(controlling == NO_LAYER, state.v, chosen) if tables.can_be_idle else chosen
+    return predicates, lookup, controlling, v_command
+
+
+def _take(state: LiftingState, keep: np.ndarray) -> LiftingState:
+    return LiftingState(z=state.z[keep], v=state.v[keep], tilt=state.tilt[keep], step=state.step[keep],
+                        failed=state.failed[keep], config=state.config.take(keep))
+
+
+def _simulate_numpy(order: np.ndarray, config: EpisodeConfig, params: LiftingParams,
+                    record: str) -> LiftingTrace:
+    """The reference: whole batch steps of the public step-wise functions."""
+    batch, horizon = len(config), params.horizon
+    tables = _arbitration_tables(order)
+    state = initial_state(config, params)
     lost_tail = lost_tail_table(params)
-
-    keep_trace = record in ("full", "trace")
-    keep_traj = record == "full"
-    reward = np.zeros((batch, horizon, N_ROBOTS))
-    if keep_trace:
-        active_t = np.zeros((batch, horizon, N_ROBOTS, N_BEHAVIORS), dtype=bool)
-        ctrl_t = np.full((batch, horizon, N_ROBOTS), NO_LAYER, dtype=np.int64)
-        next_t = np.full((batch, horizon, N_ROBOTS), NO_LAYER, dtype=np.int64)
-    if keep_traj:
-        z_t = np.zeros((batch, horizon + 1, N_ROBOTS))
-        v_t = np.zeros((batch, horizon + 1, N_ROBOTS))
-        tilt_t = np.zeros((batch, horizon + 1))
-        z_t[:, 0], v_t[:, 0], tilt_t[:, 0] = state.z, state.v, state.tilt
-    # per-episode results, filled in when an episode ends (slips) or at the horizon
-    final_z = np.zeros((batch, N_ROBOTS))
-    final_tilt = np.zeros(batch)
-    n_steps = np.zeros(batch, dtype=np.int64)
-    failed = np.zeros(batch, dtype=bool)
-    fail_step = np.full(batch, -1, dtype=np.int64)
-    max_tilt = np.zeros(batch)
-    tilt_sum = np.zeros(batch)
-
+    out = _NumpyRecorder(batch, horizon, record, state)
     # Only running episodes are simulated: ``live`` maps the rows of the working arrays (state,
     # base, the running statistics) to episodes of the batch; a slipped episode is retired from
     # them, so a step never computes an episode that has ended.
-    live = np.arange(batch)
-    live_max_tilt = state.tilt.copy()
-    live_tilt_sum = np.zeros(batch)
-
-    def retire(gone: np.ndarray, t: int) -> None:
-        """Write the results of working rows ``gone`` (bool) after step ``t`` into the batch arrays."""
-        episodes = live[gone]
-        final_z[episodes], final_tilt[episodes] = state.z[gone], state.tilt[gone]
-        n_steps[episodes], failed[episodes] = state.step[gone], state.failed[gone]
-        max_tilt[episodes], tilt_sum[episodes] = live_max_tilt[gone], live_tilt_sum[gone]
-        if keep_traj:  # an ended episode's trajectory stays at its last state
-            z_t[episodes, t + 2:] = state.z[gone][:, None]
-            v_t[episodes, t + 2:] = state.v[gone][:, None]
-            tilt_t[episodes, t + 2:] = state.tilt[gone][:, None]
-
+    live, base = np.arange(batch), tables.base
+    live_max_tilt, live_tilt_sum = state.tilt.copy(), np.zeros(batch)
     for t in range(horizon):
-        whole = live.size == batch  # no episode has ended: plain slices, no fancy indexing
-        obs = observe(state)
-        predicates = [b.is_active(**obs) for b in behaviors(params)]
-        pattern = predicates[0].view(np.uint8).copy()  # bit j set when B_j is active (n <= 8)
-        for j in range(1, N_BEHAVIORS):
-            pattern |= predicates[j].view(np.uint8) << j
-        lookup = base + pattern  # (live, 3) index into the tables
-        controlling = ctrl_flat[lookup]
-        behavior = behavior_flat[lookup]
-        proposals = np.stack([b.command(**obs) for b in behaviors(params)]).reshape(N_BEHAVIORS, -1)
-        chosen = proposals[behavior.ravel(), np.arange(behavior.size)].reshape(behavior.shape)
-        # nobody active (possible only when push_more is not in T): the previous command stays
-        v_command = np.where(controlling == NO_LAYER, state.v, chosen) if can_be_idle else chosen
-
+        rows = slice(None) if live.size == batch else live  # plain slices while none has ended
+        predicates, lookup, controlling, v_command = _numpy_commands(state, tables, base, params)
         step_r, slipped = advance(state, v_command, params, lost_tail, include_lost=False)
-        rows = slice(None) if whole else live
-        reward[rows, t] = step_r
-        if keep_trace:
-            active_t[rows, t] = np.stack(predicates, axis=-1)
-            ctrl_t[rows, t] = controlling
-            next_t[rows, t] = next_flat[lookup]
-        if keep_traj:
-            z_t[rows, t + 1], v_t[rows, t + 1], tilt_t[rows, t + 1] = state.z, state.v, state.tilt
+        next_active = tables.next_active[lookup] if out.keep_trace else None
+        out.record_step(rows, t, step_r, predicates, controlling, next_active, state)
         live_max_tilt = np.maximum(live_max_tilt, state.tilt)
         live_tilt_sum += state.tilt
         if slipped.any():
-            fail_step[live[slipped]] = t
-            retire(slipped, t)
+            out.fail_step[live[slipped]] = t
+            out.retire(live[slipped], slipped, t, state, live_max_tilt, live_tilt_sum)
             keep = ~slipped
             live, base = live[keep], base[keep]
             live_max_tilt, live_tilt_sum = live_max_tilt[keep], live_tilt_sum[keep]
-            state = LiftingState(z=state.z[keep], v=state.v[keep], tilt=state.tilt[keep],
-                                 step=state.step[keep], failed=state.failed[keep],
-                                 config=state.config.take(keep))
+            state = _take(state, keep)
             if live.size == 0:
                 break
-    else:
-        retire(np.ones(live.size, dtype=bool), horizon - 1)  # the rest reached the horizon
+    else:  # the rest reached the horizon
+        out.retire(live, np.ones(live.size, dtype=bool), horizon - 1, state, live_max_tilt, live_tilt_sum)
+    return _trace(
+        order, params, lost_tail, out.reward.sum(axis=(1, 2)), out.final_z, out.final_tilt, out.tilt_sum,
+        active=out.active, controlling=out.controlling, next_active=out.next_active, reward=out.reward,
+        lost_reward=_lost_rewards(out.n_steps, out.failed, params), z=out.z, v=out.v, tilt=out.tilt,
+        n_steps=out.n_steps, failed=out.failed, fail_step=out.fail_step, max_tilt=out.max_tilt,
+    )
 
-    final_ok = (np.abs(final_z - params.z_goal) < 0.5).all(axis=1) & (final_tilt < params.tau0)
-    lost_reward = np.where(np.arange(1, horizon + 1) > n_steps[:, None],
-                           lost_step_reward(np.arange(1, horizon + 1), params), 0.0)
-    lost_reward[~failed] = 0.0
-    return LiftingTrace(
-        orderings=order,
-        active=active_t if keep_trace else None,
-        controlling=ctrl_t if keep_trace else None,
-        next_active=next_t if keep_trace else None,
-        reward=reward,
-        lost_reward=lost_reward,
-        z=z_t if keep_traj else None,
-        v=v_t if keep_traj else None,
-        tilt=tilt_t if keep_traj else None,
-        n_steps=n_steps,
-        failed=failed,
-        fail_step=fail_step,
-        success=~failed & final_ok,
-        max_tilt=max_tilt,
-        mean_tilt=tilt_sum / np.maximum(n_steps, 1),
-        final_heights=final_z,
-        # the lost steps, one after another, as advance() adds them on the slip step
-        episode_reward=(reward.sum(axis=(1, 2)) + N_ROBOTS * lost_tail[np.where(failed, n_steps, horizon)])
-        / (horizon * N_ROBOTS),
+
+# --------------------------------------------------------------------------- simulate: compiled
+@dataclass
+class _CompiledCore:
+    """The compiled kernel, loaded (compiled, or read from numba's cache) and checked once per
+    process; or why it is unavailable."""
+
+    kernel: Any = None  # (lifting_kernel module, its tilt loops)
+    error: BaseException | None = None
+    warned: bool = False
+
+    def get(self, required: bool = False, warn: bool = True) -> Any:
+        """The kernel, or None (warning once) when unavailable; ``required``: raise instead."""
+        if self.kernel is None and self.error is None:
+            try:
+                self.kernel = _load_compiled_core()
+            except Exception as exc:  # numba missing, failing to compile, or the check failing
+                self.error = exc
+        if self.kernel is not None:
+            return self.kernel
+        message = (f"the compiled lifting core is unavailable ({type(self.error).__name__}: {self.error}); "
+                   "install the 'fast' extra for it: pip install 'ppssa[fast]'")
+        if required:
+            error_type = ImportError if isinstance(self.error, ImportError) else RuntimeError
+            raise error_type(message) from self.error
+        if warn and not self.warned:
+            self.warned = True
+            warnings.warn(message + "; using the numpy core", RuntimeWarning, stacklevel=4)
+        return None
+
+
+_COMPILED_CORE = _CompiledCore()
+
+
+def compiled_core_available() -> bool:
+    """Whether :func:`simulate` with ``backend="auto"`` runs the compiled kernel (loads it)."""
+    return _COMPILED_CORE.get(warn=False) is not None
+
+
+def _load_compiled_core() -> tuple[Any, tuple[Any, ...]]:
+    """Import and compile the kernel, then check it against the reference on a small batch."""
+    from ppssa_envs import lifting_kernel  # imports numba
+    from ppssa_envs.orderings import all_orderings
+
+    kernel = (lifting_kernel, lifting_kernel.tilt_loops())
+    rng = np.random.default_rng(20260101)
+    batch = 3 * lifting_kernel.LANES + 5  # lanes refilled, a last round partly empty
+    order = all_orderings(N_BEHAVIORS, 4)[rng.integers(0, 120, size=(batch, N_ROBOTS))]
+    params = LiftingParams()
+    config = sample_episodes(rng.integers(0, 2**62, size=batch), params)
+    reference = _simulate_numpy(order, config, params, "full")
+    compiled = _simulate_compiled(order, config, params, "full", kernel)
+    differing = [f.name for f in fields(LiftingTrace)
+                 if not _identical(getattr(reference, f.name), getattr(compiled, f.name))]
+    if differing:
+        raise RuntimeError(f"the compiled kernel differs from the numpy reference in {differing}")
+    return kernel
+
+
+def _identical(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return a.dtype == b.dtype and a.shape == b.shape and bool((a == b).all())
+
+
+def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: LiftingParams, record: str,
+                       kernel: tuple[Any, tuple[Any, ...]]) -> LiftingTrace:
+    """The same as :func:`_simulate_numpy`, by :func:`ppssa_envs.lifting_kernel.run_episodes`."""
+    module, loops = kernel
+    batch, horizon = len(config), params.horizon
+    tables = _arbitration_tables(order)
+    keep_trace, keep_traj = record in ("full", "trace"), record == "full"
+    p = params
+    kernel_params = module.KernelParams(
+        dt=float(p.dt), delta_v=float(p.delta_v), v_max=float(p.v_max), z_goal=float(p.z_goal),
+        tau0=float(p.tau0), overshoot_height=float(p.z_goal + p.delta_z), tilt_limit=float(p.tilt_limit),
+        v_command_limit=float(p.v_command_limit), hurry_up_literal=bool(p.hurry_up_literal),
+        horizon=int(horizon), gradient=np.array(_gradient_matrix(p.contact_radius)),
+    )
+    sqrt_k = np.sqrt(np.arange(1, horizon + 1, dtype=np.float64))  # as step_reward computes (32)
+    trace_shape = (batch, horizon, N_ROBOTS) if keep_trace else (0, 0, 0)
+    traj_batch = batch if keep_traj else 0
+    reward = np.empty((batch, horizon, N_ROBOTS))
+    out = module.KernelOutputs(
+        reward=reward.reshape(batch, horizon * N_ROBOTS), lost_reward=np.empty((batch, horizon)),
+        reward_sum=np.empty(batch), n_steps=np.empty(batch, dtype=np.int64),
+        failed=np.empty(batch, dtype=bool), fail_step=np.empty(batch, dtype=np.int64),
+        max_tilt=np.empty(batch), tilt_sum=np.empty(batch), final_z=np.empty((batch, N_ROBOTS)),
+        final_tilt=np.empty(batch), active=np.empty(trace_shape + (N_BEHAVIORS,), dtype=bool),
+        controlling=np.empty(trace_shape, dtype=np.int64), next_active=np.empty(trace_shape, dtype=np.int64),
+        z=np.empty((traj_batch, horizon + 1, N_ROBOTS)), v=np.empty((traj_batch, horizon + 1, N_ROBOTS)),
+        tilt=np.empty((traj_batch, horizon + 1)),
+    )
+    module.run_episodes(
+        np.ascontiguousarray(config.z0, dtype=np.float64), np.ascontiguousarray(config.speed_cap, dtype=np.float64),
+        tilt_degrees(config.z0, params), tables.base, tables.controlling, tables.next_active, tables.behavior,
+        1.0 / sqrt_k, -0.1 * sqrt_k, lost_step_reward(np.arange(1, horizon + 1), params),
+        module.pairwise_plan(horizon * N_ROBOTS), kernel_params,
+        keep_trace, keep_traj, loops, out,
+    )
+    return _trace(
+        order, params, lost_tail_table(params), out.reward_sum, out.final_z, out.final_tilt, out.tilt_sum,
+        active=out.active if keep_trace else None, controlling=out.controlling if keep_trace else None,
+        next_active=out.next_active if keep_trace else None, reward=reward, lost_reward=out.lost_reward,
+        z=out.z if keep_traj else None, v=out.v if keep_traj else None, tilt=out.tilt if keep_traj else None,
+        n_steps=out.n_steps, failed=out.failed, fail_step=out.fail_step, max_tilt=out.max_tilt,
     )
