@@ -5,14 +5,16 @@ One fused loop over episodes, steps and robots computes what the numpy reference
 :func:`ppssa_envs.ppssa.arbitration_tables` and passed in), the same floating-point operations in
 the same order, no ``fastmath``. Three details make the results identical rather than close:
 
-* **the tilt uses numpy's own loops.** On CPUs with AVX-512 numpy evaluates ``np.arctan`` with
-  SVML, which differs from the C library's ``atan`` (what numba calls) in the last bit for about
-  1 % of arguments. The kernel therefore calls numpy's float64 inner loops of ``np.hypot``,
-  ``np.arctan`` and ``np.degrees`` themselves, read from the ufunc's C struct
-  (``PyUFuncObject.functions``, part of numpy's documented C-API). To amortise the call, the
-  kernel keeps a few episodes in flight ("lanes", :data:`LANES`) and computes their tilts in one
-  call per step; an episode that ends is replaced by the next one. Each episode is still
-  computed alone, so a batch of one equals the same row in any batch.
+* **the tilt is numpy's.** On CPUs with AVX-512 numpy evaluates ``np.arctan`` with SVML, which
+  differs from the C library's ``atan`` (what numba calls) in the last bit for about 1 % of
+  arguments. The kernel therefore calls numpy's own float64 ``arctan`` loop, read from the
+  ufunc's C struct (``PyUFuncObject.functions``, part of numpy's documented C-API). To amortise
+  the call, the kernel keeps a few episodes in flight ("lanes", :data:`LANES`) and computes
+  their tilts in one call per step; an episode that ends is replaced by the next one. Each
+  episode is still computed alone, so a batch of one equals the same row in any batch.
+  ``np.hypot`` is the C library's ``hypot``; the kernel inlines glibc's algorithm (twice as fast
+  as numpy's loop) when a check at load time finds it equal to ``np.hypot``, and calls numpy's
+  loop otherwise. ``np.degrees`` is one product by ``180/pi``.
 * **reward (31)-(35) is summed term by term in the reference's order**; the per-step factors
   ``1/sqrt(k)`` and ``-0.1*sqrt(k)`` of (32) and the lost-step rewards come in as tables computed
   by numpy.
@@ -39,7 +41,7 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-__all__ = ["LANES", "KernelParams", "KernelOutputs", "run_episodes", "tilt_loops", "pairwise_plan"]
+__all__ = ["LANES", "KernelParams", "KernelOutputs", "TiltLoops", "run_episodes", "tilt_loops", "pairwise_plan"]
 
 #: Episodes in flight at once: the tilt of all of them is one call of each numpy loop. 16 is
 #: where the call overhead stops mattering (about 4 ns per arctan against 37 ns one by one).
@@ -48,6 +50,7 @@ _NO_LAYER = -1  # ppssa.NO_LAYER (not imported: keeps this module free of the re
 # behaviour indices, as in lifting_task
 _PUSH_MORE, _DONT_GO_FAST, _STOP_AT_GOAL, _HURRY_UP, _SLOW_DOWN = range(5)
 _PAIRWISE_BLOCK = 128  # numpy's PW_BLOCKSIZE
+_DEGREES_PER_RADIAN = 180.0 / np.pi  # numpy's rad2deg: x * (180.0 / NPY_PI)
 
 
 class KernelParams(NamedTuple):
@@ -134,12 +137,21 @@ def _float64_loop(ufunc: np.ufunc) -> tuple[int, int]:
     return int(function), int(data or 0)
 
 
-def tilt_loops() -> tuple[int, int, int, int, int, int]:
-    """``(hypot, data, arctan, data, degrees, data)``: numpy's float64 loops the tilt is made of."""
+class TiltLoops(NamedTuple):
+    """How the kernel evaluates ``degrees(arctan(hypot(slope_x, slope_y)))`` exactly as numpy does."""
+
+    hypot: int  # address of numpy's float64 hypot loop
+    hypot_data: int
+    arctan: int  # address of numpy's float64 arctan loop
+    arctan_data: int
+    inline_hypot: bool  # use _hypot (glibc's algorithm), checked equal to numpy's, not the loop
+
+
+def tilt_loops() -> TiltLoops:
+    """numpy's float64 loops of the tilt, and whether the inline hypot may replace numpy's."""
     hypot, hypot_data = _float64_loop(np.hypot)
     arctan, arctan_data = _float64_loop(np.arctan)
-    degrees, degrees_data = _float64_loop(np.degrees)
-    return hypot, hypot_data, arctan, arctan_data, degrees, degrees_data
+    return TiltLoops(hypot, hypot_data, arctan, arctan_data, inline_hypot=_inline_hypot_is_numpys())
 
 
 @intrinsic
@@ -231,6 +243,66 @@ def _pairwise_sum(a: np.ndarray, plan: np.ndarray, stack: np.ndarray) -> float:
     return stack[0]
 
 
+_HYPOT_SCALE, _HYPOT_LARGE, _HYPOT_TINY, _HYPOT_EPS = 2.0**-600, 2.0**511, 2.0**-511, 2.0**-54
+
+
+# numpy's hypot is the C library's. glibc's (2.35 and later, without FMA: x86-64) is below,
+# operation for operation; it is about twice as fast inline as through numpy's loop. Where the C
+# library is another, _inline_hypot_is_numpys() finds out and the kernel calls numpy's loop.
+@numba.njit(cache=True)
+def _hypot_kernel(ax: float, ay: float) -> float:
+    """glibc's hypot kernel (Borges' algorithm) for ``ax >= ay >= 0``, squares representable."""
+    h = np.sqrt(ax * ax + ay * ay)
+    if h <= 2.0 * ay:
+        delta = h - ay
+        t1 = ax * (2.0 * delta - ax)
+        t2 = (delta - 2.0 * (ax - ay)) * delta
+    else:
+        delta = h - ax
+        t1 = 2.0 * delta * (ax - 2.0 * ay)
+        t2 = (4.0 * delta - ay) * ay + delta * delta
+    h -= (t1 + t2) / (2.0 * h)
+    return h
+
+
+@numba.njit(cache=True)
+def _hypot(x: float, y: float) -> float:
+    """glibc's ``hypot`` (sysdeps/ieee754/dbl-64/e_hypot.c) for finite arguments."""
+    x, y = abs(x), abs(y)
+    ax = y if x < y else x
+    ay = x if x < y else y
+    if ax > _HYPOT_LARGE:
+        if ay <= ax * _HYPOT_EPS:
+            return ax + ay
+        return _hypot_kernel(ax * _HYPOT_SCALE, ay * _HYPOT_SCALE) / _HYPOT_SCALE
+    if ay < _HYPOT_TINY:
+        if ax >= ay / _HYPOT_EPS:
+            return ax + ay
+        return _hypot_kernel(ax / _HYPOT_SCALE, ay / _HYPOT_SCALE) * _HYPOT_SCALE
+    if ay <= ax * _HYPOT_EPS:
+        return ax + ay
+    return _hypot_kernel(ax, ay)
+
+
+@numba.njit(cache=True)
+def _hypots(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    out = np.empty_like(x)
+    for i in range(x.size):
+        out[i] = _hypot(x[i], y[i])
+    return out
+
+
+def _inline_hypot_is_numpys(n: int = 50_000) -> bool:
+    """Whether :func:`_hypot` equals ``np.hypot`` on a sample over the whole float range (where
+    the C library uses another algorithm, a sizeable share of last bits differ)."""
+    rng = np.random.default_rng(7)
+    scales = 10.0 ** np.array([-310, -300, -160, -8, -3, -1.3, -0.5, 0, 5, 160, 300])
+    x = rng.normal(size=(scales.size, n)) * scales[:, None]
+    y = x * rng.choice([1.0, -1.0, 0.5, 1e-3, 1e-9, 1e-17, 0.0], size=x.shape) + rng.normal(size=x.shape) * scales[:, None]
+    x, y = x.ravel(), y.ravel()
+    return bool(np.array_equal(_hypots(x, y), np.hypot(x, y)))
+
+
 @numba.njit(cache=True)
 def _command(behavior: int, v: float, p: KernelParams) -> float:
     """The commanded velocity of a behaviour, (26)-(30), as lifting_task.behaviors computes it."""
@@ -298,16 +370,14 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
         p: :class:`KernelParams`; keep_trace / keep_traj: what to record.
         loops: :func:`tilt_loops`.
     """
-    hypot, hypot_data, arctan, arctan_data, degrees, degrees_data = loops
     batch, horizon, g = z0.shape[0], p.horizon, p.gradient
     lanes = min(LANES, batch)
-    # numpy loop buffers: slope_x, slope_y -> hypot -> arctan -> degrees, one row per lane
-    buf = np.zeros((5, lanes))
+    # numpy loop buffers, one column per lane: slope_x, slope_y -> hypot -> arctan
+    buf = np.zeros((4, lanes))
     base = buf.ctypes.data
     row = lanes * 8
     hypot_args = np.array([base, base + row, base + 2 * row], dtype=np.intp)
     arctan_args = np.array([base + 2 * row, base + 3 * row], dtype=np.intp)
-    degrees_args = np.array([base + 3 * row, base + 4 * row], dtype=np.intp)
     dims = np.array([lanes], dtype=np.intp)
     sum_stack = np.zeros(sum_plan.shape[0])
     steps = np.array([8, 8, 8], dtype=np.intp)
@@ -384,17 +454,21 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
             # element by element, in tilt_degrees' order
             buf[0, lane] = g[0, 0] * z_new[lane, 0] + g[0, 1] * z_new[lane, 1] + g[0, 2] * z_new[lane, 2]
             buf[1, lane] = g[1, 0] * z_new[lane, 0] + g[1, 1] * z_new[lane, 1] + g[1, 2] * z_new[lane, 2]
-        # 2. the tilt of every lane: numpy's hypot, arctan, degrees
-        _call_loop(hypot, hypot_args.ctypes.data, dims.ctypes.data, steps.ctypes.data, hypot_data)
-        _call_loop(arctan, arctan_args.ctypes.data, dims.ctypes.data, steps.ctypes.data, arctan_data)
-        _call_loop(degrees, degrees_args.ctypes.data, dims.ctypes.data, steps.ctypes.data, degrees_data)
+            if loops.inline_hypot:
+                buf[2, lane] = _hypot(buf[0, lane], buf[1, lane])
+        # 2. the tilt of every lane, numpy's arctan (and hypot) on all lanes at once
+        if not loops.inline_hypot:
+            _call_loop(loops.hypot, hypot_args.ctypes.data, dims.ctypes.data, steps.ctypes.data,
+                       loops.hypot_data)
+        _call_loop(loops.arctan, arctan_args.ctypes.data, dims.ctypes.data, steps.ctypes.data,
+                   loops.arctan_data)
         # 3. reward (31)-(35), the new state, episode ends
         for lane in range(lanes):
             b = episode[lane]
             if b < 0:
                 continue
             t = step[lane]
-            tilt_after = buf[4, lane]
+            tilt_after = buf[3, lane] * _DEGREES_PER_RADIAN  # np.degrees: one product
             shared = 1.0 if tilt_after - tilt[lane] < -0.5 else -0.1  # (31)
             shared = shared + (bonus[t] if tilt_after < p.tau0 else penalty[t])  # (32)
             for i in range(3):

@@ -28,6 +28,7 @@ Behaviour indices, fixed for the whole project::
 
 from __future__ import annotations
 
+import importlib
 import math
 import warnings
 from dataclasses import asdict, dataclass, fields
@@ -751,8 +752,9 @@ def compiled_core_available() -> bool:
 
 def _load_compiled_core() -> tuple[Any, tuple[Any, ...]]:
     """Import and compile the kernel, then check it against the reference on a small batch."""
-    from ppssa_envs import lifting_kernel  # imports numba
     from ppssa_envs.orderings import all_orderings
+
+    lifting_kernel = importlib.import_module("ppssa_envs.lifting_kernel")  # imports numba
 
     kernel = (lifting_kernel, lifting_kernel.tilt_loops())
     rng = np.random.default_rng(20260101)
