@@ -66,7 +66,14 @@ class KernelParams(NamedTuple):
     v_command_limit: float
     hurry_up_literal: bool
     horizon: int
-    gradient: np.ndarray  # (2, 3): slope of the plane through the contacts = gradient @ z
+    # the plane's slope through the contacts: (gx0 z0 + gx1 z1 + gx2 z2, gy0 z0 + gy1 z1 + gy2 z2);
+    # scalars, not an array: an array in the tuple would be reference-counted on every call
+    gx0: float
+    gx1: float
+    gx2: float
+    gy0: float
+    gy1: float
+    gy2: float
 
 
 class KernelOutputs(NamedTuple):
@@ -200,19 +207,18 @@ def pairwise_plan(n: int) -> np.ndarray:
     return np.array(plan, dtype=np.int64)
 
 
-@numba.njit(cache=True)
-def _block_sum(a: np.ndarray, start: int, n: int) -> float:
-    """A leaf of numpy's pairwise summation: ``n <= 128`` values from ``a[start]``."""
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _block_sum(a: np.ndarray) -> float:
+    """A leaf of numpy's pairwise summation: the sum of ``a`` (at most 128 values)."""
+    n = a.shape[0]
     if n < 8:
         total = 0.0
-        for i in range(start, start + n):
+        for i in range(n):
             total += a[i]
         return total
-    r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
-    r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
-    i = 8
-    while i < n - n % 8:
-        j = start + i
+    r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+    for block in range(1, n // 8):
+        j = 8 * block
         r0 += a[j]
         r1 += a[j + 1]
         r2 += a[j + 2]
@@ -221,15 +227,13 @@ def _block_sum(a: np.ndarray, start: int, n: int) -> float:
         r5 += a[j + 5]
         r6 += a[j + 6]
         r7 += a[j + 7]
-        i += 8
     total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    while i < n:
-        total += a[start + i]
-        i += 1
+    for i in range(n - n % 8, n):
+        total += a[i]
     return total
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _pairwise_sum(a: np.ndarray, plan: np.ndarray, stack: np.ndarray) -> float:
     """Sum of ``a`` in numpy's order: run :func:`pairwise_plan` (``stack``: scratch, ``len(plan)``)."""
     top = 0
@@ -238,7 +242,7 @@ def _pairwise_sum(a: np.ndarray, plan: np.ndarray, stack: np.ndarray) -> float:
             top -= 1
             stack[top - 1] = stack[top - 1] + stack[top]
         else:
-            stack[top] = _block_sum(a, plan[k, 0], plan[k, 1])
+            stack[top] = _block_sum(a[plan[k, 0]:plan[k, 0] + plan[k, 1]])
             top += 1
     return stack[0]
 
@@ -249,23 +253,25 @@ _HYPOT_SCALE, _HYPOT_LARGE, _HYPOT_TINY, _HYPOT_EPS = 2.0**-600, 2.0**511, 2.0**
 # numpy's hypot is the C library's. glibc's (2.35 and later, without FMA: x86-64) is below,
 # operation for operation; it is about twice as fast inline as through numpy's loop. Where the C
 # library is another, _inline_hypot_is_numpys() finds out and the kernel calls numpy's loop.
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _hypot_kernel(ax: float, ay: float) -> float:
     """glibc's hypot kernel (Borges' algorithm) for ``ax >= ay >= 0``, squares representable."""
     h = np.sqrt(ax * ax + ay * ay)
-    if h <= 2.0 * ay:
-        delta = h - ay
-        t1 = ax * (2.0 * delta - ax)
-        t2 = (delta - 2.0 * (ax - ay)) * delta
-    else:
-        delta = h - ax
-        t1 = 2.0 * delta * (ax - 2.0 * ay)
-        t2 = (4.0 * delta - ay) * ay + delta * delta
-    h -= (t1 + t2) / (2.0 * h)
-    return h
+    # both of glibc's corrections, then the one it takes: a select rather than a branch that
+    # the CPU would mispredict half the time
+    delta_y = h - ay
+    t1_y = ax * (2.0 * delta_y - ax)
+    t2_y = (delta_y - 2.0 * (ax - ay)) * delta_y
+    delta_x = h - ax
+    t1_x = 2.0 * delta_x * (ax - 2.0 * ay)
+    t2_x = (4.0 * delta_x - ay) * ay + delta_x * delta_x
+    near = h <= 2.0 * ay
+    t1 = t1_y if near else t1_x
+    t2 = t2_y if near else t2_x
+    return h - (t1 + t2) / (2.0 * h)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _hypot(x: float, y: float) -> float:
     """glibc's ``hypot`` (sysdeps/ieee754/dbl-64/e_hypot.c) for finite arguments."""
     x, y = abs(x), abs(y)
@@ -284,7 +290,7 @@ def _hypot(x: float, y: float) -> float:
     return _hypot_kernel(ax, ay)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy")
 def _hypots(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     out = np.empty_like(x)
     for i in range(x.size):
@@ -303,24 +309,26 @@ def _inline_hypot_is_numpys(n: int = 50_000) -> bool:
     return bool(np.array_equal(_hypots(x, y), np.hypot(x, y)))
 
 
-@numba.njit(cache=True)
-def _command(behavior: int, v: float, p: KernelParams) -> float:
-    """The commanded velocity of a behaviour, (26)-(30), as lifting_task.behaviors computes it."""
-    if behavior == _PUSH_MORE:
-        return v + p.delta_v  # (26)
-    if behavior == _DONT_GO_FAST:
-        return p.v_max  # (27)
-    if behavior == _STOP_AT_GOAL:
-        return 0.0  # (28)
-    if behavior == _HURRY_UP:  # (29), the min reading or the printed max
-        faster = v + p.delta_v
-        if p.hurry_up_literal:
-            return max(faster, p.v_max)
-        return min(faster, p.v_max)
-    return max(v - p.delta_v, 0.0)  # (30)
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _commands(v: float, p: KernelParams, candidates: np.ndarray, lane: int) -> None:
+    """Every behaviour's commanded velocity, (26)-(30), as lifting_task.behaviors computes them,
+    into ``candidates[:, lane]``: the kernel then reads the controlling one by its index (with
+    random orderings the behaviour changes from robot to robot; a branch on it, or the jump
+    table a chain of selects compiles to, would be mispredicted). ``a if a > b else b`` is
+    np.maximum here (no NaN)."""
+    faster = v + p.delta_v
+    candidates[_PUSH_MORE, lane] = faster  # (26)
+    candidates[_DONT_GO_FAST, lane] = p.v_max  # (27)
+    candidates[_STOP_AT_GOAL, lane] = 0.0  # (28)
+    if p.hurry_up_literal:  # (29): the printed max, or the min reading
+        candidates[_HURRY_UP, lane] = faster if faster > p.v_max else p.v_max
+    else:
+        candidates[_HURRY_UP, lane] = faster if faster < p.v_max else p.v_max
+    slower = v - p.delta_v
+    candidates[_SLOW_DOWN, lane] = slower if slower > 0.0 else 0.0  # (30)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _finish_episode(b, n, slipped, lane_z, lane_v, tilt, max_tilt, tilt_sum, lost, p, keep_trace,
                     keep_traj, sum_plan, sum_stack, out):
     """Write episode ``b``'s results after its ``n``-th (last) step and pad its rows to the horizon."""
@@ -333,10 +341,13 @@ def _finish_episode(b, n, slipped, lane_z, lane_v, tilt, max_tilt, tilt_sum, los
     out.tilt_sum[b] = tilt_sum
     for i in range(3):
         out.final_z[b, i] = lane_z[i]
-    for t in range(n * 3, horizon * 3):
-        out.reward[b, t] = 0.0
-    for t in range(horizon):  # the steps lost after a slip, each with its own k
-        out.lost_reward[b, t] = lost[t] if slipped and t >= n else 0.0
+    out.reward[b, n * 3:] = 0.0
+    lost_row = out.lost_reward[b]
+    if slipped:  # the steps lost after the slip, each with its own k
+        lost_row[:n] = 0.0
+        lost_row[n:] = lost[n:]
+    else:
+        lost_row[:] = 0.0
     if keep_trace:
         for t in range(n, horizon):
             for i in range(3):
@@ -354,7 +365,77 @@ def _finish_episode(b, n, slipped, lane_z, lane_v, tilt, max_tilt, tilt_sum, los
     out.reward_sum[b] = 0.0 + _pairwise_sum(out.reward[b], sum_plan, sum_stack)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _robot_step(i, a, c, z, v, tilt, base, cap, ctrl_table, behavior_table, p, z_new, v_new, index, candidates):
+    """Arbitration, command (26)-(30) and dynamics of robot ``i`` (its neighbours ``a``, ``c``) in
+    every lane. Written without branches, over the lanes, so that it compiles to vector code."""
+    for lane in range(z.shape[1]):
+        zi, vi = z[i, lane], v[i, lane]
+        z_a, z_c = z[a, lane], z[c, lane]
+        tilted = tilt[lane] > p.tau0
+        lowest = (zi < z_a) & (zi < z_c)  # extremes(): strictly below / above both others
+        highest = (zi > z_a) & (zi > z_c)
+        # bit j: behaviour j active; push_more always is
+        pattern = (1 | (np.int64(vi > p.v_max) << _DONT_GO_FAST) | (np.int64(zi >= p.z_goal) << _STOP_AT_GOAL)
+                   | (np.int64(tilted & lowest) << _HURRY_UP) | (np.int64(tilted & highest) << _SLOW_DOWN))
+        at = base[i, lane] + pattern
+        _commands(vi, p, candidates, lane)
+        command = candidates[behavior_table[at], lane]
+        # nobody active (only when push_more is not in T): the previous command stays
+        command = vi if ctrl_table[at] == _NO_LAYER else command
+        clipped = command if command > 0.0 else 0.0
+        clipped = clipped if clipped < p.v_command_limit else p.v_command_limit
+        limit = cap[i, lane]
+        speed = clipped if clipped < limit else limit  # load-dependent saturation
+        z_new[i, lane] = zi + speed * p.dt
+        v_new[i, lane] = clipped
+        index[i, lane] = at
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _tilt_step(z_new, p, slope, inline_hypot):
+    """``slope[0:2]`` = the plane's slope (tilt_degrees' order), ``slope[2]`` = hypot when inline."""
+    unusual = False
+    for lane in range(z_new.shape[1]):
+        sx = p.gx0 * z_new[0, lane] + p.gx1 * z_new[1, lane] + p.gx2 * z_new[2, lane]
+        sy = p.gy0 * z_new[0, lane] + p.gy1 * z_new[1, lane] + p.gy2 * z_new[2, lane]
+        slope[0, lane], slope[1, lane] = sx, sy
+        x, y = abs(sx), abs(sy)
+        ax = y if x < y else x
+        ay = x if x < y else y
+        slope[2, lane] = _hypot_kernel(ax, ay)  # glibc's common case ...
+        unusual |= (ax > _HYPOT_LARGE) | (ay < _HYPOT_TINY) | (ay <= ax * _HYPOT_EPS)
+    if unusual and inline_hypot:  # ... and the rest (a flat object: ay = 0) one by one
+        for lane in range(z_new.shape[1]):
+            slope[2, lane] = _hypot(slope[0, lane], slope[1, lane])
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _reward_step(z, v, z_new, v_new, arctan, tilt, max_tilt, tilt_sum, step, alive, bonus, penalty, p,
+                 reward, ended):
+    """Reward (31)-(35) of every lane's step, the new state, and which episodes end."""
+    for lane in range(z.shape[1]):
+        t = step[lane]
+        tilt_after = arctan[lane] * _DEGREES_PER_RADIAN  # np.degrees: one product
+        shared = 1.0 if tilt_after - tilt[lane] < -0.5 else -0.1  # (31)
+        small, large = bonus[t], penalty[t]
+        shared = shared + (small if tilt_after < p.tau0 else large)  # (32)
+        for i in range(3):
+            zi, vi = z_new[i, lane], v_new[i, lane]
+            r = shared + (1.0 if abs(zi - p.z_goal) < 0.5 else -0.1)  # (33)
+            r = r - (1.0 if zi > p.overshoot_height else 0.0)  # (34)
+            r = r - (0.1 if vi > p.v_max else 0.0)  # (35)
+            reward[i, lane] = r
+            z[i, lane], v[i, lane] = zi, vi
+        tilt[lane] = tilt_after
+        highest_so_far = max_tilt[lane]
+        max_tilt[lane] = tilt_after if tilt_after > highest_so_far else highest_so_far
+        tilt_sum[lane] += tilt_after
+        step[lane] = (t + 1) * alive[lane]  # an empty lane stays at step 0
+        ended[lane] = (tilt_after > p.tilt_limit) | (t + 1 >= p.horizon)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behavior_table,
                  bonus, penalty, lost, sum_plan, p, keep_trace, keep_traj, loops, out):
     """Run every episode of the batch to its end; fills ``out`` (:class:`KernelOutputs`).
@@ -369,148 +450,105 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
         sum_plan: ``pairwise_plan(H * 3)``, how numpy sums an episode's rewards.
         p: :class:`KernelParams`; keep_trace / keep_traj: what to record.
         loops: :func:`tilt_loops`.
+
+    Lanes: ``LANES`` episodes are in flight; every step of theirs is computed lane by lane in
+    vector code (:func:`_robot_step`, :func:`_tilt_step`, numpy's arctan, :func:`_reward_step`),
+    then written to the episodes' rows; an episode that ends is replaced by the next one.
+    Lane state is robot-major ``(3, lanes)`` so that a lane loop reads contiguous memory.
     """
-    batch, horizon, g = z0.shape[0], p.horizon, p.gradient
+    batch = z0.shape[0]
     lanes = min(LANES, batch)
-    # numpy loop buffers, one column per lane: slope_x, slope_y -> hypot -> arctan
-    buf = np.zeros((4, lanes))
-    base = buf.ctypes.data
+    # numpy loop buffers: slope_x, slope_y -> hypot -> arctan, one column per lane
+    slope = np.zeros((4, lanes))
+    address = slope.ctypes.data
     row = lanes * 8
-    hypot_args = np.array([base, base + row, base + 2 * row], dtype=np.intp)
-    arctan_args = np.array([base + 2 * row, base + 3 * row], dtype=np.intp)
+    hypot_args = np.array([address, address + row, address + 2 * row], dtype=np.intp)
+    arctan_args = np.array([address + 2 * row, address + 3 * row], dtype=np.intp)
     dims = np.array([lanes], dtype=np.intp)
-    sum_stack = np.zeros(sum_plan.shape[0])
     steps = np.array([8, 8, 8], dtype=np.intp)
-    # lane state
+    sum_stack = np.zeros(sum_plan.shape[0])
+    # lane state; an empty lane (episode -1) computes harmless values from zeros
     episode = np.full(lanes, -1, dtype=np.int64)
+    alive = np.zeros(lanes, dtype=np.int64)
     step = np.zeros(lanes, dtype=np.int64)
-    z = np.zeros((lanes, 3))
-    v = np.zeros((lanes, 3))
-    z_new = np.zeros((lanes, 3))
-    v_new = np.zeros((lanes, 3))
-    tilt = np.zeros(lanes)
-    max_tilt = np.zeros(lanes)
-    tilt_sum = np.zeros(lanes)
+    z, v = np.zeros((3, lanes)), np.zeros((3, lanes))
+    z_new, v_new = np.zeros((3, lanes)), np.zeros((3, lanes))
+    base = np.zeros((3, lanes), dtype=np.int64)
+    cap = np.zeros((3, lanes))
+    index = np.zeros((3, lanes), dtype=np.int64)
+    reward = np.zeros((3, lanes))
+    candidates = np.zeros((5, lanes))  # every behaviour's command, of the robot at hand
+    ended = np.zeros(lanes, dtype=np.bool_)
+    tilt, max_tilt, tilt_sum = np.zeros(lanes), np.zeros(lanes), np.zeros(lanes)
 
     next_episode, running = 0, 0
     for lane in range(lanes):  # the first episodes
-        b = next_episode
+        _start_episode(lane, next_episode, z0, speed_cap, tilt0, table_base, keep_traj, episode, alive, step,
+                       z, v, base, cap, tilt, max_tilt, tilt_sum, out)
         next_episode += 1
         running += 1
-        episode[lane] = b
-        for i in range(3):
-            z[lane, i] = z0[b, i]
-        tilt[lane] = tilt0[b]
-        max_tilt[lane] = tilt0[b]
-        if keep_traj:
-            for i in range(3):
-                out.z[b, 0, i] = z0[b, i]
-                out.v[b, 0, i] = 0.0
-            out.tilt[b, 0] = tilt0[b]
 
     while running > 0:
-        # 1. arbitration, commands and dynamics of every lane, up to the new heights
-        for lane in range(lanes):
-            b = episode[lane]
-            if b < 0:
-                buf[0, lane] = buf[1, lane] = 0.0
-                continue
-            t = step[lane]
-            tilted = tilt[lane] > p.tau0
-            for i in range(3):
-                zi, vi = z[lane, i], v[lane, i]
-                z_a, z_b = z[lane, (i + 1) % 3], z[lane, (i + 2) % 3]
-                lowest = zi < z_a and zi < z_b
-                highest = zi > z_a and zi > z_b
-                dont_go_fast = vi > p.v_max
-                stop_at_goal = zi >= p.z_goal
-                hurry_up = tilted and lowest
-                slow_down = tilted and highest
-                pattern = 1  # bit j: behaviour j active; push_more always is
-                if dont_go_fast:
-                    pattern |= 1 << _DONT_GO_FAST
-                if stop_at_goal:
-                    pattern |= 1 << _STOP_AT_GOAL
-                if hurry_up:
-                    pattern |= 1 << _HURRY_UP
-                if slow_down:
-                    pattern |= 1 << _SLOW_DOWN
-                index = table_base[b, i] + pattern
-                layer = ctrl_table[index]
-                # nobody active (only when push_more is not in T): the previous command stays
-                command = vi if layer == _NO_LAYER else _command(behavior_table[index], vi, p)
-                v_clipped = min(max(command, 0.0), p.v_command_limit)
-                speed = min(v_clipped, speed_cap[b, i])  # load-dependent saturation
-                z_new[lane, i] = zi + speed * p.dt
-                v_new[lane, i] = v_clipped
-                if keep_trace:
-                    out.active[b, t, i, _PUSH_MORE] = True
-                    out.active[b, t, i, _DONT_GO_FAST] = dont_go_fast
-                    out.active[b, t, i, _STOP_AT_GOAL] = stop_at_goal
-                    out.active[b, t, i, _HURRY_UP] = hurry_up
-                    out.active[b, t, i, _SLOW_DOWN] = slow_down
-                    out.controlling[b, t, i] = layer
-                    out.next_active[b, t, i] = next_table[index]
-            # element by element, in tilt_degrees' order
-            buf[0, lane] = g[0, 0] * z_new[lane, 0] + g[0, 1] * z_new[lane, 1] + g[0, 2] * z_new[lane, 2]
-            buf[1, lane] = g[1, 0] * z_new[lane, 0] + g[1, 1] * z_new[lane, 1] + g[1, 2] * z_new[lane, 2]
-            if loops.inline_hypot:
-                buf[2, lane] = _hypot(buf[0, lane], buf[1, lane])
-        # 2. the tilt of every lane, numpy's arctan (and hypot) on all lanes at once
+        for i in range(3):  # 1. arbitration, commands, dynamics
+            _robot_step(i, (i + 1) % 3, (i + 2) % 3, z, v, tilt, base, cap, ctrl_table, behavior_table, p,
+                        z_new, v_new, index, candidates)
+        # 2. the tilt: numpy's arctan (and hypot) on all lanes at once
+        _tilt_step(z_new, p, slope, loops.inline_hypot)
         if not loops.inline_hypot:
             _call_loop(loops.hypot, hypot_args.ctypes.data, dims.ctypes.data, steps.ctypes.data,
                        loops.hypot_data)
         _call_loop(loops.arctan, arctan_args.ctypes.data, dims.ctypes.data, steps.ctypes.data,
                    loops.arctan_data)
-        # 3. reward (31)-(35), the new state, episode ends
+        # 3. reward (31)-(35) and the new state
+        _reward_step(z, v, z_new, v_new, slope[3], tilt, max_tilt, tilt_sum, step, alive, bonus, penalty, p,
+                     reward, ended)
+        # 4. into the episodes' rows; episode ends
         for lane in range(lanes):
             b = episode[lane]
             if b < 0:
                 continue
-            t = step[lane]
-            tilt_after = buf[3, lane] * _DEGREES_PER_RADIAN  # np.degrees: one product
-            shared = 1.0 if tilt_after - tilt[lane] < -0.5 else -0.1  # (31)
-            shared = shared + (bonus[t] if tilt_after < p.tau0 else penalty[t])  # (32)
+            t = step[lane] - 1
             for i in range(3):
-                zi, vi = z_new[lane, i], v_new[lane, i]
-                r = shared + (1.0 if abs(zi - p.z_goal) < 0.5 else -0.1)  # (33)
-                r = r - (1.0 if zi > p.overshoot_height else 0.0)  # (34)
-                r = r - (0.1 if vi > p.v_max else 0.0)  # (35)
-                out.reward[b, t * 3 + i] = r
-                z[lane, i] = zi
-                v[lane, i] = vi
-            tilt[lane] = tilt_after
-            if tilt_after > max_tilt[lane]:
-                max_tilt[lane] = tilt_after
-            tilt_sum[lane] += tilt_after
+                out.reward[b, t * 3 + i] = reward[i, lane]
+            if keep_trace:
+                for i in range(3):
+                    at = index[i, lane]
+                    pattern = at - base[i, lane]
+                    for j in range(5):
+                        out.active[b, t, i, j] = (pattern >> j) & 1 == 1
+                    out.controlling[b, t, i] = ctrl_table[at]
+                    out.next_active[b, t, i] = next_table[at]
             if keep_traj:
                 for i in range(3):
-                    out.z[b, t + 1, i] = z[lane, i]
-                    out.v[b, t + 1, i] = v[lane, i]
-                out.tilt[b, t + 1] = tilt_after
-            step[lane] = t + 1
-            slipped = tilt_after > p.tilt_limit
-            if not slipped and t + 1 < horizon:
+                    out.z[b, t + 1, i] = z[i, lane]
+                    out.v[b, t + 1, i] = v[i, lane]
+                out.tilt[b, t + 1] = tilt[lane]
+            if not ended[lane]:
                 continue
-            _finish_episode(b, t + 1, slipped, z[lane], v[lane], tilt_after, max_tilt[lane],
-                            tilt_sum[lane], lost, p, keep_trace, keep_traj, sum_plan, sum_stack, out)
-            if next_episode == batch:  # the lane stays empty
-                episode[lane] = -1
+            _finish_episode(b, t + 1, tilt[lane] > p.tilt_limit, z[:, lane], v[:, lane], tilt[lane],
+                            max_tilt[lane], tilt_sum[lane], lost, p, keep_trace, keep_traj, sum_plan, sum_stack,
+                            out)
+            if next_episode < batch:
+                _start_episode(lane, next_episode, z0, speed_cap, tilt0, table_base, keep_traj, episode, alive,
+                               step, z, v, base, cap, tilt, max_tilt, tilt_sum, out)
+                next_episode += 1
+            else:  # the lane stays empty
+                episode[lane], alive[lane], step[lane] = -1, 0, 0
+                for i in range(3):
+                    base[i, lane] = 0
                 running -= 1
-                continue
-            b = next_episode
-            next_episode += 1
-            episode[lane] = b
-            step[lane] = 0
-            for i in range(3):
-                z[lane, i] = z0[b, i]
-                v[lane, i] = 0.0
-            tilt[lane] = tilt0[b]
-            max_tilt[lane] = tilt0[b]
-            tilt_sum[lane] = 0.0
-            if keep_traj:
-                for i in range(3):
-                    out.z[b, 0, i] = z0[b, i]
-                    out.v[b, 0, i] = 0.0
-                out.tilt[b, 0] = tilt0[b]
 
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _start_episode(lane, b, z0, speed_cap, tilt0, table_base, keep_traj, episode, alive, step, z, v, base, cap,
+                   tilt, max_tilt, tilt_sum, out):
+    """Put episode ``b`` in ``lane``, at its initial state."""
+    episode[lane], alive[lane], step[lane] = b, 1, 0
+    for i in range(3):
+        z[i, lane], v[i, lane] = z0[b, i], 0.0
+        base[i, lane], cap[i, lane] = table_base[b, i], speed_cap[b, i]
+    tilt[lane], max_tilt[lane], tilt_sum[lane] = tilt0[b], tilt0[b], 0.0
+    if keep_traj:
+        for i in range(3):
+            out.z[b, 0, i], out.v[b, 0, i] = z0[b, i], 0.0
+        out.tilt[b, 0] = tilt0[b]

@@ -789,7 +789,8 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
         dt=float(p.dt), delta_v=float(p.delta_v), v_max=float(p.v_max), z_goal=float(p.z_goal),
         tau0=float(p.tau0), overshoot_height=float(p.z_goal + p.delta_z), tilt_limit=float(p.tilt_limit),
         v_command_limit=float(p.v_command_limit), hurry_up_literal=bool(p.hurry_up_literal),
-        horizon=int(horizon), gradient=np.array(_gradient_matrix(p.contact_radius)),
+        horizon=int(horizon), **dict(zip(("gx0", "gx1", "gx2", "gy0", "gy1", "gy2"),
+                                         _gradient_matrix(p.contact_radius).ravel().tolist())),
     )
     sqrt_k = np.sqrt(np.arange(1, horizon + 1, dtype=np.float64))  # as step_reward computes (32)
     trace_shape = (batch, horizon, N_ROBOTS) if keep_trace else (0, 0, 0)
