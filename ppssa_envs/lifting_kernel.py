@@ -207,46 +207,6 @@ def pairwise_plan(n: int) -> np.ndarray:
     return np.array(plan, dtype=np.int64)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _block_sum(a: np.ndarray) -> float:
-    """A leaf of numpy's pairwise summation: the sum of ``a`` (at most 128 values)."""
-    n = a.shape[0]
-    if n < 8:
-        total = 0.0
-        for i in range(n):
-            total += a[i]
-        return total
-    r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
-    for block in range(1, n // 8):
-        j = 8 * block
-        r0 += a[j]
-        r1 += a[j + 1]
-        r2 += a[j + 2]
-        r3 += a[j + 3]
-        r4 += a[j + 4]
-        r5 += a[j + 5]
-        r6 += a[j + 6]
-        r7 += a[j + 7]
-    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-    for i in range(n - n % 8, n):
-        total += a[i]
-    return total
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _pairwise_sum(a: np.ndarray, plan: np.ndarray, stack: np.ndarray) -> float:
-    """Sum of ``a`` in numpy's order: run :func:`pairwise_plan` (``stack``: scratch, ``len(plan)``)."""
-    top = 0
-    for k in range(plan.shape[0]):
-        if plan[k, 0] < 0:
-            top -= 1
-            stack[top - 1] = stack[top - 1] + stack[top]
-        else:
-            stack[top] = _block_sum(a[plan[k, 0]:plan[k, 0] + plan[k, 1]])
-            top += 1
-    return stack[0]
-
-
 _HYPOT_SCALE, _HYPOT_LARGE, _HYPOT_TINY, _HYPOT_EPS = 2.0**-600, 2.0**511, 2.0**-511, 2.0**-54
 
 
@@ -309,130 +269,26 @@ def _inline_hypot_is_numpys(n: int = 50_000) -> bool:
     return bool(np.array_equal(_hypots(x, y), np.hypot(x, y)))
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _commands(v: float, p: KernelParams, candidates: np.ndarray, lane: int) -> None:
-    """Every behaviour's commanded velocity, (26)-(30), as lifting_task.behaviors computes them,
-    into ``candidates[:, lane]``: the kernel then reads the controlling one by its index (with
-    random orderings the behaviour changes from robot to robot; a branch on it, or the jump
-    table a chain of selects compiles to, would be mispredicted). ``a if a > b else b`` is
-    np.maximum here (no NaN)."""
-    faster = v + p.delta_v
-    candidates[_PUSH_MORE, lane] = faster  # (26)
-    candidates[_DONT_GO_FAST, lane] = p.v_max  # (27)
-    candidates[_STOP_AT_GOAL, lane] = 0.0  # (28)
+@numba.njit(cache=True, error_model="numpy")
+def _select_command(behavior: int, v: float, p: KernelParams) -> float:
+    """The commanded velocity of a behaviour, (26)-(30), as lifting_task.behaviors computes it.
+
+    Every candidate is computed and one selected by the bits of the behaviour index: with random
+    orderings the behaviour changes from robot to robot, and a branch on it (or the jump table
+    that a chain of ``==`` compiles to) is mispredicted. ``a if a > b else b`` is np.maximum here
+    (no NaN)."""
+    faster = v + p.delta_v  # (26)
     if p.hurry_up_literal:  # (29): the printed max, or the min reading
-        candidates[_HURRY_UP, lane] = faster if faster > p.v_max else p.v_max
+        hurried = faster if faster > p.v_max else p.v_max
     else:
-        candidates[_HURRY_UP, lane] = faster if faster < p.v_max else p.v_max
+        hurried = faster if faster < p.v_max else p.v_max
     slower = v - p.delta_v
-    candidates[_SLOW_DOWN, lane] = slower if slower > 0.0 else 0.0  # (30)
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _finish_episode(b, n, slipped, lane_z, lane_v, tilt, max_tilt, tilt_sum, lost, p, keep_trace,
-                    keep_traj, sum_plan, sum_stack, out):
-    """Write episode ``b``'s results after its ``n``-th (last) step and pad its rows to the horizon."""
-    horizon = p.horizon
-    out.n_steps[b] = n
-    out.failed[b] = slipped
-    out.fail_step[b] = n - 1 if slipped else -1
-    out.final_tilt[b] = tilt
-    out.max_tilt[b] = max_tilt
-    out.tilt_sum[b] = tilt_sum
-    for i in range(3):
-        out.final_z[b, i] = lane_z[i]
-    out.reward[b, n * 3:] = 0.0
-    lost_row = out.lost_reward[b]
-    if slipped:  # the steps lost after the slip, each with its own k
-        lost_row[:n] = 0.0
-        lost_row[n:] = lost[n:]
-    else:
-        lost_row[:] = 0.0
-    if keep_trace:
-        for t in range(n, horizon):
-            for i in range(3):
-                out.controlling[b, t, i] = _NO_LAYER
-                out.next_active[b, t, i] = _NO_LAYER
-                for j in range(5):
-                    out.active[b, t, i, j] = False
-    if keep_traj:  # an ended episode's trajectory stays at its last state
-        for t in range(n + 1, horizon + 1):
-            for i in range(3):
-                out.z[b, t, i] = lane_z[i]
-                out.v[b, t, i] = lane_v[i]
-            out.tilt[b, t] = tilt
-    # 0.0 + ...: numpy's reduction starts from the identity of add
-    out.reward_sum[b] = 0.0 + _pairwise_sum(out.reward[b], sum_plan, sum_stack)
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _robot_step(i, a, c, z, v, tilt, base, cap, ctrl_table, behavior_table, p, z_new, v_new, index, candidates):
-    """Arbitration, command (26)-(30) and dynamics of robot ``i`` (its neighbours ``a``, ``c``) in
-    every lane. Written without branches, over the lanes, so that it compiles to vector code."""
-    for lane in range(z.shape[1]):
-        zi, vi = z[i, lane], v[i, lane]
-        z_a, z_c = z[a, lane], z[c, lane]
-        tilted = tilt[lane] > p.tau0
-        lowest = (zi < z_a) & (zi < z_c)  # extremes(): strictly below / above both others
-        highest = (zi > z_a) & (zi > z_c)
-        # bit j: behaviour j active; push_more always is
-        pattern = (1 | (np.int64(vi > p.v_max) << _DONT_GO_FAST) | (np.int64(zi >= p.z_goal) << _STOP_AT_GOAL)
-                   | (np.int64(tilted & lowest) << _HURRY_UP) | (np.int64(tilted & highest) << _SLOW_DOWN))
-        at = base[i, lane] + pattern
-        _commands(vi, p, candidates, lane)
-        command = candidates[behavior_table[at], lane]
-        # nobody active (only when push_more is not in T): the previous command stays
-        command = vi if ctrl_table[at] == _NO_LAYER else command
-        clipped = command if command > 0.0 else 0.0
-        clipped = clipped if clipped < p.v_command_limit else p.v_command_limit
-        limit = cap[i, lane]
-        speed = clipped if clipped < limit else limit  # load-dependent saturation
-        z_new[i, lane] = zi + speed * p.dt
-        v_new[i, lane] = clipped
-        index[i, lane] = at
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _tilt_step(z_new, p, slope, inline_hypot):
-    """``slope[0:2]`` = the plane's slope (tilt_degrees' order), ``slope[2]`` = hypot when inline."""
-    unusual = False
-    for lane in range(z_new.shape[1]):
-        sx = p.gx0 * z_new[0, lane] + p.gx1 * z_new[1, lane] + p.gx2 * z_new[2, lane]
-        sy = p.gy0 * z_new[0, lane] + p.gy1 * z_new[1, lane] + p.gy2 * z_new[2, lane]
-        slope[0, lane], slope[1, lane] = sx, sy
-        x, y = abs(sx), abs(sy)
-        ax = y if x < y else x
-        ay = x if x < y else y
-        slope[2, lane] = _hypot_kernel(ax, ay)  # glibc's common case ...
-        unusual |= (ax > _HYPOT_LARGE) | (ay < _HYPOT_TINY) | (ay <= ax * _HYPOT_EPS)
-    if unusual and inline_hypot:  # ... and the rest (a flat object: ay = 0) one by one
-        for lane in range(z_new.shape[1]):
-            slope[2, lane] = _hypot(slope[0, lane], slope[1, lane])
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _reward_step(z, v, z_new, v_new, arctan, tilt, max_tilt, tilt_sum, step, alive, bonus, penalty, p,
-                 reward, ended):
-    """Reward (31)-(35) of every lane's step, the new state, and which episodes end."""
-    for lane in range(z.shape[1]):
-        t = step[lane]
-        tilt_after = arctan[lane] * _DEGREES_PER_RADIAN  # np.degrees: one product
-        shared = 1.0 if tilt_after - tilt[lane] < -0.5 else -0.1  # (31)
-        small, large = bonus[t], penalty[t]
-        shared = shared + (small if tilt_after < p.tau0 else large)  # (32)
-        for i in range(3):
-            zi, vi = z_new[i, lane], v_new[i, lane]
-            r = shared + (1.0 if abs(zi - p.z_goal) < 0.5 else -0.1)  # (33)
-            r = r - (1.0 if zi > p.overshoot_height else 0.0)  # (34)
-            r = r - (0.1 if vi > p.v_max else 0.0)  # (35)
-            reward[i, lane] = r
-            z[i, lane], v[i, lane] = zi, vi
-        tilt[lane] = tilt_after
-        highest_so_far = max_tilt[lane]
-        max_tilt[lane] = tilt_after if tilt_after > highest_so_far else highest_so_far
-        tilt_sum[lane] += tilt_after
-        step[lane] = (t + 1) * alive[lane]  # an empty lane stays at step 0
-        ended[lane] = (tilt_after > p.tilt_limit) | (t + 1 >= p.horizon)
+    slower = slower if slower > 0.0 else 0.0  # (30)
+    # behaviour 0..4 = push_more, dont_go_fast (27), stop_at_goal (28), hurry_up, slow_down
+    low_pair = p.v_max if behavior & 1 else faster  # 1 or 0
+    high_pair = hurried if behavior & 1 else 0.0  # 3 or 2
+    below_four = high_pair if behavior & 2 else low_pair
+    return slower if behavior & 4 else below_four
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -451,12 +307,14 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
         p: :class:`KernelParams`; keep_trace / keep_traj: what to record.
         loops: :func:`tilt_loops`.
 
-    Lanes: ``LANES`` episodes are in flight; every step of theirs is computed lane by lane in
-    vector code (:func:`_robot_step`, :func:`_tilt_step`, numpy's arctan, :func:`_reward_step`),
-    then written to the episodes' rows; an episode that ends is replaced by the next one.
-    Lane state is robot-major ``(3, lanes)`` so that a lane loop reads contiguous memory.
+    ``LANES`` episodes are in flight. A round advances each by one step, phase by phase over all
+    lanes: arbitration, commands and dynamics; the tilt; reward (31)-(35); then the step is
+    written to the episodes' rows and an episode that ended is finished and replaced by the next.
+    Lane state is robot-major ``(3, lanes)`` so that a phase reads contiguous memory. One
+    function body on purpose: numba reference-counts every array passed to a function call,
+    with atomic instructions, which cost more than the step itself.
     """
-    batch = z0.shape[0]
+    batch, horizon = z0.shape[0], p.horizon
     lanes = min(LANES, batch)
     # numpy loop buffers: slope_x, slope_y -> hypot -> arctan, one column per lane
     slope = np.zeros((4, lanes))
@@ -469,7 +327,7 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
     sum_stack = np.zeros(sum_plan.shape[0])
     # lane state; an empty lane (episode -1) computes harmless values from zeros
     episode = np.full(lanes, -1, dtype=np.int64)
-    alive = np.zeros(lanes, dtype=np.int64)
+    idle = np.ones(lanes, dtype=np.bool_)  # the lane needs its next episode
     step = np.zeros(lanes, dtype=np.int64)
     z, v = np.zeros((3, lanes)), np.zeros((3, lanes))
     z_new, v_new = np.zeros((3, lanes)), np.zeros((3, lanes))
@@ -477,35 +335,111 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
     cap = np.zeros((3, lanes))
     index = np.zeros((3, lanes), dtype=np.int64)
     reward = np.zeros((3, lanes))
-    candidates = np.zeros((5, lanes))  # every behaviour's command, of the robot at hand
     ended = np.zeros(lanes, dtype=np.bool_)
     tilt, max_tilt, tilt_sum = np.zeros(lanes), np.zeros(lanes), np.zeros(lanes)
-
     next_episode, running = 0, 0
-    for lane in range(lanes):  # the first episodes
-        _start_episode(lane, next_episode, z0, speed_cap, tilt0, table_base, keep_traj, episode, alive, step,
-                       z, v, base, cap, tilt, max_tilt, tilt_sum, out)
-        next_episode += 1
-        running += 1
 
-    while running > 0:
-        for i in range(3):  # 1. arbitration, commands, dynamics
-            _robot_step(i, (i + 1) % 3, (i + 2) % 3, z, v, tilt, base, cap, ctrl_table, behavior_table, p,
-                        z_new, v_new, index, candidates)
-        # 2. the tilt: numpy's arctan (and hypot) on all lanes at once
-        _tilt_step(z_new, p, slope, loops.inline_hypot)
-        if not loops.inline_hypot:
+    while True:
+        # 0. lanes without an episode take the next one (or stay empty)
+        for lane in range(lanes):
+            if not idle[lane]:
+                continue
+            idle[lane] = False
+            if next_episode == batch:
+                if episode[lane] >= 0:
+                    running -= 1
+                episode[lane], step[lane] = -1, 0
+                for i in range(3):
+                    base[i, lane] = 0
+                continue
+            b = next_episode
+            next_episode += 1
+            if episode[lane] < 0:
+                running += 1
+            episode[lane], step[lane] = b, 0
+            for i in range(3):
+                z[i, lane], v[i, lane] = z0[b, i], 0.0
+                base[i, lane], cap[i, lane] = table_base[b, i], speed_cap[b, i]
+            tilt[lane], max_tilt[lane], tilt_sum[lane] = tilt0[b], tilt0[b], 0.0
+            if keep_traj:
+                for i in range(3):
+                    out.z[b, 0, i], out.v[b, 0, i] = z0[b, i], 0.0
+                out.tilt[b, 0] = tilt0[b]
+        if running == 0:
+            break
+
+        # 1. arbitration (the tables), commands (26)-(30), dynamics; no branches on data
+        for i in range(3):
+            a, c = (i + 1) % 3, (i + 2) % 3
+            for lane in range(lanes):
+                zi, vi = z[i, lane], v[i, lane]
+                z_a, z_c = z[a, lane], z[c, lane]
+                tilted = tilt[lane] > p.tau0
+                lowest = (zi < z_a) & (zi < z_c)  # extremes(): strictly below / above both others
+                highest = (zi > z_a) & (zi > z_c)
+                # bit j: behaviour j active; push_more always is
+                pattern = (1 | (np.int64(vi > p.v_max) << _DONT_GO_FAST)
+                           | (np.int64(zi >= p.z_goal) << _STOP_AT_GOAL)
+                           | (np.int64(tilted & lowest) << _HURRY_UP) | (np.int64(tilted & highest) << _SLOW_DOWN))
+                at = base[i, lane] + pattern
+                command = _select_command(behavior_table[at], vi, p)
+                # nobody active (only when push_more is not in T): the previous command stays
+                command = vi if ctrl_table[at] == _NO_LAYER else command
+                clipped = command if command > 0.0 else 0.0
+                clipped = clipped if clipped < p.v_command_limit else p.v_command_limit
+                limit = cap[i, lane]
+                speed = clipped if clipped < limit else limit  # load-dependent saturation
+                z_new[i, lane] = zi + speed * p.dt
+                v_new[i, lane] = clipped
+                index[i, lane] = at
+
+        # 2. the tilt: the plane's slope in tilt_degrees' order, hypot, numpy's arctan
+        unusual = False
+        for lane in range(lanes):
+            sx = p.gx0 * z_new[0, lane] + p.gx1 * z_new[1, lane] + p.gx2 * z_new[2, lane]
+            sy = p.gy0 * z_new[0, lane] + p.gy1 * z_new[1, lane] + p.gy2 * z_new[2, lane]
+            slope[0, lane], slope[1, lane] = sx, sy
+            x, y = abs(sx), abs(sy)
+            ax = y if x < y else x
+            ay = x if x < y else y
+            slope[2, lane] = _hypot_kernel(ax, ay)  # glibc's common case ...
+            unusual |= (ax > _HYPOT_LARGE) | (ay < _HYPOT_TINY) | (ay <= ax * _HYPOT_EPS)
+        if loops.inline_hypot:
+            if unusual:  # ... and the rest (a level object: ay = 0) one by one
+                for lane in range(lanes):
+                    slope[2, lane] = _hypot(slope[0, lane], slope[1, lane])
+        else:
             _call_loop(loops.hypot, hypot_args.ctypes.data, dims.ctypes.data, steps.ctypes.data,
                        loops.hypot_data)
         _call_loop(loops.arctan, arctan_args.ctypes.data, dims.ctypes.data, steps.ctypes.data,
                    loops.arctan_data)
-        # 3. reward (31)-(35) and the new state
-        _reward_step(z, v, z_new, v_new, slope[3], tilt, max_tilt, tilt_sum, step, alive, bonus, penalty, p,
-                     reward, ended)
-        # 4. into the episodes' rows; episode ends
+
+        # 3. reward (31)-(35), the new state, which episodes end
+        for lane in range(lanes):
+            t = step[lane]
+            tilt_after = slope[3, lane] * _DEGREES_PER_RADIAN  # np.degrees: one product
+            shared = 1.0 if tilt_after - tilt[lane] < -0.5 else -0.1  # (31)
+            small, large = bonus[t], penalty[t]
+            shared = shared + (small if tilt_after < p.tau0 else large)  # (32)
+            for i in range(3):
+                zi, vi = z_new[i, lane], v_new[i, lane]
+                r = shared + (1.0 if abs(zi - p.z_goal) < 0.5 else -0.1)  # (33)
+                r = r - (1.0 if zi > p.overshoot_height else 0.0)  # (34)
+                r = r - (0.1 if vi > p.v_max else 0.0)  # (35)
+                reward[i, lane] = r
+                z[i, lane], v[i, lane] = zi, vi
+            tilt[lane] = tilt_after
+            highest_so_far = max_tilt[lane]
+            max_tilt[lane] = tilt_after if tilt_after > highest_so_far else highest_so_far
+            tilt_sum[lane] += tilt_after
+            step[lane] = t + 1
+            ended[lane] = (tilt_after > p.tilt_limit) | (t + 1 >= horizon)
+
+        # 4. into the episodes' rows; an episode that ended is finished
         for lane in range(lanes):
             b = episode[lane]
             if b < 0:
+                step[lane] = 0  # an empty lane stays at step 0
                 continue
             t = step[lane] - 1
             for i in range(3):
@@ -520,35 +454,60 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
                     out.next_active[b, t, i] = next_table[at]
             if keep_traj:
                 for i in range(3):
-                    out.z[b, t + 1, i] = z[i, lane]
-                    out.v[b, t + 1, i] = v[i, lane]
+                    out.z[b, t + 1, i], out.v[b, t + 1, i] = z[i, lane], v[i, lane]
                 out.tilt[b, t + 1] = tilt[lane]
             if not ended[lane]:
                 continue
-            _finish_episode(b, t + 1, tilt[lane] > p.tilt_limit, z[:, lane], v[:, lane], tilt[lane],
-                            max_tilt[lane], tilt_sum[lane], lost, p, keep_trace, keep_traj, sum_plan, sum_stack,
-                            out)
-            if next_episode < batch:
-                _start_episode(lane, next_episode, z0, speed_cap, tilt0, table_base, keep_traj, episode, alive,
-                               step, z, v, base, cap, tilt, max_tilt, tilt_sum, out)
-                next_episode += 1
-            else:  # the lane stays empty
-                episode[lane], alive[lane], step[lane] = -1, 0, 0
-                for i in range(3):
-                    base[i, lane] = 0
-                running -= 1
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _start_episode(lane, b, z0, speed_cap, tilt0, table_base, keep_traj, episode, alive, step, z, v, base, cap,
-                   tilt, max_tilt, tilt_sum, out):
-    """Put episode ``b`` in ``lane``, at its initial state."""
-    episode[lane], alive[lane], step[lane] = b, 1, 0
-    for i in range(3):
-        z[i, lane], v[i, lane] = z0[b, i], 0.0
-        base[i, lane], cap[i, lane] = table_base[b, i], speed_cap[b, i]
-    tilt[lane], max_tilt[lane], tilt_sum[lane] = tilt0[b], tilt0[b], 0.0
-    if keep_traj:
-        for i in range(3):
-            out.z[b, 0, i], out.v[b, 0, i] = z0[b, i], 0.0
-        out.tilt[b, 0] = tilt0[b]
+            idle[lane] = True
+            # the episode's results, its rows padded to the horizon
+            n, slipped = t + 1, tilt[lane] > p.tilt_limit
+            out.n_steps[b], out.failed[b], out.fail_step[b] = n, slipped, n - 1 if slipped else -1
+            out.final_tilt[b], out.max_tilt[b], out.tilt_sum[b] = tilt[lane], max_tilt[lane], tilt_sum[lane]
+            for i in range(3):
+                out.final_z[b, i] = z[i, lane]
+            for k in range(n * 3, horizon * 3):
+                out.reward[b, k] = 0.0
+            for k in range(horizon):  # the steps lost after a slip, each with its own k
+                out.lost_reward[b, k] = lost[k] if slipped and k >= n else 0.0
+            if keep_trace:
+                for k in range(n, horizon):
+                    for i in range(3):
+                        out.controlling[b, k, i] = out.next_active[b, k, i] = _NO_LAYER
+                        for j in range(5):
+                            out.active[b, k, i, j] = False
+            if keep_traj:  # an ended episode's trajectory stays at its last state
+                for k in range(n + 1, horizon + 1):
+                    for i in range(3):
+                        out.z[b, k, i], out.v[b, k, i] = z[i, lane], v[i, lane]
+                    out.tilt[b, k] = tilt[lane]
+            # the reward total in numpy's pairwise order (pairwise_plan); 0.0 + ...: numpy's
+            # reduction starts from the identity of add
+            top = 0
+            for leaf in range(sum_plan.shape[0]):
+                start, length = sum_plan[leaf, 0], sum_plan[leaf, 1]
+                if start < 0:
+                    top -= 1
+                    sum_stack[top - 1] = sum_stack[top - 1] + sum_stack[top]
+                    continue
+                if length < 8:
+                    total = 0.0
+                    for k in range(start, start + length):
+                        total += out.reward[b, k]
+                else:  # numpy's eight partial sums
+                    r0, r1, r2, r3 = out.reward[b, start], out.reward[b, start + 1], out.reward[b, start + 2], out.reward[b, start + 3]
+                    r4, r5, r6, r7 = out.reward[b, start + 4], out.reward[b, start + 5], out.reward[b, start + 6], out.reward[b, start + 7]
+                    for k in range(start + 8, start + length - length % 8, 8):
+                        r0 += out.reward[b, k]
+                        r1 += out.reward[b, k + 1]
+                        r2 += out.reward[b, k + 2]
+                        r3 += out.reward[b, k + 3]
+                        r4 += out.reward[b, k + 4]
+                        r5 += out.reward[b, k + 5]
+                        r6 += out.reward[b, k + 6]
+                        r7 += out.reward[b, k + 7]
+                    total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+                    for k in range(start + length - length % 8, start + length):
+                        total += out.reward[b, k]
+                sum_stack[top] = total
+                top += 1
+            out.reward_sum[b] = 0.0 + sum_stack[0]

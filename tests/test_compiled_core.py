@@ -125,12 +125,36 @@ def test_inline_hypot_equals_numpys_on_this_machine():
     assert np.array_equal(kernel._hypots(x, y), np.hypot(x, y))
 
 
+def run_pairwise_plan(values: np.ndarray, plan: np.ndarray) -> float:
+    """The kernel's evaluation of a pairwise plan, in Python (float64 scalars round alike)."""
+    stack = []
+    for start, length in plan:
+        if start < 0:
+            right = stack.pop()
+            stack.append(stack.pop() + right)
+            continue
+        block = values[start:start + length]
+        if length < 8:
+            total = np.float64(0.0)
+            for value in block:
+                total += value
+        else:
+            partial = list(block[:8])
+            for k in range(8, length - length % 8, 8):
+                partial = [partial[j] + block[k + j] for j in range(8)]
+            total = ((partial[0] + partial[1]) + (partial[2] + partial[3])) + (
+                (partial[4] + partial[5]) + (partial[6] + partial[7]))
+            for value in block[length - length % 8:]:
+                total += value
+        stack.append(total)
+    return 0.0 + stack[0]
+
+
 @pytest.mark.parametrize("n", [1, 7, 8, 9, 127, 128, 129, 255, 256, 600, 1000, 2100])
 def test_pairwise_plan_sums_as_numpy_does(n):
     rng = np.random.default_rng(n)
     values = rng.normal(size=n) * 10.0 ** rng.integers(-8, 8, size=n)
-    plan = kernel.pairwise_plan(n)
-    assert kernel._pairwise_sum(values, plan, np.zeros(len(plan))) == values.sum()
+    assert run_pairwise_plan(values, kernel.pairwise_plan(n)) == values.sum()
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
