@@ -51,6 +51,7 @@ _NO_LAYER = -1  # ppssa.NO_LAYER (not imported: keeps this module free of the re
 _PUSH_MORE, _DONT_GO_FAST, _STOP_AT_GOAL, _HURRY_UP, _SLOW_DOWN = range(5)
 _PAIRWISE_BLOCK = 128  # numpy's PW_BLOCKSIZE
 _DEGREES_PER_RADIAN = 180.0 / np.pi  # numpy's rad2deg: x * (180.0 / NPY_PI)
+_NEVER_ACTIVE = 5  # a behaviour index past the five: bit 5 of an activation pattern is never set
 
 
 class KernelParams(NamedTuple):
@@ -292,16 +293,16 @@ def _select_command(behavior: int, v: float, p: KernelParams) -> float:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behavior_table,
-                 bonus, penalty, lost, sum_plan, p, keep_trace, keep_traj, loops, out):
+def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_table, lost, sum_plan, p,
+                 keep_trace, keep_traj, loops, out):
     """Run every episode of the batch to its end; fills ``out`` (:class:`KernelOutputs`).
 
     Args:
         z0, speed_cap: (B, 3) from :func:`lifting_task.sample_episodes`; tilt0: (B,) their tilt.
+        orderings: (B, 3, m) int64, each robot's ordering, top layer first.
         table_base: (B, 3) int64 offset of each robot's arbitration table in the flat tables.
-        ctrl_table, next_table, behavior_table: flat int64 tables, 32 patterns per ordering:
-            controlling layer, next active layer, the controlling layer's behaviour.
-        bonus, penalty: (H,) ``1/sqrt(k)`` and ``-0.1*sqrt(k)`` of (32) for k = 1..H.
+        ctrl_table, next_table: flat int64 tables, 32 patterns per ordering: controlling and next
+            active layer (read for the trace; the step finds its controlling behaviour itself).
         lost: (H,) reward of a lost step k = 1..H (:func:`lifting_task.lost_step_reward`).
         sum_plan: ``pairwise_plan(H * 3)``, how numpy sums an episode's rewards.
         p: :class:`KernelParams`; keep_trace / keep_traj: what to record.
@@ -332,8 +333,11 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
     z, v = np.zeros((3, lanes)), np.zeros((3, lanes))
     z_new, v_new = np.zeros((3, lanes)), np.zeros((3, lanes))
     base = np.zeros((3, lanes), dtype=np.int64)
+    # each robot's ordering, padded to 5 layers with a behaviour that is never active
+    order = np.full((5, 3, lanes), _NEVER_ACTIVE, dtype=np.int64)
+    layers = orderings.shape[2]
     cap = np.zeros((3, lanes))
-    index = np.zeros((3, lanes), dtype=np.int64)
+    patterns = np.zeros((3, lanes), dtype=np.int64)
     reward = np.zeros((3, lanes))
     ended = np.zeros(lanes, dtype=np.bool_)
     tilt, max_tilt, tilt_sum = np.zeros(lanes), np.zeros(lanes), np.zeros(lanes)
@@ -360,6 +364,8 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
             for i in range(3):
                 z[i, lane], v[i, lane] = z0[b, i], 0.0
                 base[i, lane], cap[i, lane] = table_base[b, i], speed_cap[b, i]
+                for j in range(layers):
+                    order[j, i, lane] = orderings[b, i, j]
             tilt[lane], max_tilt[lane], tilt_sum[lane] = tilt0[b], tilt0[b], 0.0
             if keep_traj:
                 for i in range(3):
@@ -368,7 +374,8 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
         if running == 0:
             break
 
-        # 1. arbitration (the tables), commands (26)-(30), dynamics; no branches on data
+        # 1. arbitration, commands (26)-(30), dynamics: no branches on data, no table look-ups
+        # (a gather each), so that the compiler makes vector code of the lane loop
         for i in range(3):
             a, c = (i + 1) % 3, (i + 2) % 3
             for lane in range(lanes):
@@ -381,17 +388,23 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
                 pattern = (1 | (np.int64(vi > p.v_max) << _DONT_GO_FAST)
                            | (np.int64(zi >= p.z_goal) << _STOP_AT_GOAL)
                            | (np.int64(tilted & lowest) << _HURRY_UP) | (np.int64(tilted & highest) << _SLOW_DOWN))
-                at = base[i, lane] + pattern
-                command = _select_command(behavior_table[at], vi, p)
+                # the controlling layer: the highest whose behaviour is active (paper §II.A)
+                found, behavior = 0, 0
+                for j in range(5):
+                    candidate = order[j, i, lane]
+                    active = (pattern >> candidate) & 1
+                    behavior = candidate if active & (1 - found) else behavior
+                    found |= active
+                command = _select_command(behavior, vi, p)
                 # nobody active (only when push_more is not in T): the previous command stays
-                command = vi if ctrl_table[at] == _NO_LAYER else command
+                command = command if found else vi
                 clipped = command if command > 0.0 else 0.0
                 clipped = clipped if clipped < p.v_command_limit else p.v_command_limit
                 limit = cap[i, lane]
                 speed = clipped if clipped < limit else limit  # load-dependent saturation
                 z_new[i, lane] = zi + speed * p.dt
                 v_new[i, lane] = clipped
-                index[i, lane] = at
+                patterns[i, lane] = pattern
 
         # 2. the tilt: the plane's slope in tilt_degrees' order, hypot, numpy's arctan
         unusual = False
@@ -419,8 +432,10 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
             t = step[lane]
             tilt_after = slope[3, lane] * _DEGREES_PER_RADIAN  # np.degrees: one product
             shared = 1.0 if tilt_after - tilt[lane] < -0.5 else -0.1  # (31)
-            small, large = bonus[t], penalty[t]
-            shared = shared + (small if tilt_after < p.tau0 else large)  # (32)
+            # (32) as step_reward computes it: sqrt, / and * round alike everywhere (IEEE 754)
+            sqrt_k = np.sqrt(np.float64(t + 1))
+            small, large = 1.0 / sqrt_k, -0.1 * sqrt_k
+            shared = shared + (small if tilt_after < p.tau0 else large)
             for i in range(3):
                 zi, vi = z_new[i, lane], v_new[i, lane]
                 r = shared + (1.0 if abs(zi - p.z_goal) < 0.5 else -0.1)  # (33)
@@ -446,8 +461,8 @@ def run_episodes(z0, speed_cap, tilt0, table_base, ctrl_table, next_table, behav
                 out.reward[b, t * 3 + i] = reward[i, lane]
             if keep_trace:
                 for i in range(3):
-                    at = index[i, lane]
-                    pattern = at - base[i, lane]
+                    pattern = patterns[i, lane]
+                    at = base[i, lane] + pattern
                     for j in range(5):
                         out.active[b, t, i, j] = (pattern >> j) & 1 == 1
                     out.controlling[b, t, i] = ctrl_table[at]

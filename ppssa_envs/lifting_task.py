@@ -792,7 +792,6 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
         horizon=int(horizon), **dict(zip(("gx0", "gx1", "gx2", "gy0", "gy1", "gy2"),
                                          _gradient_matrix(p.contact_radius).ravel().tolist())),
     )
-    sqrt_k = np.sqrt(np.arange(1, horizon + 1, dtype=np.float64))  # as step_reward computes (32)
     trace_shape = (batch, horizon, N_ROBOTS) if keep_trace else (0, 0, 0)
     traj_batch = batch if keep_traj else 0
     reward = np.empty((batch, horizon, N_ROBOTS))
@@ -808,10 +807,9 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
     )
     module.run_episodes(
         np.ascontiguousarray(config.z0, dtype=np.float64), np.ascontiguousarray(config.speed_cap, dtype=np.float64),
-        tilt_degrees(config.z0, params), tables.base, tables.controlling, tables.next_active, tables.behavior,
-        1.0 / sqrt_k, -0.1 * sqrt_k, lost_step_reward(np.arange(1, horizon + 1), params),
-        module.pairwise_plan(horizon * N_ROBOTS), kernel_params,
-        keep_trace, keep_traj, loops, out,
+        tilt_degrees(config.z0, params), order, tables.base, tables.controlling, tables.next_active,
+        lost_step_reward(np.arange(1, horizon + 1), params), module.pairwise_plan(horizon * N_ROBOTS),
+        kernel_params, keep_trace, keep_traj, loops, out,
     )
     return _trace(
         order, params, lost_tail_table(params), out.reward_sum, out.final_z, out.final_tilt, out.tilt_sum,
