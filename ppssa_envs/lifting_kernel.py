@@ -33,6 +33,7 @@ imports numba.
 from __future__ import annotations
 
 import ctypes
+import functools
 from typing import NamedTuple
 
 import numba
@@ -183,6 +184,7 @@ def _call_loop(typingctx, function, args, dimensions, steps, data):
 
 
 # --------------------------------------------------------------------------- the kernel
+@functools.lru_cache(maxsize=16)
 def pairwise_plan(n: int) -> np.ndarray:
     """numpy's pairwise summation of ``n`` contiguous values as a postfix program, ``(k, 2)`` int64.
 
@@ -205,7 +207,9 @@ def pairwise_plan(n: int) -> np.ndarray:
         plan.append((-1, 0))
 
     visit(0, n)
-    return np.array(plan, dtype=np.int64)
+    program = np.array(plan, dtype=np.int64)
+    program.setflags(write=False)
+    return program
 
 
 _HYPOT_SCALE, _HYPOT_LARGE, _HYPOT_TINY, _HYPOT_EPS = 2.0**-600, 2.0**511, 2.0**-511, 2.0**-54

@@ -488,13 +488,14 @@ def _validated_orderings(orderings: Any, batch: int) -> np.ndarray:
         array = np.array(rows, dtype=np.int64).reshape(array.shape)
     array = np.broadcast_to(array, (batch, N_ROBOTS, array.shape[2])).astype(np.int64)
     flat = array.reshape(-1, array.shape[2])
+    if not 1 <= flat.shape[1] <= N_BEHAVIORS:  # no layers, or more than behaviours: invalid
+        validate_ordering(flat[0].tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
     if flat.min() < 0 or flat.max() >= N_BEHAVIORS:
         bad = flat[((flat < 0) | (flat >= N_BEHAVIORS)).any(axis=1)][0]
         validate_ordering(bad.tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
-    keys = flat @ (N_BEHAVIORS ** np.arange(flat.shape[1], dtype=np.int64))
-    _, first = np.unique(keys, return_index=True)
-    for row in flat[first]:  # each distinct ordering once: repeats, lengths
-        validate_ordering(row.tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
+    valid = _ordering_tables(flat.shape[1]).row_of_key[_ordering_keys(flat)] >= 0
+    if not valid.all():  # repeated behaviours: validate_ordering says what is wrong
+        validate_ordering(flat[~valid][0].tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
     return np.ascontiguousarray(array)
 
 
@@ -543,10 +544,10 @@ def simulate(
 
 @dataclass(frozen=True)
 class _ArbitrationTables:
-    """Arbitration as table look-ups: for every distinct ordering and each of the 2**5 activation
-    patterns, the controlling layer, its behaviour and the next active layer, flattened so a
-    step needs one gather each; ``base[b, i]`` is where robot ``i`` of episode ``b`` finds its
-    ordering's 32 entries."""
+    """Arbitration as table look-ups: for every ordering of the batch's length and each of the
+    2**5 activation patterns, the controlling layer, its behaviour and the next active layer,
+    flattened so a step needs one gather each; ``base[b, i]`` is where robot ``i`` of episode
+    ``b`` finds its ordering's 32 entries."""
 
     controlling: np.ndarray
     next_active: np.ndarray
@@ -555,21 +556,48 @@ class _ArbitrationTables:
     can_be_idle: bool  # some pattern that occurs activates no layer (push_more not in T)
 
 
+def _ordering_keys(rows: np.ndarray) -> np.ndarray:
+    """An int per ordering row ``(..., m)``: its digits in base 5."""
+    return rows @ (N_BEHAVIORS ** np.arange(rows.shape[-1], dtype=np.int64))
+
+
+@dataclass(frozen=True)
+class _OrderingTables:
+    """The arbitration tables of every valid ordering of ``m`` layers, built once per ``m``."""
+
+    row_of_key: np.ndarray  # (5**m,) table row of the ordering with that key, -1 if invalid
+    controlling: np.ndarray  # (P, 32) each
+    next_active: np.ndarray
+    behavior: np.ndarray
+    idle: np.ndarray  # (P,) some pattern that occurs (push_more active) activates no layer
+
+
+@lru_cache(maxsize=N_BEHAVIORS)
+def _ordering_tables(layers: int) -> _OrderingTables:
+    from ppssa_envs.orderings import all_orderings
+
+    every = all_orderings(N_BEHAVIORS, layers)
+    row_of_key = np.full(N_BEHAVIORS**layers, -1, dtype=np.int64)
+    row_of_key[_ordering_keys(every)] = np.arange(len(every))
+    ctrl, next_active = arbitration_tables(every, N_BEHAVIORS)  # (P, 32) each
+    behavior = np.where(ctrl >= 0, np.take_along_axis(every, np.maximum(ctrl, 0), axis=1), 0)
+    # push_more is always active, so only the odd patterns (bit PUSH_MORE set) occur
+    idle = (ctrl[:, 1::2] == NO_LAYER).any(axis=1)
+    for array in (row_of_key, ctrl, next_active, behavior, idle):
+        array.setflags(write=False)
+    return _OrderingTables(row_of_key, ctrl, next_active, behavior, idle)
+
+
 def _arbitration_tables(order: np.ndarray) -> _ArbitrationTables:
-    batch = order.shape[0]
-    rows = order.reshape(-1, order.shape[2])
-    keys = rows @ (N_BEHAVIORS ** np.arange(rows.shape[1], dtype=np.int64))  # an int per ordering
-    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-    unique = rows[first]
-    ctrl_u, next_u = arbitration_tables(unique, N_BEHAVIORS)  # (U, 32) each
-    behavior_u = np.where(ctrl_u >= 0, np.take_along_axis(unique, np.maximum(ctrl_u, 0), axis=1), 0)
+    """The tables of the orderings of a validated ``(B, 3, m)`` batch."""
+    tables = _ordering_tables(order.shape[2])
+    rows = tables.row_of_key[_ordering_keys(order)]  # (B, 3)
     return _ArbitrationTables(
-        controlling=ctrl_u.ravel(),
-        next_active=next_u.ravel(),
-        behavior=behavior_u.ravel(),
-        base=(inverse.reshape(batch, N_ROBOTS) * 2**N_BEHAVIORS).astype(np.int64),
-        # push_more is always active, so only the odd patterns (bit PUSH_MORE set) occur
-        can_be_idle=bool((ctrl_u[:, 1::2] == NO_LAYER).any()),
+        controlling=tables.controlling.reshape(-1),
+        next_active=tables.next_active.reshape(-1),
+        behavior=tables.behavior.reshape(-1),
+        base=rows * 2**N_BEHAVIORS,
+        can_be_idle=bool(tables.idle[rows].any()),
     )
 
 
@@ -805,10 +833,11 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
         z=np.empty((traj_batch, horizon + 1, N_ROBOTS)), v=np.empty((traj_batch, horizon + 1, N_ROBOTS)),
         tilt=np.empty((traj_batch, horizon + 1)),
     )
+    plan = module.pairwise_plan(horizon * N_ROBOTS)
     module.run_episodes(
         np.ascontiguousarray(config.z0, dtype=np.float64), np.ascontiguousarray(config.speed_cap, dtype=np.float64),
         tilt_degrees(config.z0, params), order, tables.base, tables.controlling, tables.next_active,
-        lost_step_reward(np.arange(1, horizon + 1), params), module.pairwise_plan(horizon * N_ROBOTS),
+        lost_step_reward(np.arange(1, horizon + 1), params), plan,
         kernel_params, keep_trace, keep_traj, loops, out,
     )
     return _trace(
