@@ -345,11 +345,12 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
     reward = np.zeros((3, lanes))
     ended = np.zeros(lanes, dtype=np.bool_)
     tilt, max_tilt, tilt_sum = np.zeros(lanes), np.zeros(lanes), np.zeros(lanes)
-    next_episode, running = 0, 0
+    tilt_new = np.zeros(lanes)
+    next_episode, running, n_idle = 0, 0, lanes
 
     while True:
-        # 0. lanes without an episode take the next one (or stay empty)
-        for lane in range(lanes):
+        # 0. lanes without an episode take the next one (or stay empty); rare, hence the count
+        for lane in range(lanes if n_idle > 0 else 0):
             if not idle[lane]:
                 continue
             idle[lane] = False
@@ -375,6 +376,7 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                 for i in range(3):
                     out.z[b, 0, i], out.v[b, 0, i] = z0[b, i], 0.0
                 out.tilt[b, 0] = tilt0[b]
+        n_idle = 0
         if running == 0:
             break
 
@@ -431,10 +433,11 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
         _call_loop(loops.arctan, arctan_args.ctypes.data, dims.ctypes.data, steps.ctypes.data,
                    loops.arctan_data)
 
-        # 3. reward (31)-(35), the new state, which episodes end
+        # 3. reward (31)-(35) (loops that write one or two arrays each: vector code)
         for lane in range(lanes):
             t = step[lane]
             tilt_after = slope[3, lane] * _DEGREES_PER_RADIAN  # np.degrees: one product
+            tilt_new[lane] = tilt_after
             shared = 1.0 if tilt_after - tilt[lane] < -0.5 else -0.1  # (31)
             # (32) as step_reward computes it: sqrt, / and * round alike everywhere (IEEE 754)
             sqrt_k = np.sqrt(np.float64(t + 1))
@@ -446,13 +449,19 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                 r = r - (1.0 if zi > p.overshoot_height else 0.0)  # (34)
                 r = r - (0.1 if vi > p.v_max else 0.0)  # (35)
                 reward[i, lane] = r
-                z[i, lane], v[i, lane] = zi, vi
+        # the new state, which episodes end
+        for i in range(3):
+            for lane in range(lanes):
+                z[i, lane], v[i, lane] = z_new[i, lane], v_new[i, lane]
+        for lane in range(lanes):
+            tilt_after = tilt_new[lane]
             tilt[lane] = tilt_after
             highest_so_far = max_tilt[lane]
             max_tilt[lane] = tilt_after if tilt_after > highest_so_far else highest_so_far
             tilt_sum[lane] += tilt_after
-            step[lane] = t + 1
-            ended[lane] = (tilt_after > p.tilt_limit) | (t + 1 >= horizon)
+        for lane in range(lanes):
+            step[lane] += 1
+            ended[lane] = (tilt_new[lane] > p.tilt_limit) | (step[lane] >= horizon)
 
         # 4. into the episodes' rows; an episode that ended is finished
         for lane in range(lanes):
@@ -478,6 +487,7 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
             if not ended[lane]:
                 continue
             idle[lane] = True
+            n_idle += 1
             # the episode's results, its rows padded to the horizon
             n, slipped = t + 1, tilt[lane] > p.tilt_limit
             out.n_steps[b], out.failed[b], out.fail_step[b] = n, slipped, n - 1 if slipped else -1
