@@ -168,7 +168,7 @@ def test_pairwise_plan_sums_as_numpy_does(n):
     tau0=st.floats(0.5, 8.0),
     tilt_gap=st.floats(0.1, 10.0),
     delta_z=st.floats(0.0, 0.5),
-    cg_spread=st.floats(0.0, 1.0),
+    cg_spread=st.floats(0.0, 0.8),  # 1.0 with the default load would stall a robot (invalid)
     record=st.sampled_from(RECORDS),
 )
 def test_compiled_equals_numpy_property(seed, batch, layers, per_robot, horizon, hurry_up_literal, tau0,
