@@ -346,6 +346,11 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
     ended = np.zeros(lanes, dtype=np.bool_)
     tilt, max_tilt, tilt_sum = np.zeros(lanes), np.zeros(lanes), np.zeros(lanes)
     tilt_new = np.zeros(lanes)
+    # each lane's trace and trajectory so far, written to the episode's rows when it ends: 16
+    # episodes' rows written a little at every step make the stores miss the cache, one after
+    # another they stream (the reward, 3 values a step, is cheaper written in place)
+    pattern_buf = np.zeros((lanes if keep_trace else 0, horizon, 3), dtype=np.uint8)
+    traj_buf = np.zeros((lanes if keep_traj else 0, horizon + 1, 7))  # z, v, tilt
     next_episode, running, n_idle = 0, 0, lanes
 
     while True:
@@ -374,8 +379,8 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
             tilt[lane], max_tilt[lane], tilt_sum[lane] = tilt0[b], tilt0[b], 0.0
             if keep_traj:
                 for i in range(3):
-                    out.z[b, 0, i], out.v[b, 0, i] = z0[b, i], 0.0
-                out.tilt[b, 0] = tilt0[b]
+                    traj_buf[lane, 0, i], traj_buf[lane, 0, 3 + i] = z0[b, i], 0.0
+                traj_buf[lane, 0, 6] = tilt0[b]
         n_idle = 0
         if running == 0:
             break
@@ -463,7 +468,7 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
             step[lane] += 1
             ended[lane] = (tilt_new[lane] > p.tilt_limit) | (step[lane] >= horizon)
 
-        # 4. into the episodes' rows; an episode that ended is finished
+        # 4. into the lanes' buffers; an episode that ended is written to its rows
         for lane in range(lanes):
             b = episode[lane]
             if b < 0:
@@ -474,21 +479,16 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                 out.reward[b, t * 3 + i] = reward[i, lane]
             if keep_trace:
                 for i in range(3):
-                    pattern = patterns[i, lane]
-                    at = base[i, lane] + pattern
-                    for j in range(5):
-                        out.active[b, t, i, j] = (pattern >> j) & 1 == 1
-                    out.controlling[b, t, i] = ctrl_table[at]
-                    out.next_active[b, t, i] = next_table[at]
+                    pattern_buf[lane, t, i] = patterns[i, lane]
             if keep_traj:
                 for i in range(3):
-                    out.z[b, t + 1, i], out.v[b, t + 1, i] = z[i, lane], v[i, lane]
-                out.tilt[b, t + 1] = tilt[lane]
+                    traj_buf[lane, t + 1, i], traj_buf[lane, t + 1, 3 + i] = z[i, lane], v[i, lane]
+                traj_buf[lane, t + 1, 6] = tilt[lane]
             if not ended[lane]:
                 continue
             idle[lane] = True
             n_idle += 1
-            # the episode's results, its rows padded to the horizon
+            # the episode's results; its rows, padded to the horizon, written in order
             n, slipped = t + 1, tilt[lane] > p.tilt_limit
             out.n_steps[b], out.failed[b], out.fail_step[b] = n, slipped, n - 1 if slipped else -1
             out.final_tilt[b], out.max_tilt[b], out.tilt_sum[b] = tilt[lane], max_tilt[lane], tilt_sum[lane]
@@ -499,16 +499,25 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
             for k in range(horizon):  # the steps lost after a slip, each with its own k
                 out.lost_reward[b, k] = lost[k] if slipped and k >= n else 0.0
             if keep_trace:
-                for k in range(n, horizon):
+                for k in range(horizon):
                     for i in range(3):
-                        out.controlling[b, k, i] = out.next_active[b, k, i] = _NO_LAYER
-                        for j in range(5):
-                            out.active[b, k, i, j] = False
+                        if k < n:
+                            pattern = np.int64(pattern_buf[lane, k, i])
+                            at = base[i, lane] + pattern
+                            for j in range(5):
+                                out.active[b, k, i, j] = (pattern >> j) & 1 == 1
+                            out.controlling[b, k, i] = ctrl_table[at]
+                            out.next_active[b, k, i] = next_table[at]
+                        else:
+                            for j in range(5):
+                                out.active[b, k, i, j] = False
+                            out.controlling[b, k, i] = out.next_active[b, k, i] = _NO_LAYER
             if keep_traj:  # an ended episode's trajectory stays at its last state
-                for k in range(n + 1, horizon + 1):
+                for k in range(horizon + 1):
+                    last = k if k <= n else n
                     for i in range(3):
-                        out.z[b, k, i], out.v[b, k, i] = z[i, lane], v[i, lane]
-                    out.tilt[b, k] = tilt[lane]
+                        out.z[b, k, i], out.v[b, k, i] = traj_buf[lane, last, i], traj_buf[lane, last, 3 + i]
+                    out.tilt[b, k] = traj_buf[lane, last, 6]
             # the reward total in numpy's pairwise order (pairwise_plan); 0.0 + ...: numpy's
             # reduction starts from the identity of add
             top = 0
@@ -523,8 +532,10 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                     for k in range(start, start + length):
                         total += out.reward[b, k]
                 else:  # numpy's eight partial sums
-                    r0, r1, r2, r3 = out.reward[b, start], out.reward[b, start + 1], out.reward[b, start + 2], out.reward[b, start + 3]
-                    r4, r5, r6, r7 = out.reward[b, start + 4], out.reward[b, start + 5], out.reward[b, start + 6], out.reward[b, start + 7]
+                    r0, r1, r2, r3 = (out.reward[b, start], out.reward[b, start + 1], out.reward[b, start + 2],
+                                      out.reward[b, start + 3])
+                    r4, r5, r6, r7 = (out.reward[b, start + 4], out.reward[b, start + 5],
+                                      out.reward[b, start + 6], out.reward[b, start + 7])
                     for k in range(start + 8, start + length - length % 8, 8):
                         r0 += out.reward[b, k]
                         r1 += out.reward[b, k + 1]
