@@ -31,6 +31,10 @@ Writes ``throughput.json`` into ``--out`` and prints a short table:
   core >= 50,000,000 (stretch 100,000,000) robot-steps/s at batch 4096; compiled core >= 2x
   CartPoleVectorEnv's env-steps/s at the same batch; whether each was met.
 
+Every rate is by the wall clock (``time.perf_counter``, the figure the targets use) and, as
+``*_per_cpu_s``, by this process's CPU time (``time.process_time``): on a shared machine the
+wall clock also counts the time other processes held the core, the CPU time does not.
+
 The process is pinned to one CPU core while measuring (``os.sched_setaffinity``, where the OS
 has it; ``--no-pin`` to skip). The work is single-threaded: elementwise numpy on small arrays,
 and the compiled kernel is one thread (no ``parallel=True``); the report records the pinning
@@ -114,7 +118,7 @@ def measure_single_env(n_steps: int, repeats: int, action: float) -> dict[str, A
 
     env = lifting_v0.parallel_env()
     actions = {agent: np.array([action]) for agent in env.possible_agents}
-    rates, episodes = [], []
+    rates, cpu_rates, episodes = [], [], []
     env.reset(seed=0)
     for _ in range(50):  # warm-up
         env.step(actions)
@@ -123,20 +127,22 @@ def measure_single_env(n_steps: int, repeats: int, action: float) -> dict[str, A
     for repeat in range(repeats):
         env.reset(seed=repeat)
         n_episodes = 1
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         for _ in range(n_steps):
             env.step(actions)
             if not env.agents:
                 env.reset()
                 n_episodes += 1
-        elapsed = time.perf_counter() - started
+        elapsed, cpu_elapsed = time.perf_counter() - started, time.process_time() - cpu_started
         rates.append(n_steps / elapsed)
+        cpu_rates.append(n_steps / cpu_elapsed if cpu_elapsed > 0 else float("nan"))
         episodes.append(n_episodes)
     env.close()
     return {
         "env_steps_per_s": statistics.median(rates),
         "env_steps_per_s_all": rates,
         "robot_steps_per_s": 3 * statistics.median(rates),
+        "env_steps_per_cpu_s": statistics.median(cpu_rates),
         "steps_per_repeat": n_steps,
         "episodes_per_repeat": episodes,
         "action": action,
@@ -160,20 +166,23 @@ def _batch_inputs(batch: int, seed: int = 0, workload: str = "random") -> tuple[
     return orderings, seeds
 
 
-def _repeat_rate(call: Any, work: int, repeats: int, min_time: float) -> tuple[list[float], list[int]]:
-    """Per repeat, ``work`` units per call × calls / seconds, calling until ``min_time`` passed."""
-    rates, calls = [], []
+def _repeat_rate(call: Any, work: int, repeats: int, min_time: float) -> tuple[list[float], list[float], list[int]]:
+    """Per repeat, ``work`` units per call × calls / seconds, calling until ``min_time`` passed:
+    ``(rates by the wall clock, rates by this process's CPU time, calls)``."""
+    rates, cpu_rates, calls = [], [], []
     for _ in range(repeats):
-        n_calls, started = 0, time.perf_counter()
+        n_calls, started, cpu_started = 0, time.perf_counter(), time.process_time()
         while True:
             call()
             n_calls += 1
             elapsed = time.perf_counter() - started
             if elapsed >= min_time:
                 break
+        cpu_elapsed = time.process_time() - cpu_started
         rates.append(n_calls * work / elapsed)
+        cpu_rates.append(n_calls * work / cpu_elapsed if cpu_elapsed > 0 else float("nan"))
         calls.append(n_calls)
-    return rates, calls
+    return rates, cpu_rates, calls
 
 
 def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none",
@@ -188,7 +197,7 @@ def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none
 
     trace = call()  # warm-up (loads the compiled kernel); also fixes the work
     robot_steps = int(trace.n_steps.sum()) * lifting_task.N_ROBOTS
-    rates, calls = _repeat_rate(call, robot_steps, repeats, min_time)
+    rates, cpu_rates, calls = _repeat_rate(call, robot_steps, repeats, min_time)
     median = statistics.median(rates)
     return {
         "batch": batch,
@@ -197,6 +206,7 @@ def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none
         "workload": workload,
         "robot_steps_per_s": median,
         "env_steps_per_s": median / lifting_task.N_ROBOTS,
+        "robot_steps_per_cpu_s": statistics.median(cpu_rates),
         "robot_steps_per_s_all": rates,
         "episodes_per_s": median / robot_steps * batch,
         "robot_steps_per_call": robot_steps,
@@ -222,7 +232,7 @@ def measure_cartpole_vector(num_envs: int, repeats: int, min_time: float, seed: 
 
     for _ in range(20):  # warm-up
         call()
-    rates, calls = _repeat_rate(call, num_envs, repeats, min_time)
+    rates, cpu_rates, calls = _repeat_rate(call, num_envs, repeats, min_time)
     env.close()
     return {
         "env": "gymnasium.envs.classic_control.cartpole.CartPoleVectorEnv",
@@ -230,6 +240,7 @@ def measure_cartpole_vector(num_envs: int, repeats: int, min_time: float, seed: 
         "num_envs": num_envs,
         "env_steps_per_s": statistics.median(rates),
         "env_steps_per_s_all": rates,
+        "env_steps_per_cpu_s": statistics.median(cpu_rates),
         "calls_per_repeat": calls,
     }
 
@@ -277,20 +288,24 @@ def load_compiled_core() -> dict[str, Any]:
 
 # --------------------------------------------------------------------------- report
 def _table(result: dict[str, Any]) -> str:
-    lines = [f"{'measurement':<48} {'rate':>12}  unit", "-" * 74]
+    lines = [f"{'measurement':<48} {'rate':>12}  {'per CPU s':>12}  unit", "-" * 88]
     single = result["single_env"]
-    lines.append(f"{'single env (PettingZoo)':<48} {single['env_steps_per_s']:>12,.0f}  env-steps/s")
+    lines.append(f"{'single env (PettingZoo)':<48} {single['env_steps_per_s']:>12,.0f}  "
+                 f"{single['env_steps_per_cpu_s']:>12,.0f}  env-steps/s")
     for row in result["batch_core"]:
         workload = "" if row.get("workload", "random") == "random" else f", {row['workload']}"
         label = f"{row['backend']} batch {row['batch']} (record={row['record']}{workload})"
-        lines.append(f"{label:<48} {row['robot_steps_per_s']:>12,.0f}  robot-steps/s")
+        lines.append(f"{label:<48} {row['robot_steps_per_s']:>12,.0f}  {row['robot_steps_per_cpu_s']:>12,.0f}  "
+                     "robot-steps/s")
     cartpole = result["cartpole_vector"]
     label = f"CartPoleVectorEnv num_envs={cartpole['num_envs']}"
-    lines.append(f"{label:<48} {cartpole['env_steps_per_s']:>12,.0f}  env-steps/s")
+    lines.append(f"{label:<48} {cartpole['env_steps_per_s']:>12,.0f}  {cartpole['env_steps_per_cpu_s']:>12,.0f}  "
+                 "env-steps/s")
     if result.get("compiled_vs_cartpole") is not None:
+        versus = result["compiled_vs_cartpole"]
         lines.append(f"{'compiled core / CartPoleVectorEnv (env-steps/s)':<48} "
-                     f"{result['compiled_vs_cartpole']['ratio']:>12.2f}  x")
-    lines.append("-" * 74)
+                     f"{versus['ratio']:>12.2f}  {versus['ratio_cpu_time']:>12.2f}  x")
+    lines.append("-" * 88)
     for name, target in result["targets"].items():
         verdict = "met" if target["met"] else "NOT met"
         stretch = ""
@@ -370,13 +385,15 @@ def main(args: argparse.Namespace) -> int:
         result["compiled_core"]["trace_cost"] = {
             "robot_steps_per_s_none": rate,
             "robot_steps_per_s_trace": with_trace["robot_steps_per_s"],
-            "slowdown": rate / with_trace["robot_steps_per_s"],
+            "robot_steps_per_s_full": row("compiled", record="full")["robot_steps_per_s"],
+            "slowdown_trace": rate / with_trace["robot_steps_per_s"],
         }
         if args.cartpole_batch == FULL_RECORD_BATCH:
             ratio = compiled_4096["env_steps_per_s"] / cartpole["env_steps_per_s"]
+            cpu_ratio = compiled_4096["robot_steps_per_cpu_s"] / 3 / cartpole["env_steps_per_cpu_s"]
             result["compiled_vs_cartpole"] = {
                 "batch": FULL_RECORD_BATCH, "compiled_env_steps_per_s": compiled_4096["env_steps_per_s"],
-                "cartpole_env_steps_per_s": cartpole["env_steps_per_s"], "ratio": ratio,
+                "cartpole_env_steps_per_s": cartpole["env_steps_per_s"], "ratio": ratio, "ratio_cpu_time": cpu_ratio,
             }
             result["targets"]["compiled_vs_cartpole_vector"] = {
                 "unit": "x (env-steps/s ratio)", "target": TARGET_CARTPOLE_RATIO, "measured": ratio,
