@@ -52,7 +52,7 @@ _NO_LAYER = -1  # ppssa.NO_LAYER (not imported: keeps this module free of the re
 _PUSH_MORE, _DONT_GO_FAST, _STOP_AT_GOAL, _HURRY_UP, _SLOW_DOWN = range(5)
 _PAIRWISE_BLOCK = 128  # numpy's PW_BLOCKSIZE
 _DEGREES_PER_RADIAN = 180.0 / np.pi  # numpy's rad2deg: x * (180.0 / NPY_PI)
-_NEVER_ACTIVE = 5  # a behaviour index past the five: bit 5 of an activation pattern is never set
+_NOT_IN_T = 1 << 20  # the rank of a behaviour not in the ordering (see run_episodes)
 
 
 class KernelParams(NamedTuple):
@@ -337,8 +337,9 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
     z, v = np.zeros((3, lanes)), np.zeros((3, lanes))
     z_new, v_new = np.zeros((3, lanes)), np.zeros((3, lanes))
     base = np.zeros((3, lanes), dtype=np.int64)
-    # each robot's ordering, padded to 5 layers with a behaviour that is never active
-    order = np.full((5, 3, lanes), _NEVER_ACTIVE, dtype=np.int64)
+    # rank[j, i, lane]: 8 * (the layer of behaviour j in robot i's ordering) + j, or _NOT_IN_T:
+    # the controlling behaviour is the active one of least rank, its index the rank's low bits
+    rank = np.full((5, 3, lanes), _NOT_IN_T, dtype=np.int64)
     layers = orderings.shape[2]
     cap = np.zeros((3, lanes))
     patterns = np.zeros((3, lanes), dtype=np.int64)
@@ -374,8 +375,11 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
             for i in range(3):
                 z[i, lane], v[i, lane] = z0[b, i], 0.0
                 base[i, lane], cap[i, lane] = table_base[b, i], speed_cap[b, i]
-                for j in range(layers):
-                    order[j, i, lane] = orderings[b, i, j]
+                for j in range(5):
+                    rank[j, i, lane] = _NOT_IN_T
+                for layer in range(layers):
+                    behavior = orderings[b, i, layer]
+                    rank[behavior, i, lane] = 8 * layer + behavior
             tilt[lane], max_tilt[lane], tilt_sum[lane] = tilt0[b], tilt0[b], 0.0
             if keep_traj:
                 for i in range(3):
@@ -395,20 +399,21 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                 tilted = tilt[lane] > p.tau0
                 lowest = (zi < z_a) & (zi < z_c)  # extremes(): strictly below / above both others
                 highest = (zi > z_a) & (zi > z_c)
-                # bit j: behaviour j active; push_more always is
-                pattern = (1 | (np.int64(vi > p.v_max) << _DONT_GO_FAST)
-                           | (np.int64(zi >= p.z_goal) << _STOP_AT_GOAL)
-                           | (np.int64(tilted & lowest) << _HURRY_UP) | (np.int64(tilted & highest) << _SLOW_DOWN))
-                # the controlling layer: the highest whose behaviour is active (paper §II.A)
-                found, behavior = 0, 0
-                for j in range(5):
-                    candidate = order[j, i, lane]
-                    active = (pattern >> candidate) & 1
-                    behavior = candidate if active & (1 - found) else behavior
-                    found |= active
-                command = _select_command(behavior, vi, p)
+                dont_go_fast, stop_at_goal = vi > p.v_max, zi >= p.z_goal
+                hurry_up, slow_down = tilted & lowest, tilted & highest
+                # the controlling layer: the highest whose behaviour is active (paper §II.A);
+                # push_more is always active
+                least = rank[_PUSH_MORE, i, lane]
+                least = min(least, rank[_DONT_GO_FAST, i, lane] if dont_go_fast else _NOT_IN_T)
+                least = min(least, rank[_STOP_AT_GOAL, i, lane] if stop_at_goal else _NOT_IN_T)
+                least = min(least, rank[_HURRY_UP, i, lane] if hurry_up else _NOT_IN_T)
+                least = min(least, rank[_SLOW_DOWN, i, lane] if slow_down else _NOT_IN_T)
+                command = _select_command(least & 7, vi, p)
                 # nobody active (only when push_more is not in T): the previous command stays
-                command = command if found else vi
+                command = command if least < _NOT_IN_T else vi
+                # bit j: behaviour j active, for the trace
+                pattern = (1 | (np.int64(dont_go_fast) << _DONT_GO_FAST) | (np.int64(stop_at_goal) << _STOP_AT_GOAL)
+                           | (np.int64(hurry_up) << _HURRY_UP) | (np.int64(slow_down) << _SLOW_DOWN))
                 clipped = command if command > 0.0 else 0.0
                 clipped = clipped if clipped < p.v_command_limit else p.v_command_limit
                 limit = cap[i, lane]
