@@ -7,7 +7,7 @@ under its own ordering, and returns the per-step trace. The full specification o
 (spaces, dynamics, rewards, starting state, episode end) is the docstring of
 :mod:`ppssa_envs.lifting_v0`; the parameter meanings are on :class:`LiftingParams`.
 
-Object model, in short (DESIGN §3, "what the paper leaves open"):
+Object model, in short (docs/design.md, "The object model"):
 
 * three fork contacts at the corners of an equilateral triangle of circumradius
   ``contact_radius``; the object is a rigid plate resting on them, so its tilt ``τ`` is the angle
@@ -20,6 +20,15 @@ Object model, in short (DESIGN §3, "what the paper leaves open"):
   slips off the forks; the episode terminates as a failure and every remaining step of the
   horizon is scored as lost (see :func:`lost_step_reward`);
 * a **fixed horizon**, so that per-step average rewards compare architectures fairly.
+
+Two implementations of :func:`simulate`, one result: the numpy reference in this module (whole
+batch steps of the public step-wise functions :func:`observe`, :func:`activations`,
+:func:`commands`, :func:`advance`, which the step-wise envs use too) and the compiled kernel of
+:mod:`ppssa_envs.lifting_kernel` (numba, the ``fast`` extra: ``pip install 'ppssa[fast]'``),
+equal to it bit for bit and an order of magnitude faster. ``simulate(..., backend="auto")``, the
+default, takes the kernel when numba is installed and the kernel compiles and passes a check
+against the reference on a small batch at first use (once per process; numba caches the
+compiled code on disk), and otherwise warns once and runs numpy.
 
 Behaviour indices, fixed for the whole project::
 
@@ -75,7 +84,7 @@ BEHAVIOR_NAMES = ("push_more", "dont_go_fast", "stop_at_goal", "hurry_up", "slow
 PUSH_MORE, DONT_GO_FAST, STOP_AT_GOAL, HURRY_UP, SLOW_DOWN = range(5)
 N_BEHAVIORS = len(BEHAVIOR_NAMES)
 
-#: The hand-designed ordering (reconstructed, DESIGN §3), top layer first:
+#: The hand-designed ordering (reconstructed, docs/design.md), top layer first:
 #: stop_at_goal > slow_down > hurry_up > dont_go_fast > push_more.
 HAND_DESIGNED: tuple[int, ...] = (STOP_AT_GOAL, SLOW_DOWN, HURRY_UP, DONT_GO_FAST, PUSH_MORE)
 
@@ -93,7 +102,7 @@ class LiftingParams:
         tau0: tilt threshold τ0 in degrees (paper: 5).
         delta_z: overshoot tolerance δz of reward (34) (paper: 0.2 for ZO, 0.05 for FO runs).
         hurry_up_literal: use the paper's printed ``max(v + Δv, v_max)`` for hurry_up instead of
-            the default reading ``min(v + Δv, v_max)`` (DESIGN §3: a misprint).
+            the default reading ``min(v + Δv, v_max)`` (docs/design.md: a misprint).
         contact_radius: circumradius of the triangle of fork contacts.
         tilt_limit: stability limit in degrees; beyond it the object slips (failure).
         v_unloaded: speed a robot reaches when it carries no load.
@@ -191,7 +200,7 @@ def behaviors(params: LiftingParams) -> tuple[Behavior, ...]:
     def hurry(v, **_):
         if p.hurry_up_literal:
             return np.maximum(v + p.delta_v, p.v_max)  # (29) as printed
-        return np.minimum(v + p.delta_v, p.v_max)  # (29) read as min (DESIGN §3)
+        return np.minimum(v + p.delta_v, p.v_max)  # (29) read as min (docs/design.md)
 
     return (
         Behavior("push_more", lambda v, **_: np.ones_like(v, dtype=bool),

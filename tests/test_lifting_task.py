@@ -27,6 +27,10 @@ from ppssa_envs.lifting_task import (
 from ppssa_envs.ppssa import NO_LAYER, arbitrate
 
 P = LiftingParams()
+# simulate's backends: the numpy reference and, where numba is installed, the compiled kernel
+# (tests/test_compiled_core.py checks them equal bit for bit; here each meets the spec alone)
+BACKENDS = ["numpy", pytest.param("compiled", marks=pytest.mark.skipif(
+    not lt.compiled_core_available(), reason="numba (the 'fast' extra) is not installed"))]
 PUSH_ON_TOP = (0, 1, 2, 3, 4)  # push_more > dont_go_fast > stop_at_goal > hurry_up > slow_down
 NO_TILT = (2, 1, 0)  # stop_at_goal > dont_go_fast > push_more: no tilt behaviour
 
@@ -400,22 +404,24 @@ FIELDS = ("orderings", "active", "controlling", "next_active", "reward", "z", "v
           "failed", "fail_step", "success", "max_tilt", "mean_tilt", "final_heights", "episode_reward")
 
 
-def test_simulate_is_bit_for_bit_reproducible():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulate_is_bit_for_bit_reproducible(backend):
     seeds = np.arange(30)
     orderings = np.array([HAND_DESIGNED, PUSH_ON_TOP, (4, 3, 2, 1, 0)] * 10)
-    a = simulate(orderings, seeds)
-    b = simulate(orderings, seeds)
+    a = simulate(orderings, seeds, backend=backend)
+    b = simulate(orderings, seeds, backend=backend)
     for field in FIELDS:
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
 
 
-def test_simulate_batch_of_orderings_equals_episodes_run_one_by_one():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulate_batch_of_orderings_equals_episodes_run_one_by_one(backend):
     orderings = [HAND_DESIGNED, PUSH_ON_TOP, (2, 1, 0, 3, 4), (4, 3, 2, 1, 0), (1, 2, 3, 4, 0), HAND_DESIGNED]
     seeds = [0, 0, 5, 9, 11, 12]
-    batch = simulate(np.array(orderings), seeds)
+    batch = simulate(np.array(orderings), seeds, backend=backend)
     assert batch.failed.any() and (~batch.failed).any()  # both kinds of episode are in the batch
     for b, (ordering, seed) in enumerate(zip(orderings, seeds)):
-        one = simulate(ordering, [seed])
+        one = simulate(ordering, [seed], backend=backend)
         n = int(one.n_steps[0])
         for field in ("active", "controlling", "next_active", "reward", "n_steps", "failed",
                       "fail_step", "success", "final_heights", "episode_reward"):
@@ -429,10 +435,11 @@ def test_simulate_batch_of_orderings_equals_episodes_run_one_by_one():
         assert batch.mean_tilt[b] == pytest.approx(one.mean_tilt[0], rel=1e-12)
 
 
-def test_failed_episode_trajectory_padding_does_not_depend_on_the_batch():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_failed_episode_trajectory_padding_does_not_depend_on_the_batch(backend):
     seed = _first_failing_seed(PUSH_ON_TOP)
-    one = simulate(PUSH_ON_TOP, [seed])
-    batch = simulate(np.array([PUSH_ON_TOP, HAND_DESIGNED]), [seed, 1])
+    one = simulate(PUSH_ON_TOP, [seed], backend=backend)
+    batch = simulate(np.array([PUSH_ON_TOP, HAND_DESIGNED]), [seed, 1], backend=backend)
     assert one.failed[0] and not batch.failed[1]
     np.testing.assert_array_equal(batch.z[0], one.z[0])
     np.testing.assert_array_equal(batch.v[0], one.v[0])
@@ -445,11 +452,12 @@ def test_tilt_is_batch_invariant():
     np.testing.assert_array_equal(together, alone)
 
 
-def test_simulate_partial_ordering_below_push_more_is_suppressed():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulate_partial_ordering_below_push_more_is_suppressed(backend):
     # push_more is always active: whatever sits below it never controls
     seeds = np.arange(40)
-    short = simulate(NO_TILT, seeds)
-    long = simulate((2, 1, 0, 3, 4), seeds)
+    short = simulate(NO_TILT, seeds, backend=backend)
+    long = simulate((2, 1, 0, 3, 4), seeds, backend=backend)
     np.testing.assert_array_equal(short.reward, long.reward)
     np.testing.assert_array_equal(short.z, long.z)
     assert long.controlling.max() <= 2
@@ -458,10 +466,11 @@ def test_simulate_partial_ordering_below_push_more_is_suppressed():
 
 @pytest.mark.parametrize("params", [P, P.replace(hurry_up_literal=True), P.replace(delta_z=0.05, delta_v=2.0)],
                          ids=["default", "hurry_up_literal", "dz0.05-dv2"])
-def test_simulate_trace_is_consistent_with_behaviours_and_arbitration(params):
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulate_trace_is_consistent_with_behaviours_and_arbitration(params, backend):
     orderings = np.array([HAND_DESIGNED, PUSH_ON_TOP, (3, 4, 1, 2, 0), (4, 3, 2, 1, 0)] * 3)
     seeds = list(range(12))
-    trace = simulate(orderings, seeds, params)
+    trace = simulate(orderings, seeds, params, backend=backend)
     hurry_controlled = 0
     for b in range(len(seeds)):
         n = int(trace.n_steps[b])
@@ -483,11 +492,12 @@ def test_simulate_trace_is_consistent_with_behaviours_and_arbitration(params):
     assert hurry_controlled > 0  # the hurry_up command was exercised
 
 
-def test_simulate_record_modes():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulate_record_modes(backend):
     seeds = np.arange(8)
-    full = simulate(HAND_DESIGNED, seeds, record="full")
-    trace = simulate(HAND_DESIGNED, seeds, record="trace")
-    none = simulate(HAND_DESIGNED, seeds, record="none")
+    full = simulate(HAND_DESIGNED, seeds, record="full", backend=backend)
+    trace = simulate(HAND_DESIGNED, seeds, record="trace", backend=backend)
+    none = simulate(HAND_DESIGNED, seeds, record="none", backend=backend)
     assert trace.z is None and trace.v is None and trace.tilt is None
     assert none.active is None and none.controlling is None and none.next_active is None
     np.testing.assert_array_equal(trace.controlling, full.controlling)
@@ -496,7 +506,7 @@ def test_simulate_record_modes():
         np.testing.assert_array_equal(t.episode_reward, full.episode_reward)
         np.testing.assert_array_equal(t.success, full.success)
     with pytest.raises(ValueError, match="'everything'"):
-        simulate(HAND_DESIGNED, seeds, record="everything")
+        simulate(HAND_DESIGNED, seeds, record="everything", backend=backend)
 
 
 @pytest.mark.parametrize("ordering,match", [
@@ -522,13 +532,14 @@ def test_simulate_accepts_behaviour_names():
         simulate(["stop_at_goal", "fly"], [0])
 
 
-def test_simulate_per_robot_orderings():
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulate_per_robot_orderings(backend):
     seeds = np.arange(6)
     per_robot = np.array([[HAND_DESIGNED, PUSH_ON_TOP, (4, 3, 2, 1, 0)]] * 6)  # (B, 3, m)
-    trace = simulate(per_robot, seeds)
+    trace = simulate(per_robot, seeds, backend=backend)
     # the same ordering for every robot is the (B, m) form
-    same = simulate(np.array([[HAND_DESIGNED] * 3] * 6), seeds)
-    np.testing.assert_array_equal(same.reward, simulate(HAND_DESIGNED, seeds).reward)
+    same = simulate(np.array([[HAND_DESIGNED] * 3] * 6), seeds, backend=backend)
+    np.testing.assert_array_equal(same.reward, simulate(HAND_DESIGNED, seeds, backend=backend).reward)
     # each robot is arbitrated under its own ordering
     for robot in range(3):
         ctrl, nxt = arbitrate(trace.active[:, :, robot].reshape(1, -1, 5), per_robot[0, robot][None])
