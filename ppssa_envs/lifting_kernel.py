@@ -1,33 +1,48 @@
 """The compiled batch core of :func:`ppssa_envs.lifting_task.simulate` (numba; the ``fast`` extra).
 
-One fused loop over episodes, steps and robots computes what the numpy reference in
-:mod:`ppssa_envs.lifting_task` computes, bit for bit: the same arbitration tables (built by
-:func:`ppssa_envs.ppssa.arbitration_tables` and passed in), the same floating-point operations in
-the same order, no ``fastmath``. Three details make the results identical rather than close:
+One compiled loop over episodes, steps and robots computes what the numpy reference in
+:mod:`ppssa_envs.lifting_task` computes, bit for bit: the same floating-point operations in the
+same order, no ``fastmath`` (tests/test_compiled_core.py compares every field of the trace).
+What makes the results identical rather than close:
 
 * **the tilt is numpy's.** On CPUs with AVX-512 numpy evaluates ``np.arctan`` with SVML, which
   differs from the C library's ``atan`` (what numba calls) in the last bit for about 1 % of
   arguments. The kernel therefore calls numpy's own float64 ``arctan`` loop, read from the
-  ufunc's C struct (``PyUFuncObject.functions``, part of numpy's documented C-API). To amortise
-  the call, the kernel keeps a few episodes in flight ("lanes", :data:`LANES`) and computes
-  their tilts in one call per step; an episode that ends is replaced by the next one. Each
-  episode is still computed alone, so a batch of one equals the same row in any batch.
-  ``np.hypot`` is the C library's ``hypot``; the kernel inlines glibc's algorithm (twice as fast
-  as numpy's loop) when a check at load time finds it equal to ``np.hypot``, and calls numpy's
-  loop otherwise. ``np.degrees`` is one product by ``180/pi``.
-* **reward (31)-(35) is summed term by term in the reference's order**; the per-step factors
-  ``1/sqrt(k)`` and ``-0.1*sqrt(k)`` of (32) and the lost-step rewards come in as tables computed
-  by numpy.
+  ufunc's C struct (``PyUFuncObject.functions``, part of numpy's documented C-API), on all
+  episodes in flight at once. ``np.hypot`` is the C library's ``hypot``: the kernel inlines
+  glibc's algorithm when a check at load time finds it equal to ``np.hypot`` on a sample over
+  the whole float range, and calls numpy's loop otherwise. ``np.degrees`` is one product.
+* **(31)-(35) term by term in the reference's order**; ``1/sqrt(k)`` and ``-0.1*sqrt(k)`` of (32)
+  computed as numpy does (sqrt, division and product are correctly rounded everywhere).
+* **arbitration as the reference's tables say**: the controlling behaviour is the active one of
+  the highest layer (paper §II.A), found with selects rather than the tables' look-ups; the
+  trace's controlling and next active layers are read from the same tables the numpy path uses
+  (:func:`ppssa_envs.ppssa.arbitration_tables`).
 * **the episode's reward total** is numpy's pairwise summation (the order ``ndarray.sum`` uses on
-  a contiguous row: blocks of 128 with eight partial sums, halved recursively), so that
-  ``episode_reward`` equals ``reward.sum(axis=(1, 2))`` of the reference without a second pass
-  over the reward array.
+  a contiguous row: blocks of 128 with eight partial sums, halved recursively,
+  :func:`pairwise_plan`), so that ``episode_reward`` equals the reference's
+  ``reward.sum(axis=(1, 2))`` without a second pass over the reward array.
 
-The kernel is compiled with ``cache=True``: once per machine, then loaded from numba's cache.
-:mod:`ppssa_envs.lifting_task` imports this module on the first compiled ``simulate``, checks
-the kernel against the numpy reference on a small batch, and falls back to numpy (with one
-warning) when numba is missing, fails to compile or the check fails. Importing this module
-imports numba.
+How it is fast (figures: ``python -m benchmarks throughput``):
+
+* **lanes**: :data:`LANES` episodes are in flight; a round advances each by one step, phase by
+  phase over all lanes, in loops without branches on data and without table look-ups, which
+  the compiler turns into vector code; an episode that ends is replaced by the next one. Each
+  episode is still computed alone, so a batch of one equals the same row in any batch.
+* **one function body**: numba reference-counts every array passed to a call with atomic
+  instructions, which cost more than a step; the kernel calls only scalar helpers.
+* **streaming writes**: a lane's trace and trajectory are kept in a buffer and written to the
+  episode's rows, in order, when it ends (sixteen rows written a little at every step make the
+  stores miss the cache).
+* ``error_model="numpy"``: a division by zero gives inf/nan as in numpy instead of a Python
+  exception, so divisions need no checks (the hypot's common case is evaluated on every lane;
+  the rare lanes it does not cover, a level object, are recomputed one by one).
+
+The kernel is compiled with ``cache=True``: once per machine (a few seconds), then loaded from
+numba's cache (well under a second). :mod:`ppssa_envs.lifting_task` imports this module on the
+first compiled ``simulate``, checks the kernel against the numpy reference on a small batch,
+and falls back to numpy (with one warning) when numba is missing, fails to compile or the check
+fails. Importing this module imports numba.
 """
 
 from __future__ import annotations
@@ -44,8 +59,8 @@ from numba.extending import intrinsic
 
 __all__ = ["LANES", "KernelParams", "KernelOutputs", "TiltLoops", "run_episodes", "tilt_loops", "pairwise_plan"]
 
-#: Episodes in flight at once: the tilt of all of them is one call of each numpy loop. 16 is
-#: where the call overhead stops mattering (about 4 ns per arctan against 37 ns one by one).
+#: Episodes in flight at once: their tilts are one call of numpy's arctan loop, and the lane
+#: loops are vector code. 16 was the fastest of 16, 32 and 64 on the development machine.
 LANES = 16
 _NO_LAYER = -1  # ppssa.NO_LAYER (not imported: keeps this module free of the rest of the package)
 # behaviour indices, as in lifting_task
