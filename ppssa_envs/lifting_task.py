@@ -510,6 +510,7 @@ def _validated_orderings(orderings: Any, batch: int) -> np.ndarray:
 
 # --------------------------------------------------------------------------- simulate: shared parts
 RECORDS = ("full", "trace", "none")
+_DEFAULT_PARAMS = LiftingParams()
 BACKENDS = ("auto", "compiled", "numpy")
 
 
@@ -537,7 +538,7 @@ def simulate(
             compiles and passes its check, else numpy (with one warning per process).
             ``"compiled"`` raises when the kernel is unavailable.
     """
-    params = LiftingParams() if params is None else params
+    params = _DEFAULT_PARAMS if params is None else params
     if record not in RECORDS:
         raise ValueError(f"record must be 'full', 'trace' or 'none', got {record!r}")
     if backend not in BACKENDS:
@@ -814,14 +815,10 @@ def _identical(a: np.ndarray | None, b: np.ndarray | None) -> bool:
     return a.dtype == b.dtype and a.shape == b.shape and bool((a == b).all())
 
 
-def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: LiftingParams, record: str,
-                       kernel: tuple[Any, tuple[Any, ...]]) -> LiftingTrace:
-    """The same as :func:`_simulate_numpy`, by :func:`ppssa_envs.lifting_kernel.run_episodes`."""
-    module, loops = kernel
-    batch, horizon = len(config), params.horizon
-    tables = _arbitration_tables(order)
-    keep_trace, keep_traj = record in ("full", "trace"), record == "full"
-    p = params
+@lru_cache(maxsize=64)
+def _kernel_constants(params: LiftingParams, module: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
+    """What the kernel needs of ``params``: (KernelParams, lost-step rewards, lost tails, sum plan)."""
+    p, horizon = params, params.horizon
     kernel_params = module.KernelParams(
         dt=float(p.dt), delta_v=float(p.delta_v), v_max=float(p.v_max), z_goal=float(p.z_goal),
         tau0=float(p.tau0), overshoot_height=float(p.z_goal + p.delta_z), tilt_limit=float(p.tilt_limit),
@@ -829,6 +826,21 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
         horizon=int(horizon), **dict(zip(("gx0", "gx1", "gx2", "gy0", "gy1", "gy2"),
                                          _gradient_matrix(p.contact_radius).ravel().tolist())),
     )
+    lost = lost_step_reward(np.arange(1, horizon + 1), params)
+    lost_tail = lost_tail_table(params)
+    for array in (lost, lost_tail):
+        array.setflags(write=False)
+    return kernel_params, lost, lost_tail, module.pairwise_plan(horizon * N_ROBOTS)
+
+
+def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: LiftingParams, record: str,
+                       kernel: tuple[Any, tuple[Any, ...]]) -> LiftingTrace:
+    """The same as :func:`_simulate_numpy`, by :func:`ppssa_envs.lifting_kernel.run_episodes`."""
+    module, loops = kernel
+    batch, horizon = len(config), params.horizon
+    tables = _arbitration_tables(order)
+    keep_trace, keep_traj = record in ("full", "trace"), record == "full"
+    kernel_params, lost, lost_tail, plan = _kernel_constants(params, module)
     trace_shape = (batch, horizon, N_ROBOTS) if keep_trace else (0, 0, 0)
     traj_batch = batch if keep_traj else 0
     reward = np.empty((batch, horizon, N_ROBOTS))
@@ -842,15 +854,13 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
         z=np.empty((traj_batch, horizon + 1, N_ROBOTS)), v=np.empty((traj_batch, horizon + 1, N_ROBOTS)),
         tilt=np.empty((traj_batch, horizon + 1)),
     )
-    plan = module.pairwise_plan(horizon * N_ROBOTS)
     module.run_episodes(
         np.ascontiguousarray(config.z0, dtype=np.float64), np.ascontiguousarray(config.speed_cap, dtype=np.float64),
         tilt_degrees(config.z0, params), order, tables.base, tables.controlling, tables.next_active,
-        lost_step_reward(np.arange(1, horizon + 1), params), plan,
-        kernel_params, keep_trace, keep_traj, loops, out,
+        lost, plan, kernel_params, keep_trace, keep_traj, loops, out,
     )
     return _trace(
-        order, params, lost_tail_table(params), out.reward_sum, out.final_z, out.final_tilt, out.tilt_sum,
+        order, params, lost_tail, out.reward_sum, out.final_z, out.final_tilt, out.tilt_sum,
         active=out.active if keep_trace else None, controlling=out.controlling if keep_trace else None,
         next_active=out.next_active if keep_trace else None, reward=reward, lost_reward=out.lost_reward,
         z=out.z if keep_traj else None, v=out.v if keep_traj else None, tilt=out.tilt if keep_traj else None,
