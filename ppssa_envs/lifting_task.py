@@ -776,7 +776,7 @@ class _CompiledCore:
             raise error_type(message) from self.error
         if warn and not self.warned:
             self.warned = True
-            warnings.warn(message + "; using the numpy core", RuntimeWarning, stacklevel=4)
+            warnings.warn(message + "; using the numpy core", RuntimeWarning, stacklevel=3)
         return None
 
 
