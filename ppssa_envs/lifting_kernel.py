@@ -67,6 +67,7 @@ _NO_LAYER = -1  # ppssa.NO_LAYER (not imported: keeps this module free of the re
 _PUSH_MORE, _DONT_GO_FAST, _STOP_AT_GOAL, _HURRY_UP, _SLOW_DOWN = range(5)
 _PAIRWISE_BLOCK = 128  # numpy's PW_BLOCKSIZE
 _DEGREES_PER_RADIAN = 180.0 / np.pi  # numpy's rad2deg: x * (180.0 / NPY_PI)
+_U1, _U2, _U3, _U4, _U5, _U6, _U7, _U8 = (np.uint64(k) for k in range(1, 9))
 _NOT_IN_T = 1 << 20  # the rank of a behaviour not in the ordering (see run_episodes)
 
 
@@ -516,8 +517,11 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                 out.final_z[b, i] = z[i, lane]
             for k in range(n * 3, horizon * 3):
                 out.reward[b, k] = 0.0
-            for k in range(horizon):  # the steps lost after a slip, each with its own k
-                out.lost_reward[b, k] = lost[k] if slipped and k >= n else 0.0
+            first_lost = n if slipped else horizon  # the steps lost after a slip, each with its own k
+            for k in range(first_lost):
+                out.lost_reward[b, k] = 0.0
+            for k in range(first_lost, horizon):
+                out.lost_reward[b, k] = lost[k]
             if keep_trace:
                 for k in range(horizon):
                     for i in range(3):
@@ -551,20 +555,21 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                     total = 0.0
                     for k in range(start, start + length):
                         total += out.reward[b, k]
-                else:  # numpy's eight partial sums
-                    r0, r1, r2, r3 = (out.reward[b, start], out.reward[b, start + 1], out.reward[b, start + 2],
-                                      out.reward[b, start + 3])
-                    r4, r5, r6, r7 = (out.reward[b, start + 4], out.reward[b, start + 5],
-                                      out.reward[b, start + 6], out.reward[b, start + 7])
-                    for k in range(start + 8, start + length - length % 8, 8):
+                else:  # numpy's eight partial sums; unsigned indices: no negative-index checks
+                    first, stop = np.uint64(start), np.uint64(start + length - length % 8)
+                    r0, r1 = out.reward[b, first], out.reward[b, first + _U1]
+                    r2, r3 = out.reward[b, first + _U2], out.reward[b, first + _U3]
+                    r4, r5 = out.reward[b, first + _U4], out.reward[b, first + _U5]
+                    r6, r7 = out.reward[b, first + _U6], out.reward[b, first + _U7]
+                    for k in range(first + _U8, stop, _U8):
                         r0 += out.reward[b, k]
-                        r1 += out.reward[b, k + 1]
-                        r2 += out.reward[b, k + 2]
-                        r3 += out.reward[b, k + 3]
-                        r4 += out.reward[b, k + 4]
-                        r5 += out.reward[b, k + 5]
-                        r6 += out.reward[b, k + 6]
-                        r7 += out.reward[b, k + 7]
+                        r1 += out.reward[b, k + _U1]
+                        r2 += out.reward[b, k + _U2]
+                        r3 += out.reward[b, k + _U3]
+                        r4 += out.reward[b, k + _U4]
+                        r5 += out.reward[b, k + _U5]
+                        r6 += out.reward[b, k + _U6]
+                        r7 += out.reward[b, k + _U7]
                     total = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
                     for k in range(start + length - length % 8, start + length):
                         total += out.reward[b, k]
