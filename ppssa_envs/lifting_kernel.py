@@ -6,7 +6,7 @@ same order, no ``fastmath`` (tests/test_compiled_core.py compares every field of
 What makes the results identical rather than close:
 
 * **the tilt is numpy's.** On CPUs with AVX-512 numpy evaluates ``np.arctan`` with SVML, which
-  differs from the C library's ``atan`` (what numba calls) in the last bit for about 1 % of
+  differs from the C library's ``atan`` (what numba calls) in the last bit for a share of
   arguments. The kernel therefore calls numpy's own float64 ``arctan`` loop, read from the
   ufunc's C struct (``PyUFuncObject.functions``, part of numpy's documented C-API), on all
   episodes in flight at once. ``np.hypot`` is the C library's ``hypot``: the kernel inlines
