@@ -232,7 +232,7 @@ _HYPOT_SCALE, _HYPOT_LARGE, _HYPOT_TINY, _HYPOT_EPS = 2.0**-600, 2.0**511, 2.0**
 
 
 # numpy's hypot is the C library's. glibc's (2.35 and later, without FMA: x86-64) is below,
-# operation for operation; it is about twice as fast inline as through numpy's loop. Where the C
+# operation for operation; inline it is faster than a call of numpy's loop. Where the C
 # library is another, _inline_hypot_is_numpys() finds out and the kernel calls numpy's loop.
 @numba.njit(cache=True, error_model="numpy")
 def _hypot_kernel(ax: float, ay: float) -> float:
