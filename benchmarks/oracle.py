@@ -1,4 +1,11 @@
-"""The exhaustive ranking of every ordering of the lifting task: the benchmarks' oracle.
+"""The exhaustive ranking of every ordering of a task (the lifting task by default): the oracle.
+
+Any registered task works (``exhaustive_ranking(task="lunar_lander")``, or a task object such as
+a :class:`ppssa_envs.behavior_task.BehaviorTask`): its ``n!`` orderings run through ``task.run``
+on the same episode seeds, the value is the batch's ``episode_reward``, and the per-ordering
+means of the task's per-episode outcomes land in ``Ranking.outcomes``. Its cache key covers
+``task.config()`` and :func:`task_fingerprint` in place of the lifting parameters and simulator
+fingerprint; the lifting task's keys and files are what they always were.
 
 :func:`exhaustive_ranking` evaluates all ``5! = 120`` orderings on the **same** random episodes
 (common random numbers: the episode seeds come from ``np.random.SeedSequence(seed)`` and every
@@ -45,11 +52,13 @@ from benchmarks.common import (
     ordering_to_str,
     params_from_dict,
     params_to_dict,
+    to_jsonable,
     write_bytes_atomic,
     write_json_atomic,
 )
 from ppssa_envs import BEHAVIOR_NAMES, LiftingParams, all_orderings, encode
 from ppssa_envs import lifting_task
+from ppssa_envs.tasks import LiftingTask
 
 __all__ = [
     "FORMAT_VERSION",
@@ -63,6 +72,7 @@ __all__ = [
     "episode_seeds",
     "cache_key",
     "simulator_fingerprint",
+    "task_fingerprint",
     "cache_paths",
     "exhaustive_ranking",
 ]
@@ -210,16 +220,31 @@ class Ranking:
     elapsed_s: float | None = None
     from_cache: bool = False
     cache_path: str | None = field(default=None, repr=False)
+    task: str = "lifting"
+    behavior_names: tuple[str, ...] = BEHAVIOR_NAMES
+    outcomes: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     # ----------------------------------------------------------------- construction
     @classmethod
     def from_arrays(cls, rewards: np.ndarray, per_ordering: dict[str, np.ndarray], params: dict[str, Any],
                     n_episodes: int, seed: int, **extra: Any) -> "Ranking":
+        """A ranking from its rewards matrix. For the lifting task ``per_ordering`` holds the four
+        lifting arrays; for another task (``task=``, ``behavior_names=`` in ``extra``) it holds
+        the task's per-ordering outcome means (kept in :attr:`outcomes`; ``success_rate`` /
+        ``failure_rate`` are taken from ``success_rate`` / ``failed_rate`` when present, the
+        lifting-only tilt arrays are NaN)."""
         rewards = np.asarray(rewards, dtype=np.float64)
         top = top_equivalence_class(rewards)
         mean, ci95 = mean_ci(rewards, axis=1)
+        names = tuple(extra.get("behavior_names", BEHAVIOR_NAMES))
+        if extra.get("task", "lifting") != "lifting":
+            nan = np.full(rewards.shape[0], np.nan)
+            outcomes = {name: np.asarray(values, dtype=np.float64) for name, values in per_ordering.items()}
+            extra["outcomes"] = outcomes
+            per_ordering = {"success_rate": outcomes.get("success_rate", nan),
+                            "failure_rate": outcomes.get("failed_rate", nan), "mean_tilt": nan, "max_tilt": nan}
         return cls(
-            orderings=np.array(all_orderings(N_BEHAVIORS)),
+            orderings=np.array(all_orderings(len(names))),
             rewards=rewards,
             mean=mean,
             ci95=ci95,
@@ -242,7 +267,7 @@ class Ranking:
             if not 0 <= ordering < len(self.orderings):
                 raise ValueError(f"ordering index {ordering} is out of range [0, {len(self.orderings)})")
             return int(ordering)
-        return encode(as_ordering(ordering), N_BEHAVIORS)
+        return encode(as_ordering(ordering, self.behavior_names), len(self.behavior_names))
 
     def value_of(self, ordering: Any) -> float:
         """Mean episode reward of ``ordering``."""
@@ -291,10 +316,12 @@ class Ranking:
         return [tuple(int(b) for b in self.orderings[i]) for i in self.order() if self.top_class[i]]
 
     def lifting_params(self) -> LiftingParams:
+        if self.task != "lifting":
+            raise ValueError(f"this ranking is of task {self.task!r}, not of the lifting task")
         return params_from_dict(self.params)
 
     def label(self, ordering: Any) -> str:
-        return ordering_to_str(self.orderings[self.index_of(ordering)])
+        return ordering_to_str(self.orderings[self.index_of(ordering)], self.behavior_names)
 
 
 # --------------------------------------------------------------------------- cache
@@ -317,6 +344,26 @@ def simulator_fingerprint() -> str:
     return digest.hexdigest()[:16]
 
 
+def task_fingerprint(task: Any) -> str:
+    """SHA-256 (16 hex digits) of what simulates a task's episodes other than its config: the
+    source of ``task.source_modules()`` (default: the module of the task's class) and the
+    Gymnasium version. A module whose source cannot be read (a REPL) counts by name only."""
+    import importlib
+    import inspect
+
+    import gymnasium
+
+    modules = task.source_modules() if hasattr(task, "source_modules") else (type(task).__module__,)
+    digest = hashlib.sha256(f"gymnasium {gymnasium.__version__}".encode())
+    for name in sorted(set(modules) | {"ppssa_envs.ppssa", "ppssa_envs.orderings"}):
+        digest.update(name.encode())
+        try:
+            digest.update(inspect.getsource(importlib.import_module(name)).encode("utf-8"))
+        except (OSError, TypeError, ImportError):
+            pass
+    return digest.hexdigest()[:16]
+
+
 def _identity(params: dict[str, Any], n_episodes: int, seed: int, simulator: str | None) -> dict[str, Any]:
     return {"format": FORMAT_VERSION, "params": params, "n_episodes": int(n_episodes), "seed": int(seed),
             "simulator": simulator_fingerprint() if simulator is None else simulator}
@@ -329,9 +376,11 @@ def cache_key(params: dict[str, Any], n_episodes: int, seed: int, simulator: str
     return hashlib.sha256(payload.encode("utf-8")).hexdigest()[:16]
 
 
-def cache_paths(cache_dir: str | Path, params: dict[str, Any], n_episodes: int, seed: int) -> tuple[Path, Path]:
-    """``(npz, json)`` paths of the cache entry for this configuration (current simulator)."""
-    stem = f"oracle-{cache_key(params, n_episodes, seed)}"
+def cache_paths(cache_dir: str | Path, params: dict[str, Any], n_episodes: int, seed: int,
+                simulator: str | None = None) -> tuple[Path, Path]:
+    """``(npz, json)`` paths of the cache entry for this configuration (the current lifting
+    simulator when ``simulator`` is None; another task passes :func:`task_fingerprint`)."""
+    stem = f"oracle-{cache_key(params, n_episodes, seed, simulator)}"
     directory = Path(cache_dir)
     return directory / f"{stem}.npz", directory / f"{stem}.json"
 
@@ -348,8 +397,11 @@ class _CacheProblem(Exception):
     pass
 
 
-def _load_cache(npz_path: Path, json_path: Path, params: dict[str, Any], n_episodes: int, seed: int) -> Ranking:
-    """Load and verify a cache entry; raise :class:`_CacheProblem` with the reason otherwise."""
+def _load_cache(npz_path: Path, json_path: Path, params: dict[str, Any], n_episodes: int, seed: int,
+                task: Any = None) -> Ranking:
+    """Load and verify a cache entry; raise :class:`_CacheProblem` with the reason otherwise.
+
+    ``task``: None for the lifting task, else the task object the entry must belong to."""
     if not json_path.exists() or not npz_path.exists():
         missing = json_path if not json_path.exists() else npz_path
         raise _CacheProblem(f"{missing.name} is missing")
@@ -359,7 +411,7 @@ def _load_cache(npz_path: Path, json_path: Path, params: dict[str, Any], n_episo
         raise _CacheProblem(f"{json_path.name} is not readable JSON ({error})") from None
     if not isinstance(meta, dict):
         raise _CacheProblem(f"{json_path.name} does not hold a JSON object")
-    expected = _identity(params, n_episodes, seed, None)
+    expected = _identity(params, n_episodes, seed, None if task is None else task_fingerprint(task))
     for key, value in expected.items():
         if meta.get(key) != value:
             if key == "params" and isinstance(meta.get(key), dict):
@@ -376,14 +428,20 @@ def _load_cache(npz_path: Path, json_path: Path, params: dict[str, Any], n_episo
         raise _CacheProblem(f"{npz_path.name} cannot be read ({error})") from None
     if actual != checksum:
         raise _CacheProblem(f"{npz_path.name} does not match its checksum (corrupt or truncated)")
-    n_orderings = len(all_orderings(N_BEHAVIORS))
+    n_behaviors = N_BEHAVIORS if task is None else task.n_behaviors
+    per_ordering_names = _PER_ORDERING
+    if task is not None:
+        per_ordering_names = meta.get("per_ordering")
+        if not isinstance(per_ordering_names, list) or not all(isinstance(n, str) for n in per_ordering_names):
+            raise _CacheProblem(f"{json_path.name} does not list the per-ordering arrays")
+    n_orderings = len(all_orderings(n_behaviors))
     try:
         with np.load(npz_path, allow_pickle=False) as data:
             arrays = {name: np.array(data[name]) for name in data.files}
     except Exception as error:  # zipfile.BadZipFile, ValueError, OSError, EOFError, ...
         raise _CacheProblem(f"{npz_path.name} cannot be loaded ({type(error).__name__}: {error})") from None
-    shapes = {"orderings": (n_orderings, N_BEHAVIORS), "rewards": (n_orderings, n_episodes),
-              "episode_seeds": (n_episodes,), **{name: (n_orderings,) for name in _PER_ORDERING}}
+    shapes = {"orderings": (n_orderings, n_behaviors), "rewards": (n_orderings, n_episodes),
+              "episode_seeds": (n_episodes,), **{name: (n_orderings,) for name in per_ordering_names}}
     for name, shape in shapes.items():
         if name not in arrays:
             raise _CacheProblem(f"{npz_path.name} lacks the array {name!r}")
@@ -393,30 +451,36 @@ def _load_cache(npz_path: Path, json_path: Path, params: dict[str, Any], n_episo
             raise _CacheProblem(f"array {name!r} has dtype {arrays[name].dtype}, expected numbers")
         if not np.isfinite(arrays[name]).all():
             raise _CacheProblem(f"array {name!r} contains NaN or infinite values")
-    if not np.array_equal(arrays["orderings"], all_orderings(N_BEHAVIORS)):
-        raise _CacheProblem("stored orderings are not all_orderings(5) in index order")
+    if not np.array_equal(arrays["orderings"], all_orderings(n_behaviors)):
+        raise _CacheProblem(f"stored orderings are not all_orderings({n_behaviors}) in index order")
     if not np.array_equal(arrays["episode_seeds"], episode_seeds(seed, n_episodes)):
         raise _CacheProblem("stored episode seeds differ from the ones the seed gives")
-    for name in ("success_rate", "failure_rate"):
+    for name in ("success_rate", "failure_rate") if task is None else [n for n in per_ordering_names if n.endswith("_rate")]:
         if ((arrays[name] < 0) | (arrays[name] > 1)).any():
             raise _CacheProblem(f"array {name!r} has values outside [0, 1]")
+    extra = {} if task is None else {"task": task.name, "behavior_names": tuple(task.behavior_names)}
     return Ranking.from_arrays(
-        arrays["rewards"], {name: arrays[name] for name in _PER_ORDERING}, params, n_episodes, seed,
-        elapsed_s=meta.get("elapsed_s"), from_cache=True, cache_path=str(npz_path),
+        arrays["rewards"], {name: arrays[name] for name in per_ordering_names}, params, n_episodes, seed,
+        elapsed_s=meta.get("elapsed_s"), from_cache=True, cache_path=str(npz_path), **extra,
     )
 
 
-def _save_cache(ranking: Ranking, npz_path: Path, json_path: Path) -> None:
+def _save_cache(ranking: Ranking, npz_path: Path, json_path: Path, task: Any = None) -> None:
     import io
 
     npz_path.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.BytesIO()
+    per_ordering = ({name: getattr(ranking, name) for name in _PER_ORDERING} if task is None
+                    else dict(ranking.outcomes))
     np.savez(buffer, orderings=ranking.orderings, rewards=ranking.rewards, episode_seeds=ranking.episode_seeds,
-             **{name: getattr(ranking, name) for name in _PER_ORDERING})
+             **per_ordering)
     data = buffer.getvalue()
     write_bytes_atomic(npz_path, data)
+    extra = {} if task is None else {"task": task.name, "per_ordering": list(per_ordering)}
     write_json_atomic(json_path, {
-        **_identity(ranking.params, ranking.n_episodes, ranking.seed, None),
+        **_identity(ranking.params, ranking.n_episodes, ranking.seed,
+                    None if task is None else task_fingerprint(task)),
+        **extra,
         "npz": npz_path.name,
         "npz_sha256": hashlib.sha256(data).hexdigest(),
         "shapes": {"rewards": list(ranking.rewards.shape), "orderings": list(ranking.orderings.shape)},
@@ -455,6 +519,62 @@ def _evaluate(params: LiftingParams, seeds: np.ndarray, chunk: int, progress: bo
     return rewards.reshape(shape), per_ordering
 
 
+def _evaluate_task(task: Any, seeds: np.ndarray, chunk: int, progress: bool) -> tuple[np.ndarray, dict]:
+    """Every ordering of ``task`` on every seed: the rewards matrix and the per-ordering means of
+    the task's per-episode outcomes (``<key>_rate`` for a boolean outcome, ``mean_<key>``
+    otherwise) and of the steps run (``mean_steps``)."""
+    orderings = all_orderings(task.n_behaviors)
+    n_orderings, n_episodes = len(orderings), len(seeds)
+    total = n_orderings * n_episodes
+    rewards = np.empty(total)
+    sums: dict[str, np.ndarray] = {}
+    from tqdm.auto import tqdm
+
+    with tqdm(total=total, unit="ep", desc=f"oracle: {n_orderings} orderings", disable=not progress,
+              leave=False) as bar:
+        for start in range(0, total, chunk):
+            flat = np.arange(start, min(start + chunk, total))
+            batch = task.run(orderings[flat // n_episodes], seeds[flat % n_episodes], record="none")
+            rewards[flat] = batch.episode_reward
+            values = {}
+            for key, value in batch.outcome.items():
+                value = np.asarray(value)
+                if value.shape == (len(flat),) and (value.dtype == bool or np.issubdtype(value.dtype, np.number)):
+                    values[f"{key}_rate" if value.dtype == bool else f"mean_{key}"] = value.astype(np.float64)
+            values["mean_steps"] = np.asarray(batch.n_steps, dtype=np.float64)
+            for name, value in values.items():
+                sums.setdefault(name, np.empty(total))[flat] = value
+            bar.update(len(flat))
+    shape = (n_orderings, n_episodes)
+    per_ordering = {name: values.reshape(shape).mean(axis=1) for name, values in sums.items()}
+    return rewards.reshape(shape), per_ordering
+
+
+def _task_ranking(task: Any, n_episodes: int, seed: int, cache_dir: str | Path | None, progress: bool,
+                  chunk: int) -> Ranking:
+    seeds = episode_seeds(seed, n_episodes)
+    params_dict = to_jsonable(task.config())
+    simulator = task_fingerprint(task)
+    extra = {"task": task.name, "behavior_names": tuple(task.behavior_names)}
+    paths = None
+    if cache_dir is not None:
+        paths = cache_paths(cache_dir, params_dict, n_episodes, seed, simulator)
+        if paths[0].exists() or paths[1].exists():
+            try:
+                return _load_cache(*paths, params_dict, n_episodes, seed, task=task)
+            except _CacheProblem as problem:
+                warnings.warn(f"oracle cache {paths[0]} is unusable ({problem}); recomputing it",
+                              OracleCacheWarning, stacklevel=3)
+    started = time.perf_counter()
+    rewards, per_ordering = _evaluate_task(task, seeds, int(chunk), progress)
+    ranking = Ranking.from_arrays(rewards, per_ordering, params_dict, n_episodes, seed,
+                                  elapsed_s=time.perf_counter() - started, **extra)
+    if paths is not None:
+        _save_cache(ranking, *paths, task=task)
+        ranking.cache_path = str(paths[0])
+    return ranking
+
+
 def exhaustive_ranking(
     params: LiftingParams | None = None,
     n_episodes: int = 500,
@@ -462,17 +582,41 @@ def exhaustive_ranking(
     cache_dir: str | Path | None = None,
     progress: bool = True,
     chunk: int = DEFAULT_CHUNK,
+    *,
+    task: Any = None,
+    task_kwargs: dict[str, Any] | None = None,
 ) -> Ranking:
     """Evaluate every ordering on the same ``n_episodes`` episodes and rank them.
 
     Args:
-        params: task parameters (``LiftingParams()`` when None).
+        params: lifting-task parameters (``LiftingParams()`` when None).
         n_episodes: common episodes per ordering (>= 2).
         seed: seeds the episode seeds (:func:`episode_seeds`).
         cache_dir: when given, load the ranking from / store it in this folder (see module doc).
         progress: show a tqdm bar.
-        chunk: episodes per :func:`ppssa_envs.lifting_task.simulate` call.
+        chunk: episodes per :func:`ppssa_envs.lifting_task.simulate` (or ``task.run``) call.
+        task: None or ``"lifting"`` for the lifting task (with ``params``); otherwise a registered
+            task name (built with ``task_kwargs``) or a :class:`~ppssa_envs.tasks.Task` object.
+            Its value is ``task.run(...).episode_reward``, its cache key covers ``task.config()``
+            and :func:`task_fingerprint`; per-ordering outcome means are in ``Ranking.outcomes``.
     """
+    if task is not None and not (task == "lifting" if isinstance(task, str) else False):
+        if params is not None:
+            raise ValueError("params= is the lifting task's; pass a task's parameters as task_kwargs")
+        if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
+            raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+        if isinstance(task, str):
+            from ppssa_envs.tasks import make_task
+
+            task = make_task(task, **(task_kwargs or {}))
+        elif task_kwargs:
+            raise ValueError("task_kwargs need a task name, not a task object")
+        if isinstance(task, LiftingTask):
+            params = task.params
+        else:
+            return _task_ranking(task, n_episodes, seed, cache_dir, progress, chunk)
+    elif task_kwargs:
+        params = (LiftingParams() if params is None else params).replace(**task_kwargs)
     params = LiftingParams() if params is None else params
     if not isinstance(params, LiftingParams):
         raise TypeError(f"params must be a LiftingParams or None, got {type(params).__name__}")

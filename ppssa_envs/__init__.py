@@ -35,3 +35,4 @@ if "ppssa/ArchitectureSelection-v0" not in gymnasium.registry:
     )
 
 from ppssa_envs import synthetic as _synthetic  # noqa: E402,F401  (registers task="synthetic")
+from ppssa_envs import lunar_lander as _lunar_lander  # noqa: E402,F401  (registers task="lunar_lander"; Box2D only when built)
