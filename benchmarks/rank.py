@@ -25,11 +25,22 @@ ordering with ``push_more`` above ``dont_go_fast``.
 
 The ranking is cached in ``--cache-dir`` (default ``OUT/cache``) keyed by the parameters, the
 number of episodes and the seed.
+
+**Other tasks** (``--task NAME``, any name registered with :func:`ppssa_envs.tasks.register_task`,
+e.g. ``--task lunar_lander``; ``--task-arg NAME=VALUE`` sets the task's keyword arguments, the
+value read as JSON when it parses, else as a string; ``--horizon`` is passed on as
+``horizon=``): all ``n!`` orderings on common episodes the same way, default ``--episodes`` the
+task's ``oracle_episodes`` (else 100) and ``--out results/rank_NAME``. The CSV/Markdown columns
+after the top class are the task's per-ordering outcome means (``Ranking.outcomes``). The checks
+are the hand-designed ordering (the task's ``hand_designed``, when it has one) in the top class,
+and, for each group of the task's ``calibration_groups(orderings)`` (``name -> (title, mask)``),
+the group's best clearly lower than the hand-designed ordering.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -47,7 +58,7 @@ from benchmarks.common import (
     write_json_atomic,
     write_text_atomic,
 )
-from benchmarks.oracle import Ranking, exhaustive_ranking, simulator_fingerprint
+from benchmarks.oracle import Ranking, exhaustive_ranking, simulator_fingerprint, task_fingerprint
 from ppssa_envs import BEHAVIOR_NAMES, HAND_DESIGNED, encode
 
 HELP = "rank all 120 orderings on common random episodes (the oracle) and check the calibration"
@@ -60,12 +71,29 @@ CSV_COLUMNS = ("rank", "ordering", "index", "value", "ci95", "diff_to_best", "di
 N_TOP, N_BOTTOM = 10, 5
 
 
+def _parse_task_arg(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--task-arg expects NAME=VALUE, got {text!r}")
+    name, raw = (part.strip() for part in text.split("=", 1))
+    if not name.isidentifier():
+        raise argparse.ArgumentTypeError(f"--task-arg name must be a Python identifier, got {name!r}")
+    try:
+        return name, json.loads(raw)
+    except json.JSONDecodeError:
+        return name, raw
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--episodes", type=int, default=500, metavar="N",
-                        help="common random episodes per ordering (default 500)")
+    parser.add_argument("--task", default="lifting", metavar="NAME",
+                        help="a registered task (default lifting; e.g. lunar_lander)")
+    parser.add_argument("--task-arg", action="append", type=_parse_task_arg, default=[], metavar="NAME=VALUE",
+                        help="a keyword argument of a task other than lifting (repeatable; value read as JSON)")
+    parser.add_argument("--episodes", type=int, default=None, metavar="N",
+                        help="common random episodes per ordering (default 500; another task: its "
+                             "oracle_episodes, else 100)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the episode seeds (default 0)")
-    parser.add_argument("--out", default="results/rank", metavar="DIR",
-                        help="output folder (default results/rank)")
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="output folder (default results/rank; another task: results/rank_NAME)")
     cache = parser.add_mutually_exclusive_group()
     cache.add_argument("--cache-dir", default=None, metavar="DIR",
                        help="where the oracle is cached (default OUT/cache)")
@@ -285,6 +313,14 @@ def plot(ranking: Ranking, hand: int, path: Path) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if getattr(args, "task", "lifting") != "lifting":
+        return task_main(args)
+    if getattr(args, "task_arg", None):
+        raise BenchmarkError("--task-arg is for tasks other than lifting; use --param NAME=VALUE")
+    if args.episodes is None:
+        args.episodes = 500
+    if args.out is None:
+        args.out = "results/rank"
     started = time.perf_counter()
     params = params_from_args(args)
     out = prepare_out_dir(args.out)
@@ -323,5 +359,225 @@ def main(args: argparse.Namespace) -> int:
           f"/{len(ranking.orderings)}; hand-designed rank {h['rank']}, "
           f"{'in' if checks['hand_designed_in_top_class'] else 'NOT in'} the top class; "
           f"calibration {'passed' if checks['passed'] else 'FAILED'}")
+    print(f"wrote {out / 'rank.md'}, rank.csv, rank.json, rank.png in {wall_s:.1f} s")
+    return 0
+
+
+# --------------------------------------------------------------------------- other tasks
+def build_task(args: argparse.Namespace) -> Any:
+    """The task named by ``--task`` with its ``--task-arg`` (and ``--horizon``) keyword arguments."""
+    from ppssa_envs.tasks import TASKS, make_task
+
+    lifting_only = [flag for flag, value in (("--delta-z", args.delta_z), ("--hurry-up-literal", args.hurry_up_literal),
+                                             ("--param", args.param)) if value]
+    if lifting_only:
+        raise BenchmarkError(f"{', '.join(lifting_only)} set lifting parameters; for task {args.task!r} use "
+                             "--task-arg NAME=VALUE")
+    if args.task not in TASKS:
+        raise BenchmarkError(f"unknown task {args.task!r}; known tasks: {sorted(TASKS)}")
+    kwargs = dict(args.task_arg)
+    if args.horizon is not None:
+        kwargs["horizon"] = args.horizon
+    try:
+        return make_task(args.task, **kwargs)
+    except ImportError as error:
+        raise BenchmarkError(str(error)) from error
+    except (TypeError, ValueError) as error:
+        raise BenchmarkError(f"invalid arguments for task {args.task!r}: {error}") from error
+
+
+def _task_row(ranking: Ranking, index: int) -> dict[str, Any]:
+    row = {key: value for key, value in _row(ranking, index).items()
+           if key not in ("success_rate", "failure_rate", "mean_tilt", "max_tilt")}
+    row["ordering"] = ordering_to_str(ranking.orderings[index], ranking.behavior_names)
+    row.update({name: float(values[index]) for name, values in ranking.outcomes.items()})
+    return row
+
+
+def task_calibration_checks(ranking: Ranking, task: Any) -> dict[str, Any]:
+    """The checks for a task other than lifting (see the module docstring) as a JSON-ready dict."""
+    hand_ordering = getattr(task, "hand_designed", None)
+    if hand_ordering is None:
+        return {"hand_designed": None, "passed": None}
+    hand = ranking.index_of(tuple(int(b) for b in hand_ordering))
+    checks: dict[str, Any] = {"hand_designed": _task_row(ranking, hand),
+                              "hand_designed_in_top_class": bool(ranking.top_class[hand])}
+    passed = checks["hand_designed_in_top_class"]
+    groups = task.calibration_groups(ranking.orderings) if hasattr(task, "calibration_groups") else {}
+    checks["groups"] = {}
+    for name, (title, mask) in groups.items():
+        members = np.flatnonzero(mask)
+        best = int(members[np.argmax(ranking.mean[members])])
+        diff, half = ranking.difference(best, hand)
+        checks["groups"][name] = {
+            "title": title,
+            "n_orderings": int(len(members)),
+            "n_in_top_class": int(ranking.top_class[members].sum()),
+            "best": _task_row(ranking, best),
+            "diff_to_hand_designed": diff,
+            "diff_to_hand_designed_ci95": half,
+            "clearly_lower_than_hand_designed": bool(diff + half < 0),
+        }
+        passed = passed and diff + half < 0
+    checks["passed"] = bool(passed)
+    return checks
+
+
+def _task_table(ranking: Ranking, rows: list[int | None], hand: int | None) -> list[str]:
+    outcome_names = list(ranking.outcomes)
+    lines = ["| rank | ordering (top layer first) | index | value ± 95% CI | diff to best ± 95% CI | top class | "
+             + " | ".join(outcome_names) + " |",
+             "|---:|---|---:|---|---|:---:|" + "---:|" * len(outcome_names)]
+    for index in rows:
+        if index is None:
+            lines.append("| … " + "| " * (6 + len(outcome_names)) + "|")
+            continue
+        r = _task_row(ranking, index)
+        name = f"`{r['ordering']}`" + (" **(hand-designed)**" if index == hand else "")
+        cells = [f"{r[n]:.1%}" if n.endswith("_rate") else f"{r[n]:.2f}" for n in outcome_names]
+        lines.append(f"| {r['rank']} | {name} | {index} | {_fmt(r['value'])} ± {_fmt(r['ci95'])} "
+                     f"| {_pm(r['diff_to_best'], r['diff_ci95'])} | {'yes' if r['in_top_class'] else 'no'} | "
+                     + " | ".join(cells) + " |")
+    return lines
+
+
+def render_task_markdown(ranking: Ranking, checks: dict[str, Any], command: str, wall_s: float | None = None) -> str:
+    hand = None if checks["hand_designed"] is None else checks["hand_designed"]["index"]
+    best = _task_row(ranking, ranking.best_index)
+    n = len(ranking.orderings)
+    lines = [
+        f"# Exhaustive ranking of the `{ranking.task}` orderings",
+        "",
+        f"`{command}`: all {n} orderings, each evaluated on the same {ranking.n_episodes} episodes "
+        f"(common random numbers; episode seeds from `SeedSequence({ranking.seed})`, `env.reset(seed=...)`). "
+        "Value = the episode reward the meta-env pays (the task's mean per-step reward over the horizon), "
+        "averaged over the episodes, ± the 95% confidence half-width. *diff to best* is the mean paired "
+        "per-episode difference to the best ordering; the **top class** holds the orderings whose 95% CI of "
+        "that difference contains 0. Rates and means after it are per ordering over its episodes.",
+        "",
+        "## Parameters",
+        "",
+        "| parameter | value |",
+        "|---|---|",
+        f"| episodes per ordering | {ranking.n_episodes} |",
+        f"| seed | {ranking.seed} |",
+    ]
+    lines += [f"| `{k}` | {v} |" for k, v in ranking.params.items()]
+    lines += [
+        "",
+        "## Result",
+        "",
+        f"* Best ordering: `{best['ordering']}` (index {best['index']}), value {_fmt(best['value'])} ± "
+        f"{_fmt(best['ci95'])}.",
+        f"* Top-class size: **{ranking.top_class_size}** of {n}.",
+        "",
+        "## Calibration checks",
+        "",
+    ]
+    if hand is None:
+        lines.append("* The task has no hand-designed ordering: no checks.")
+    else:
+        h = checks["hand_designed"]
+        lines.append(
+            f"* Hand-designed `{h['ordering']}`: rank {h['rank']}, value {_fmt(h['value'])} ± {_fmt(h['ci95'])}, "
+            f"diff to best {_pm(h['diff_to_best'], h['diff_ci95'])} — "
+            f"**{'in' if checks['hand_designed_in_top_class'] else 'NOT in'} the top class**.")
+        for c in checks["groups"].values():
+            b = c["best"]
+            verdict = "clearly lower" if c["clearly_lower_than_hand_designed"] else "NOT clearly lower"
+            lines.append(
+                f"* {c['title']}: {c['n_orderings']} orderings, {c['n_in_top_class']} of them in the top class. "
+                f"Best: `{b['ordering']}` (rank {b['rank']}, value {_fmt(b['value'])} ± {_fmt(b['ci95'])}); paired "
+                f"difference to the hand-designed {_pm(c['diff_to_hand_designed'], c['diff_to_hand_designed_ci95'])} "
+                f"— **{verdict}** than the hand-designed.")
+        lines += ["", f"Calibration **{'passed' if checks['passed'] else 'FAILED'}** (hand-designed in the top "
+                  "class, and every group's best clearly lower: the 95% CI of the paired difference below 0)."]
+    rows = _shown_rows(ranking, ranking.best_index if hand is None else hand)
+    lines += ["", f"## Top {N_TOP}, the hand-designed ordering, bottom {N_BOTTOM}", ""]
+    lines += _task_table(ranking, rows, hand)
+    lines += ["", "Every ordering is in `rank.csv`; the checks as numbers are in `rank.json`; the plot is "
+              "`rank.png`."]
+    if wall_s is not None:
+        source = "loaded from the cache" if ranking.from_cache else "computed"
+        lines.append(f"Oracle {source}; the command took {wall_s:.1f} s.")
+    return "\n".join(lines) + "\n"
+
+
+def _task_plot(ranking: Ranking, hand: int | None, path: Path) -> None:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    order = ranking.order()
+    x = np.arange(1, len(order) + 1)
+    values, errors, top = ranking.mean[order], ranking.ci95[order], ranking.top_class[order]
+    fig, ax = plt.subplots(figsize=(12, 5), dpi=110)
+    for mask, colour, label in ((~top, "0.6", "other orderings"),
+                                (top, "tab:green", f"top class ({int(top.sum())})")):
+        ax.errorbar(x[mask], values[mask], yerr=errors[mask], fmt="o", ms=3.5, color=colour,
+                    ecolor=colour, elinewidth=1, capsize=1.5, label=label)
+    if hand is not None:
+        where = int(np.flatnonzero(order == hand)[0])
+        ax.plot(x[where], values[where], marker="*", ms=16, color="tab:red", mec="k", ls="none",
+                label=f"hand-designed (rank {ranking.rank_of(hand)})", zorder=5)
+    ax.set_xlabel("orderings, sorted by value")
+    ax.set_ylabel("episode reward (mean per-step reward over the horizon, 95% CI)")
+    ax.set_title(f"{ranking.task}: all {len(order)} orderings on {ranking.n_episodes} common episodes "
+                 f"(horizon {ranking.params.get('horizon')})")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png")
+    plt.close(fig)
+    write_bytes_atomic(path, buffer.getvalue())
+
+
+def task_main(args: argparse.Namespace) -> int:
+    """``rank --task NAME`` for a task other than lifting."""
+    started = time.perf_counter()
+    task = build_task(args)
+    episodes = args.episodes if args.episodes is not None else int(getattr(task, "oracle_episodes", 100))
+    if episodes < 2:
+        raise BenchmarkError(f"--episodes must be at least 2 (a confidence interval needs two), got {episodes}")
+    out = prepare_out_dir(args.out if args.out is not None else f"results/rank_{args.task}")
+    cache_dir = None if args.no_cache else (Path(args.cache_dir) if args.cache_dir else out / "cache")
+    if cache_dir is not None:
+        prepare_out_dir(cache_dir)
+    ranking = exhaustive_ranking(n_episodes=episodes, seed=args.seed, cache_dir=cache_dir,
+                                 progress=not args.no_progress, task=task)
+    checks = task_calibration_checks(ranking, task)
+    hand = None if checks["hand_designed"] is None else checks["hand_designed"]["index"]
+    rows = [_task_row(ranking, int(i)) for i in ranking.order()]
+    write_csv_atomic(out / "rank.csv", rows, list(rows[0]))
+    _task_plot(ranking, hand, out / "rank.png")
+    wall_s = time.perf_counter() - started
+    write_json_atomic(out / "rank.json", {
+        "task": ranking.task,
+        "params": ranking.params,
+        "n_episodes": ranking.n_episodes,
+        "seed": ranking.seed,
+        "n_orderings": len(ranking.orderings),
+        "best": _task_row(ranking, ranking.best_index),
+        "top_class_size": ranking.top_class_size,
+        "top_class": [ordering_to_str(o, ranking.behavior_names) for o in ranking.top_class_orderings()],
+        "checks": checks,
+        "oracle_elapsed_s": ranking.elapsed_s,
+        "from_cache": ranking.from_cache,
+        "cache": ranking.cache_path,
+        "simulator_fingerprint": task_fingerprint(task),
+        "wall_s": wall_s,
+    })
+    command = f"python -m benchmarks rank --task {args.task}" + (f" --episodes {args.episodes}" if args.episodes else "")
+    write_text_atomic(out / "rank.md", render_task_markdown(ranking, checks, command, wall_s))
+    verdict = ("no hand-designed ordering" if hand is None else
+               f"hand-designed rank {checks['hand_designed']['rank']}, "
+               f"{'in' if checks['hand_designed_in_top_class'] else 'NOT in'} the top class; "
+               f"calibration {'passed' if checks['passed'] else 'FAILED'}")
+    print(f"best {ranking.label(ranking.best)} value {ranking.best_value:.4f}; top class {ranking.top_class_size}"
+          f"/{len(ranking.orderings)}; {verdict}")
     print(f"wrote {out / 'rank.md'}, rank.csv, rank.json, rank.png in {wall_s:.1f} s")
     return 0

@@ -10,23 +10,26 @@ observations; the task is a :class:`~ppssa_envs.behavior_task.BehaviorTask`
 
 | index | name          | active when                                                       | action |
 |-------|---------------|-------------------------------------------------------------------|--------|
-| 0     | `cut_engines` | a leg touches the ground                                          | 0      |
+| 0     | `cut_engines` | both legs touch the ground                                        | 0      |
 | 1     | `brake`       | falling faster than the safe speed for the height: `vy < -(brake_gain * (y - hover_slope * abs(x)) + brake_margin)` | 2 (main) |
 | 2     | `level`       | the tilt needs correcting: `abs(0.5 * angle + angular velocity) > level_threshold` | 1 or 3, against the tilt |
 | 3     | `steer`       | the attitude that brings the lander back over the pad, `target = clip(steer_x * x + steer_vx * vx, ±steer_max)`, is off: `abs(0.5 * (target - angle) - angular velocity) > steer_threshold` | 1 or 3, towards it |
 | 4     | `drift`       | always                                                             | 0      |
 
-The hand-designed ordering (:data:`HAND_DESIGNED`) is ``cut_engines > brake > level > steer >
-drift``: once down, stay down; never fall too fast; keep upright; then steer over the pad;
-otherwise coast. The thresholds come from the classic heuristic that ships with Gymnasium
-(``gymnasium.envs.box2d.lunar_lander.heuristic``), split into separate behaviours.
+The hand-designed ordering (:data:`HAND_DESIGNED`) is ``cut_engines > steer > brake > level >
+drift``: once down, stay down; attitude before thrust (point back over the pad, then brake:
+the main engine fired at the wrong attitude pushes the lander off course); keep level when there
+is nothing to steer; otherwise coast. The formulas come from the classic heuristic that ships
+with Gymnasium (``gymnasium.envs.box2d.lunar_lander.heuristic``), split into separate
+behaviours; ``brake_gain`` (0.5 instead of the heuristic's 1) and the both-legs condition of
+``cut_engines`` are the calibration (``docs/lunar_lander.md``).
 
 Reward for the meta-env: the episode's total LunarLander return divided by the horizon (the mean
 per-step reward over the horizon, the steps after the lander crashed or came to rest counting 0;
 :mod:`ppssa_envs.behavior_task` says why). Outcomes per episode: ``return`` (the env's return),
-``success`` (came to rest, both legs down, on the pad: ``abs(x) <= pad_half_width``), ``crashed``
-(the env's -100 end: body contact or out of the screen), ``failed`` (= ``crashed``),
-``terminated``/``truncated``.
+``success`` (came to rest, both legs down, on the pad: ``abs(x) <= pad_half_width``),
+``failed`` (crashed: the env's -100 end, body contact or out of the screen),
+``terminated``/``truncated`` (the env's flags; truncated = still flying at the horizon).
 """
 
 from __future__ import annotations
@@ -44,8 +47,8 @@ __all__ = ["LunarLanderParams", "BEHAVIOR_NAMES", "HAND_DESIGNED", "make_behavio
 ENV_ID = "LunarLander-v3"
 BEHAVIOR_NAMES = ("cut_engines", "brake", "level", "steer", "drift")
 CUT_ENGINES, BRAKE, LEVEL, STEER, DRIFT = range(5)
-#: once down stay down; never fall too fast; steer back over the pad; else keep level; else coast
-HAND_DESIGNED = (CUT_ENGINES, BRAKE, STEER, LEVEL, DRIFT)
+#: once down stay down; attitude before thrust: point back over the pad, then brake; keep level; coast
+HAND_DESIGNED = (CUT_ENGINES, STEER, BRAKE, LEVEL, DRIFT)
 NOOP, LEFT_ENGINE, MAIN_ENGINE, RIGHT_ENGINE = range(4)
 
 
@@ -102,7 +105,7 @@ def make_behaviors(params: LunarLanderParams | None = None) -> tuple[Behavior, .
 
     return (
         Behavior("cut_engines", down, lambda s: np.full(len(s), NOOP), vectorized=True,
-                 description="a leg touches the ground: engines off"),
+                 description="both legs touch the ground: engines off"),
         Behavior("brake", falling_too_fast, lambda s: np.full(len(s), MAIN_ENGINE), vectorized=True,
                  description="falling faster than the safe speed for the height: main engine"),
         Behavior("level", lambda s: np.abs(level_error(s)) > p.level_threshold, lambda s: turn(level_error(s)),
@@ -148,7 +151,7 @@ class LunarLanderTask(BehaviorTask):
             rest = ended & ~crashed  # terminated otherwise: the lander came to rest (+100)
             on_pad = np.abs(last[:, 0]) <= pad
             legs = (last[:, 6] > 0.5) & (last[:, 7] > 0.5)
-            return {"success": rest & on_pad & legs, "crashed": crashed, "failed": crashed}
+            return {"success": rest & on_pad & legs, "failed": crashed}
 
         super().__init__(ENV_ID, make_behaviors(self.params), horizon=self.params.horizon, default_action=NOOP,
                          name="lunar_lander", hand_designed=HAND_DESIGNED, outcomes=outcomes,
@@ -156,6 +159,20 @@ class LunarLanderTask(BehaviorTask):
 
     def config(self) -> dict[str, Any]:
         return {"task": self.name, **asdict(self.params)}
+
+    #: default episodes per ordering of ``python -m benchmarks rank --task lunar_lander``
+    oracle_episodes = 100
+
+    @staticmethod
+    def calibration_groups(orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
+        """Groups of orderings that should score clearly below the hand-designed one (``rank``
+        checks it): ``drift`` is always active, so a behaviour below it never controls."""
+        position = {j: np.argmax(orderings == j, axis=1) for j in range(len(BEHAVIOR_NAMES))}
+        return {
+            "never_brakes": ("`drift` above `brake` (the lander never brakes)", position[DRIFT] < position[BRAKE]),
+            "never_steers": ("`drift` above `steer` (the lander never steers back over the pad)",
+                             position[DRIFT] < position[STEER]),
+        }
 
     def source_modules(self) -> tuple[str, ...]:
         return ("ppssa_envs.behavior_task", "ppssa_envs.lunar_lander", "ppssa_envs.ppssa",
