@@ -552,7 +552,7 @@ def task_main(args: argparse.Namespace) -> int:
     checks = task_calibration_checks(ranking, task)
     hand = None if checks["hand_designed"] is None else checks["hand_designed"]["index"]
     rows = [_task_row(ranking, int(i)) for i in ranking.order()]
-    write_csv_atomic(out / "rank.csv", rows, list(rows[0]))
+    write_csv_atomic(out / "rank.csv", rows, list(CSV_COLUMNS[:8]) + list(ranking.outcomes))
     _task_plot(ranking, hand, out / "rank.png")
     wall_s = time.perf_counter() - started
     write_json_atomic(out / "rank.json", {
