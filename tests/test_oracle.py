@@ -285,3 +285,79 @@ def test_unwritable_out_from_the_command_line(tmp_path):
     assert result.returncode == 2
     assert str(out) in result.stderr
     assert "Traceback" not in result.stderr
+
+
+# --------------------------------------------------------------------------- any registered task
+def _cartpole_task(horizon: int = 25):
+    from ppssa_envs.behavior_task import Behavior, BehaviorTask
+
+    fall = lambda s: s[:, 2] + 0.5 * s[:, 3]  # noqa: E731
+    return BehaviorTask("CartPole-v1", [
+        Behavior("catch_left", lambda s: fall(s) < -0.02, lambda s: np.zeros(len(s), np.int64), True),
+        Behavior("catch_right", lambda s: fall(s) > 0.02, lambda s: np.ones(len(s), np.int64), True),
+        Behavior("recenter", lambda s: np.ones(len(s), bool), lambda s: (s[:, 0] < 0).astype(np.int64), True),
+    ], horizon=horizon, name="cartpole_oracle_test", hand_designed=("catch_left", "catch_right", "recenter"))
+
+
+def test_a_task_other_than_lifting_is_ranked_on_common_episodes(tmp_path):
+    task = _cartpole_task()
+    first = exhaustive_ranking(n_episodes=4, seed=0, cache_dir=tmp_path, progress=False, task=task)
+    assert first.task == "cartpole_oracle_test" and first.orderings.shape == (6, 3)
+    assert first.behavior_names == task.behavior_names
+    assert list(first.outcomes) == ["mean_return", "terminated_rate", "truncated_rate", "mean_steps"]
+    # every cell is that ordering's episode on that seed
+    seeds = episode_seeds(0, 4)
+    for index in (0, 5):
+        batch = task.run(np.repeat(first.orderings[index:index + 1], 4, axis=0), seeds, record="none")
+        np.testing.assert_array_equal(first.rewards[index], batch.episode_reward)
+    assert first.label(first.best) in ("catch_left>catch_right>recenter", "catch_right>catch_left>recenter")
+    assert first.index_of("recenter>catch_left>catch_right") == encode((2, 0, 1), 3)
+    with pytest.raises(ValueError, match="not of the lifting task"):
+        first.lifting_params()
+    # the cache: reloaded as it was, keyed by the task's config
+    again = exhaustive_ranking(n_episodes=4, seed=0, cache_dir=tmp_path, progress=False, task=task)
+    assert again.from_cache and not first.from_cache
+    np.testing.assert_array_equal(again.rewards, first.rewards)
+    assert list(again.outcomes) == list(first.outcomes)
+    for name in first.outcomes:
+        np.testing.assert_array_equal(again.outcomes[name], first.outcomes[name])
+    other = exhaustive_ranking(n_episodes=4, seed=0, cache_dir=tmp_path, progress=False, task=_cartpole_task(26))
+    assert not other.from_cache
+    assert len(list(tmp_path.glob("oracle-*.npz"))) == 2
+
+
+def test_a_corrupt_task_cache_is_recomputed(tmp_path):
+    task = _cartpole_task()
+    first = exhaustive_ranking(n_episodes=3, seed=1, cache_dir=tmp_path, progress=False, task=task)
+    npz = next(tmp_path.glob("oracle-*.npz"))
+    npz.write_bytes(npz.read_bytes()[:50])
+    with pytest.warns(OracleCacheWarning, match="does not match its checksum"):
+        again = exhaustive_ranking(n_episodes=3, seed=1, cache_dir=tmp_path, progress=False, task=task)
+    np.testing.assert_array_equal(again.rewards, first.rewards)
+
+
+def test_lifting_by_name_is_the_lifting_ranking(ranking):
+    by_name = exhaustive_ranking(n_episodes=N_EPISODES, seed=0, progress=False, task="lifting",
+                                 task_kwargs={"horizon": 30})
+    assert_same(by_name, ranking)
+    with pytest.raises(ValueError, match="params= is the lifting task's"):
+        exhaustive_ranking(SMALL, task=_cartpole_task())
+
+
+def test_rank_cli_on_a_registered_task(tmp_path, monkeypatch, capsys):
+    from ppssa_envs import tasks
+
+    monkeypatch.setitem(tasks.TASKS, "cartpole_oracle_test", _cartpole_task)
+    out = tmp_path / "rank"
+    assert cli_main(["rank", "--task", "cartpole_oracle_test", "--episodes", "3", "--task-arg", "horizon=20",
+                     "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "rank.json").read_text())
+    assert summary["task"] == "cartpole_oracle_test" and summary["params"]["horizon"] == 20
+    assert summary["checks"]["hand_designed_in_top_class"] is True and summary["checks"]["passed"] is True
+    rows = list(csv.DictReader((out / "rank.csv").open()))
+    assert len(rows) == 6 and rows[-1]["ordering"].startswith("recenter>")
+    assert "mean_return" in rows[0]
+    assert cli_main(["rank", "--task", "no_such_task", "--out", str(out)]) == 2
+    assert "unknown task 'no_such_task'" in capsys.readouterr().err
+    assert cli_main(["rank", "--task-arg", "horizon=20", "--out", str(out)]) == 2
+    assert "--task-arg is for tasks other than lifting" in capsys.readouterr().err
