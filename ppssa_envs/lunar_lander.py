@@ -42,7 +42,7 @@ import numpy as np
 from ppssa_envs.behavior_task import Behavior, BehaviorTask
 
 __all__ = ["LunarLanderParams", "BEHAVIOR_NAMES", "HAND_DESIGNED", "make_behaviors", "LunarLanderTask",
-           "require_box2d"]
+           "landing_outcome", "require_box2d"]
 
 ENV_ID = "LunarLander-v3"
 BEHAVIOR_NAMES = ("cut_engines", "brake", "level", "steer", "drift")
@@ -117,6 +117,21 @@ def make_behaviors(params: LunarLanderParams | None = None) -> tuple[Behavior, .
     )
 
 
+def landing_outcome(last_observation: np.ndarray, last_reward: np.ndarray, terminated: np.ndarray,
+                    pad_half_width: float = 0.2) -> dict[str, np.ndarray]:
+    """``success`` and ``failed`` of LunarLander episodes from their last observation ``(B, 8)``,
+    last reward ``(B,)`` and termination flag ``(B,)``: the env ends with -100 on a crash (body
+    contact or off the screen) and with +100 when the lander comes to rest; success = at rest,
+    both legs down, ``abs(x) <= pad_half_width``."""
+    last = np.asarray(last_observation, dtype=np.float64)
+    ended = np.asarray(terminated, dtype=bool)
+    crashed = ended & (np.asarray(last_reward, dtype=np.float64) < -50)  # the env's -100 ending
+    rest = ended & ~crashed
+    on_pad = np.abs(last[:, 0]) <= pad_half_width
+    legs = (last[:, 6] > 0.5) & (last[:, 7] > 0.5)
+    return {"success": rest & on_pad & legs, "failed": crashed}
+
+
 def require_box2d() -> None:
     """Raise an ImportError naming the extra when Box2D (``gymnasium[box2d]``) is missing."""
     try:
@@ -145,13 +160,7 @@ class LunarLanderTask(BehaviorTask):
         pad = self.params.pad_half_width
 
         def outcomes(basic: dict[str, Any]) -> dict[str, np.ndarray]:
-            last = basic["last_observation"]
-            ended = basic["terminated"]
-            crashed = ended & (basic["last_reward"][:, 0] < -50)  # the env's -100 ending
-            rest = ended & ~crashed  # terminated otherwise: the lander came to rest (+100)
-            on_pad = np.abs(last[:, 0]) <= pad
-            legs = (last[:, 6] > 0.5) & (last[:, 7] > 0.5)
-            return {"success": rest & on_pad & legs, "failed": crashed}
+            return landing_outcome(basic["last_observation"], basic["last_reward"][:, 0], basic["terminated"], pad)
 
         super().__init__(ENV_ID, make_behaviors(self.params), horizon=self.params.horizon, default_action=NOOP,
                          name="lunar_lander", hand_designed=HAND_DESIGNED, outcomes=outcomes,
