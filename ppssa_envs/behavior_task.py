@@ -67,8 +67,9 @@ uses). An agent that leaves the episode early records no activation, no controll
 
 Speed
 -----
-Each episode of a batch has its own env instance (kept between calls, reset by seed) and the
-episodes are stepped in plain Python loops: Gymnasium's vector envs autoreset, which a batch of
+Each episode of a batch has its own env instance (kept between calls, reset by seed; at most
+``max_envs``, default 256, larger batches run in slices) and the episodes are stepped in plain
+Python loops: Gymnasium's vector envs autoreset, which a batch of
 whole episodes of different lengths does not want, and stepping a Box2D world dominates anyway
 (``LunarLander-v3``: about 40 µs a step here). What the batch saves is the behaviours' cost:
 vectorised behaviours run once per step for all running episodes.
@@ -186,13 +187,15 @@ class BehaviorTask:
             agent's last observation, stacked like a vectorised behaviour's batch).
         config_extra: JSON-ready entries added to :meth:`config` (e.g. behaviour parameters),
             so that a change of them changes the oracle's cache key.
+        max_envs: at most this many env instances (episodes stepped together); a larger batch
+            runs in consecutive slices (the results do not depend on the slicing).
     """
 
     def __init__(self, env: str | Callable[..., Any], behaviors: Sequence[Any], *, horizon: int | None = None,
                  default_action: Any = None, lost_step_reward: float = 0.0, name: str = "behaviors",
                  hand_designed: Sequence[int | str] | None = None, env_kwargs: dict[str, Any] | None = None,
                  outcomes: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
-                 config_extra: dict[str, Any] | None = None) -> None:
+                 config_extra: dict[str, Any] | None = None, max_envs: int = 256) -> None:
         if not isinstance(env, str) and not callable(env):
             raise TypeError(f"env must be a Gymnasium env id or a callable returning an env, got {env!r}")
         self._env_spec = env
@@ -217,6 +220,9 @@ class BehaviorTask:
             raise TypeError(f"outcomes must be callable or None, got {outcomes!r}")
         self._outcomes = outcomes
         self._config_extra = dict(config_extra or {})
+        if isinstance(max_envs, bool) or not isinstance(max_envs, (int, np.integer)) or max_envs < 1:
+            raise ValueError(f"max_envs must be an integer >= 1, got {max_envs!r}")
+        self.max_envs = int(max_envs)
 
         probe = self._new_env()  # also the first instance of the pool
         self._envs: list[Any] = [probe]
@@ -323,6 +329,13 @@ class BehaviorTask:
             raise ValueError(f"orderings must hold 1..{self.n_behaviors} behaviour indices in [0, {self.n_behaviors})")
         if (seeds < 0).any():
             raise ValueError(f"episode seeds must be >= 0, got {seeds[seeds < 0][0]}")
+        if seeds.size > self.max_envs:
+            parts = [self._run(orderings[i:i + self.max_envs], seeds[i:i + self.max_envs], record)
+                     for i in range(0, seeds.size, self.max_envs)]
+            return _concatenate(parts)
+        return self._run(orderings, seeds, record)
+
+    def _run(self, orderings: np.ndarray, seeds: np.ndarray, record: str) -> EpisodeBatch:
         B, R, H, n = seeds.size, self.n_robots, self.horizon, self.n_behaviors
         envs = self._pool(B)
 
@@ -549,6 +562,19 @@ class BehaviorTask:
     def __repr__(self) -> str:
         return (f"BehaviorTask(env={self.env_name!r}, behaviors={list(self.behavior_names)}, "
                 f"horizon={self.horizon}, agents={self.n_robots})")
+
+
+def _concatenate(parts: list[EpisodeBatch]) -> EpisodeBatch:
+    def join(name: str) -> Any:
+        values = [getattr(part, name) for part in parts]
+        return None if values[0] is None else np.concatenate(values)
+
+    return EpisodeBatch(
+        orderings=join("orderings"), episode_reward=join("episode_reward"), n_steps=join("n_steps"),
+        active=join("active"), controlling=join("controlling"), next_active=join("next_active"),
+        reward=join("reward"), lost_reward=join("lost_reward"), raw=None,
+        outcome={key: np.concatenate([part.outcome[key] for part in parts]) for key in parts[0].outcome},
+    )
 
 
 def _boolean(array: np.ndarray) -> bool:

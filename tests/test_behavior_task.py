@@ -100,6 +100,17 @@ def test_same_seed_is_the_same_start_under_every_ordering_and_runs_are_reproduci
     assert np.array_equal(task.run(ORDERINGS[:1], np.array([7])).reward, first.reward[:1])
 
 
+def test_a_batch_larger_than_max_envs_runs_in_slices_with_the_same_results():
+    sliced = BehaviorTask("CartPole-v1", cartpole_behaviors(True), horizon=HORIZON, max_envs=4)
+    whole = run_all(cartpole(vectorized=True))
+    parts = run_all(sliced)
+    assert len(sliced._envs) == 4
+    for name in ("episode_reward", "n_steps", "active", "controlling", "next_active", "reward", "lost_reward"):
+        assert np.array_equal(getattr(whole, name), getattr(parts, name)), name
+    for key in whole.outcome:
+        assert np.array_equal(whole.outcome[key], parts.outcome[key]), key
+
+
 def test_vectorized_and_plain_behaviours_agree():
     plain, vector = run_all(cartpole()), run_all(cartpole(vectorized=True))
     for name in ("episode_reward", "n_steps", "active", "controlling", "next_active", "reward", "lost_reward"):
