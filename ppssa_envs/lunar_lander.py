@@ -149,8 +149,6 @@ class LunarLanderTask(BehaviorTask):
     or ``params=`` a whole ``LunarLanderParams``.
     """
 
-    hand_designed_ordering = HAND_DESIGNED
-
     def __init__(self, params: LunarLanderParams | None = None, **overrides: Any) -> None:
         require_box2d()
         params = LunarLanderParams() if params is None else params
@@ -175,12 +173,15 @@ class LunarLanderTask(BehaviorTask):
     @staticmethod
     def calibration_groups(orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
         """Groups of orderings that should score clearly below the hand-designed one (``rank``
-        checks it): ``drift`` is always active, so a behaviour below it never controls."""
+        checks it): ``drift`` is always active, so a behaviour below it never controls; and
+        ``level`` above ``steer`` undoes the tilt that steering needs."""
         position = {j: np.argmax(orderings == j, axis=1) for j in range(len(BEHAVIOR_NAMES))}
         return {
             "never_brakes": ("`drift` above `brake` (the lander never brakes)", position[DRIFT] < position[BRAKE]),
             "never_steers": ("`drift` above `steer` (the lander never steers back over the pad)",
                              position[DRIFT] < position[STEER]),
+            "level_above_steer": ("`level` above `steer` (levelling fights the tilt that steers)",
+                                  position[LEVEL] < position[STEER]),
         }
 
     def source_modules(self) -> tuple[str, ...]:
