@@ -125,7 +125,7 @@ def test_horizon_defaults_to_the_env_limit_and_lost_step_reward_counts():
     assert t < HORIZON
     assert (batch.lost_reward[0, t:] == -1).all() and (batch.lost_reward[0, :t] == 0).all()
     assert batch.episode_reward[0] == pytest.approx((t - (HORIZON - t)) / HORIZON)
-    assert len(batch.trace(0)["lost_reward"]) == HORIZON - t
+    assert len(batch.trace(0).lost_reward) == HORIZON - t
 
 
 @settings(max_examples=15, deadline=None)
@@ -229,19 +229,23 @@ def test_meta_env_passes_check_env_and_the_vector_env_runs_a_batch():
     check_env(env.unwrapped, skip_render_check=True)
     env.reset(seed=0)
     _, reward, terminated, _, info = env.step(0)
-    assert terminated and info["trace"]["active"].shape[1:] == (1, 3)
+    assert terminated and info["trace"].active.shape[1:] == (1, 3)
     assert info["episode_reward"] == reward and "return" in info
     vec = gym.make_vec("ppssa/ArchitectureSelection-v0", num_envs=4, vectorization_mode="vector_entry_point", task=task)
     vec.reset(seed=0)
     _, rewards, _, _, info = vec.step(np.array([0, 1, 4, 5]))
-    assert rewards.shape == (4,) and info["trace"]["active"].shape == (4, HORIZON, 1, 3)
+    assert rewards.shape == (4,) and len(info["trace"]) == 4
+    assert all(t.active.shape[1:] == (1, 3) and t.n_steps <= HORIZON for t in info["trace"])
 
 
-@pytest.mark.parametrize("name", ["zo", "fo", "egreedy"])
-def test_learners_run_on_it_unchanged(name):
+@pytest.mark.parametrize("name, options", [("zo", {}), ("fo", {"selection": "weighted"}), ("egreedy", {})])
+def test_learners_run_on_it_unchanged(name, options):
+    # FO's default reading keeps (22)'s unweighted sum over the lower behaviours: with rewards that
+    # are all positive (CartPole's +1 per step) it puts the always-active recenter on top, above
+    # every behaviour it adds to its sum (docs/lunar_lander.md); the weighted reading does not
     task = cartpole(vectorized=True)
     env = gym.make("ppssa/ArchitectureSelection-v0", task=task)
-    learner = ppssa_learners.make(name, n_behaviors=3, seed=0)
+    learner = ppssa_learners.make(name, n_behaviors=3, seed=0, **options)
     env.reset(seed=0)
     for _ in range(25):
         ordering = learner.propose()
@@ -326,4 +330,4 @@ def test_pettingzoo_team_and_per_agent_orderings():
     env = gym.make("ppssa/ArchitectureSelection-v0", task=task)
     env.reset(seed=0)
     _, _, _, _, info = env.step(env.unwrapped.encode_ordering(good))
-    assert info["trace"]["reward"].shape == (30, 2)
+    assert info["trace"].reward.shape == (30, 2)

@@ -27,7 +27,7 @@ def task(**kwargs) -> ll.LunarLanderTask:
 
 
 def test_registered_with_its_behaviours():
-    assert TASKS["lunar_lander"] is ll.LunarLanderTask
+    assert TASKS.get("lunar_lander") is ll.LunarLanderTask
     t = make_task("lunar_lander", horizon=100)
     assert t.behavior_names == ll.BEHAVIOR_NAMES == ("cut_engines", "brake", "level", "steer", "drift")
     assert t.n_robots == 1 and t.horizon == 100 and t.hand_designed == ll.HAND_DESIGNED
@@ -89,8 +89,8 @@ def test_meta_env_and_a_learner_run_on_it():
         _, reward, terminated, _, info = env.step(env.unwrapped.encode_ordering(ordering))
         learner.learn(ordering, reward, info)
     assert terminated and set(info) >= {"success", "failed", "return", "trace"}
-    assert info["trace"]["active"].shape[1:] == (1, 5)
-    assert len(info["trace"]["reward"]) + len(info["trace"]["lost_reward"]) == 120
+    assert info["trace"].active.shape[1:] == (1, 5)
+    assert len(info["trace"].reward) + len(info["trace"].lost_reward) == 120
 
 
 def test_bad_parameters():
@@ -125,9 +125,9 @@ def test_rank_cli_on_a_short_horizon(tmp_path, capsys):
     header = (out / "rank.csv").read_text().splitlines()[0]
     assert header.startswith("rank,ordering,index,value,ci95,diff_to_best,diff_ci95,in_top_class,") and "success_rate" in header
     assert "Exhaustive ranking of the `lunar_lander` orderings" in (out / "rank.md").read_text()
-    # a second run loads the oracle from the cache
+    # a second run (--force: the folder holds the first one's results) loads the oracle from the cache
     assert cli(["rank", "--task", "lunar_lander", "--episodes", "2", "--horizon", "40", "--out", str(out),
-                "--no-progress"]) == 0
+                "--no-progress", "--force"]) == 0
     assert json.loads((out / "rank.json").read_text())["from_cache"] is True
-    assert cli(["rank", "--task", "lunar_lander", "--delta-z", "0.1", "--out", str(out)]) == 2
+    assert cli(["rank", "--task", "lunar_lander", "--delta-z", "0.1", "--out", str(out), "--force"]) == 2
     assert "--delta-z set lifting parameters" in capsys.readouterr().err

@@ -30,6 +30,7 @@ from benchmarks.oracle import (
     exhaustive_ranking,
     top_equivalence_class,
 )
+from ppssa_envs.registry import Registry
 from ppssa_envs import HAND_DESIGNED, LiftingParams, all_orderings, encode
 from ppssa_envs import lifting_task
 
@@ -347,7 +348,11 @@ def test_lifting_by_name_is_the_lifting_ranking(ranking):
 def test_rank_cli_on_a_registered_task(tmp_path, monkeypatch, capsys):
     from ppssa_envs import tasks
 
-    monkeypatch.setitem(tasks.TASKS, "cartpole_oracle_test", _cartpole_task)
+    fresh = Registry("task")  # a copy of the task registry, with one more task for this test
+    for name, factory in tasks.TASKS.items():
+        fresh.register(name, factory)
+    fresh.register("cartpole_oracle_test", _cartpole_task)
+    monkeypatch.setattr(tasks, "TASKS", fresh)
     out = tmp_path / "rank"
     assert cli_main(["rank", "--task", "cartpole_oracle_test", "--episodes", "3", "--task-arg", "horizon=20",
                      "--out", str(out), "--no-progress"]) == 0
@@ -357,7 +362,7 @@ def test_rank_cli_on_a_registered_task(tmp_path, monkeypatch, capsys):
     rows = list(csv.DictReader((out / "rank.csv").open()))
     assert len(rows) == 6 and rows[-1]["ordering"].startswith("recenter>")
     assert "mean_return" in rows[0]
-    assert cli_main(["rank", "--task", "no_such_task", "--out", str(out)]) == 2
+    assert cli_main(["rank", "--task", "no_such_task", "--out", str(out), "--force"]) == 2
     assert "unknown task 'no_such_task'" in capsys.readouterr().err
-    assert cli_main(["rank", "--task-arg", "horizon=20", "--out", str(out)]) == 2
+    assert cli_main(["rank", "--task-arg", "horizon=20", "--out", str(out), "--force"]) == 2
     assert "--task-arg is for tasks other than lifting" in capsys.readouterr().err
