@@ -79,8 +79,12 @@ class Trace:
 
     @classmethod
     def from_mapping(cls, ordering: Sequence[int], mapping: Mapping[str, Any]) -> "Trace":
-        """A validated trace from a mapping with the field names as keys (``lost_reward`` optional)."""
-        if isinstance(mapping, Trace):
+        """A validated trace from a mapping with the field names as keys (``lost_reward`` optional);
+        a :class:`Trace` is returned as it is once its ordering is checked."""
+        if isinstance(mapping, Trace):  # validated where it was made; it must be this ordering's
+            if tuple(int(x) for x in ordering) != mapping.ordering:
+                raise ValueError(f"the trace does not match ordering {tuple(ordering)}: it was recorded "
+                                 f"under {mapping.ordering}")
             return mapping
         if not isinstance(mapping, Mapping):
             raise ValueError(f"a trace must be a Trace or a mapping of arrays, got {type(mapping).__name__}")

@@ -12,6 +12,7 @@ learners, plain bandits and library baselines, behind one interface
 # importing these registers the built-ins, in the order the benchmarks list them (SB3 and Optuna
 # import their libraries only when a learner is made)
 from ppssa_learners import zero_order, first_order  # noqa: F401,I001
+from ppssa_learners import trace_learner  # noqa: F401
 from ppssa_learners import bandits, optuna_search, sb3_baselines  # noqa: F401
 from ppssa_learners.base import Learner
 from ppssa_learners.loop import LearningResult, episode_seed_table, run_learning
