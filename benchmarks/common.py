@@ -407,6 +407,19 @@ def probability(text: str) -> float:
     return value
 
 
+def parse_task_arg(text: str) -> tuple[str, Any]:
+    """argparse type of ``--task-arg NAME=VALUE``: VALUE read as JSON, else kept as a string."""
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--task-arg expects NAME=VALUE, got {text!r}")
+    name, raw = (part.strip() for part in text.split("=", 1))
+    if not name.isidentifier():
+        raise argparse.ArgumentTypeError(f"--task-arg name must be a Python identifier, got {name!r}")
+    try:
+        return name, json.loads(raw)
+    except json.JSONDecodeError:
+        return name, raw
+
+
 # --------------------------------------------------------------------------- machine
 def machine_info() -> dict[str, Any]:
     """Where a result was produced: platform, Python, numpy, CPU count and affinity."""

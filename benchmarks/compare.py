@@ -62,12 +62,12 @@ from typing import Any
 import numpy as np
 
 import ppssa_learners
-from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, ordering_to_str,
+from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, ordering_to_str, parse_task_arg,
                                nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.oracle import Ranking, exhaustive_ranking, mean_and_ci
 from ppssa_envs import LiftingParams, all_orderings, lifting_task
-from ppssa_envs.tasks import LiftingTask
+from ppssa_envs.tasks import TASKS, LiftingTask, make_task
 from ppssa_learners.loop import episode_seed_table, run_learning
 from ppssa_learners.registry import EXTRA_INSTALL
 
@@ -106,6 +106,8 @@ class CompareConfig:
     seed: int = 0
     oracle_episodes: int = 500
     params: LiftingParams = field(default_factory=LiftingParams)
+    task: str = "lifting"  # a registered task; other than lifting, built with task_kwargs
+    task_kwargs: dict[str, Any] = field(default_factory=dict)
     out: str | os.PathLike = "results/compare"
     cache_dir: str | os.PathLike | None = "results/cache"
     resume: bool = False
@@ -123,6 +125,22 @@ class CompareConfig:
         _require_positive("oracle_episodes", self.oracle_episodes, minimum=2)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise BenchmarkError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if self.task != "lifting" and self.params != LiftingParams():
+            raise BenchmarkError(f"lifting parameters apply to the lifting task, not to {self.task!r}; "
+                                 "use --task-arg NAME=VALUE")
+        if self.task not in TASKS:
+            raise BenchmarkError(f"unknown task {self.task!r}; known tasks: {', '.join(TASKS.names())}")
+
+    def make_task(self):
+        """The task the comparison runs (built once per call)."""
+        if self.task == "lifting":
+            return LiftingTask(params=self.params)
+        try:
+            return make_task(self.task, **self.task_kwargs)
+        except ImportError as error:
+            raise BenchmarkError(str(error)) from error
+        except (TypeError, ValueError) as error:
+            raise BenchmarkError(f"invalid arguments for task {self.task!r}: {error}") from error
 
     def n_seeds(self, method: str) -> int:
         if ppssa_learners.spec(method).group == "sb3" and self.sb3_seeds is not None:
@@ -133,7 +151,8 @@ class CompareConfig:
         """What determines the results: a resumed run must have the same."""
         return {"format": FORMAT_VERSION, "methods": list(self.methods), "budgets": list(self.budgets),
                 "seeds": self.seeds, "sb3_seeds": self.sb3_seeds, "seed": int(self.seed),
-                "oracle_episodes": self.oracle_episodes, "params": params_to_dict(self.params)}
+                "oracle_episodes": self.oracle_episodes, "params": params_to_dict(self.params),
+                **({} if self.task == "lifting" else {"task": self.task, "task_kwargs": dict(self.task_kwargs)})}
 
 
 def _require_positive(name: str, value: Any, minimum: int = 1) -> None:
@@ -209,13 +228,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="(method, seed) runs learning in lockstep per batch (default 40); "
                              "results do not depend on it")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--task", default="lifting",
+                        help="a registered task (default lifting; e.g. lunar_lander, with the box2d extra)")
+    parser.add_argument("--task-arg", action="append", type=parse_task_arg, default=[], metavar="NAME=VALUE",
+                        help="a keyword argument of a task other than lifting, VALUE as JSON (repeatable)")
     add_params_arguments(parser)
 
 
 def config_from_args(args: argparse.Namespace) -> CompareConfig:
     return CompareConfig(methods=tuple(args.methods), budgets=tuple(args.budgets), seeds=args.seeds,
                          sb3_seeds=args.sb3_seeds, seed=args.seed, oracle_episodes=args.oracle_episodes,
-                         params=params_from_args(args), out=args.out, cache_dir=args.cache_dir,
+                         params=params_from_args(args), task=args.task, task_kwargs=dict(args.task_arg),
+                         out=args.out, cache_dir=args.cache_dir,
                          resume=args.resume, batch=args.batch, progress=not args.no_progress)
 
 
@@ -272,9 +296,8 @@ def check_extras(methods: Sequence[str]) -> None:
             raise BenchmarkError(f"methods {users} need the '{group}' extra ({EXTRA_INSTALL[group]}): {error}") from None
 
 
-def make_learner(unit: Unit, config: CompareConfig):
+def make_learner(unit: Unit, config: CompareConfig, n: int = lifting_task.N_BEHAVIORS):
     seed = learner_seed(config.seed, unit.method, unit.seed)
-    n = lifting_task.N_BEHAVIORS
     options = {"budget": unit.run_budget} if ppssa_learners.spec(unit.method).needs_budget else {}
     return ppssa_learners.make(unit.method, n_behaviors=n, seed=seed, **options)
 
@@ -318,7 +341,7 @@ def _unit_lines(unit: Unit, rewards: np.ndarray, chosen: np.ndarray, greedy: np.
     for e in range(len(rewards)):
         g = oracle.index_of(tuple(int(b) for b in greedy[e]))
         lines.append(",".join([unit.method, str(unit.seed), str(unit.run_budget), str(e + 1),
-                               ordering_to_str(chosen[e]), repr(float(rewards[e])), ordering_to_str(greedy[e]),
+                               oracle.label(chosen[e]), repr(float(rewards[e])), oracle.label(greedy[e]),
                                repr(float(oracle.mean[g]))]) + "\n")
     return "".join(lines)
 
@@ -439,8 +462,13 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
     started = time.perf_counter()
     check_extras(config.methods)
     out = prepare_out_dir(config.out)
-    oracle = exhaustive_ranking(config.params, n_episodes=config.oracle_episodes, seed=int(config.seed),
-                                cache_dir=config.cache_dir, progress=config.progress)
+    task = config.make_task()
+    if config.task == "lifting":
+        oracle = exhaustive_ranking(config.params, n_episodes=config.oracle_episodes, seed=int(config.seed),
+                                    cache_dir=config.cache_dir, progress=config.progress)
+    else:
+        oracle = exhaustive_ranking(n_episodes=config.oracle_episodes, seed=int(config.seed), cache_dir=config.cache_dir,
+                                    progress=config.progress, task=task)
     notes = []
     done = _load_ledger(out, config) if config.resume else None
     if done is None:
@@ -456,14 +484,13 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
 
     from tqdm.auto import tqdm
 
-    task = LiftingTask(params=config.params)
     max_seeds = max(config.n_seeds(m) for m in config.methods)
     table = episode_seed_table(int(config.seed), max_seeds, max(config.budgets))
     bar = tqdm(total=sum(u.run_budget for u in pending), unit="ep", desc="compare", disable=not config.progress)
     try:
         for batch in _batches(pending, config.batch):
             length = batch[0].run_budget
-            learners = [_Timed(make_learner(u, config), length) for u in batch]
+            learners = [_Timed(make_learner(u, config, task.n_behaviors), length) for u in batch]
             try:
                 bar.set_postfix_str(",".join(sorted({u.method for u in batch})))
                 clock = [time.perf_counter()]
@@ -516,15 +543,11 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
 
 
 def _parse_lines(lines: list[str], oracle: Ranking) -> dict[str, np.ndarray]:
-    index = _ordering_index()
+    index = {oracle.label(o): i for i, o in enumerate(oracle.orderings)}
     parts = [line.rstrip("\n").split(",") for line in lines]
     return {"reward": np.array([float(p[5]) for p in parts]),
             "chosen": np.array([index[p[4]] for p in parts], dtype=np.int64),
             "greedy": np.array([index[p[6]] for p in parts], dtype=np.int64)}
-
-
-def _ordering_index() -> dict[str, int]:
-    return {ordering_to_str(o): i for i, o in enumerate(all_orderings(lifting_task.N_BEHAVIORS))}
 
 
 # --------------------------------------------------------------------------- metrics
@@ -725,7 +748,8 @@ def _fastest_sentence(f: dict[str, Any]) -> str:
 def render_table(summary: dict[str, Any]) -> str:
     o, c = summary["oracle"], summary["config"]
     lines = ["# Comparison at equal budgets of lifting episodes", "",
-             f"Task: the lifting task, δz = {c['params']['delta_z']}, horizon {c['params']['horizon']} steps. "
+             (f"Task: the lifting task, δz = {c['params']['delta_z']}, horizon {c['params']['horizon']} steps. "
+              if "task" not in c else f"Task: `{c['task']}` ({c['task_kwargs'] or 'default arguments'}). ") +
              f"Oracle: every ordering on {o['n_episodes']} common episodes; best `{o['best']}` "
              f"(value {o['best_value']:.3f}), top class of {o['top_class_size']}, mean value of a random ordering "
              f"{o['random_value']:.3f}, so '95%' means a value of at least {o['reach_threshold_value']:.3f}.", "",

@@ -56,8 +56,7 @@ from benchmarks.common import (
     write_bytes_atomic,
     write_csv_atomic,
     write_json_atomic,
-    write_text_atomic,
-)
+    write_text_atomic, parse_task_arg)
 from benchmarks.oracle import Ranking, exhaustive_ranking, simulator_fingerprint, task_fingerprint
 from ppssa_envs import BEHAVIOR_NAMES, HAND_DESIGNED, encode
 
@@ -71,22 +70,10 @@ CSV_COLUMNS = ("rank", "ordering", "index", "value", "ci95", "diff_to_best", "di
 N_TOP, N_BOTTOM = 10, 5
 
 
-def _parse_task_arg(text: str) -> tuple[str, Any]:
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"--task-arg expects NAME=VALUE, got {text!r}")
-    name, raw = (part.strip() for part in text.split("=", 1))
-    if not name.isidentifier():
-        raise argparse.ArgumentTypeError(f"--task-arg name must be a Python identifier, got {name!r}")
-    try:
-        return name, json.loads(raw)
-    except json.JSONDecodeError:
-        return name, raw
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", default="lifting", metavar="NAME",
                         help="a registered task (default lifting; e.g. lunar_lander)")
-    parser.add_argument("--task-arg", action="append", type=_parse_task_arg, default=[], metavar="NAME=VALUE",
+    parser.add_argument("--task-arg", action="append", type=parse_task_arg, default=[], metavar="NAME=VALUE",
                         help="a keyword argument of a task other than lifting (repeatable; value read as JSON)")
     parser.add_argument("--episodes", type=int, default=None, metavar="N",
                         help="common random episodes per ordering (default 500; another task: its "

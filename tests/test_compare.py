@@ -247,7 +247,7 @@ def run_cli(args, capsys):
 def test_unknown_method_lists_the_known_ones(capsys, tmp_path):
     code, err = run_cli(["--methods", "zo,sarsa", "--out", str(tmp_path)], capsys)
     assert code == 2
-    assert "sarsa" in err and "known methods: zo, fo, random, egreedy, ucb1, thompson, random-search, ppo, a2c, dqn, optuna" in err
+    assert "sarsa" in err and "known methods: zo, fo, trace, random, egreedy, ucb1, thompson, random-search, ppo, a2c, dqn, optuna" in err
 
 
 @pytest.mark.parametrize("budgets", ["0", "50,-5", "ten", ""])
@@ -279,3 +279,17 @@ def test_cli_runs_a_tiny_comparison(tmp_path, capsys):
     assert code == 0
     assert "## Budget 4 episodes" in capsys.readouterr().out
     assert (tmp_path / "cli" / "table.md").exists()
+
+
+def test_compare_runs_on_another_registered_task(tmp_path, capsys):
+    pytest.importorskip("Box2D")
+    code = cli(["compare", "--task", "lunar_lander", "--task-arg", "horizon=60", "--methods", "trace,fo,random",
+                "--budgets", "3", "--seeds", "2", "--oracle-episodes", "2", "--out", str(tmp_path / "ll"),
+                "--cache-dir", str(tmp_path / "cache"), "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    summary = json.loads((tmp_path / "ll" / "summary.json").read_text())
+    assert summary["config"]["task"] == "lunar_lander" and summary["config"]["task_kwargs"] == {"horizon": 60}
+    assert "Task: `lunar_lander`" in (tmp_path / "ll" / "table.md").read_text()
+    first = (tmp_path / "ll" / "runs.csv").read_text().splitlines()[1].split(",")
+    assert set(first[4].split(">")) == {"cut_engines", "brake", "level", "steer", "drift"}  # the task's names
+    assert cli(["compare", "--task", "lunar_lander", "--delta-z", "0.1", "--out", str(tmp_path / "x")]) == 2
