@@ -211,9 +211,11 @@ def _cli(parse: Callable[[str], Any]) -> Callable[[str], Any]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", type=_cli(parse_methods), default=known_methods(), metavar="M,M,...",
                         help=f"methods to compare, comma-separated, or 'all' (default all: {', '.join(known_methods())})")
-    parser.add_argument("--budgets", type=_cli(parse_budgets), default=DEFAULT_BUDGETS, metavar="B,B,...",
-                        help="budgets in lifting episodes, comma-separated (default 50,200,1000)")
-    parser.add_argument("--seeds", type=positive_int, default=20, help="learning runs per method (default 20)")
+    parser.add_argument("--budgets", type=_cli(parse_budgets), default=None, metavar="B,B,...",
+                        help="budgets in episodes, comma-separated (default 50,200,1000; other tasks than "
+                             "lifting: 50,200)")
+    parser.add_argument("--seeds", type=positive_int, default=None,
+                        help="learning runs per method (default 20; other tasks: 5)")
     parser.add_argument("--sb3-seeds", type=positive_int, default=None,
                         help="learning runs for ppo, a2c and dqn (default: as --seeds)")
     parser.add_argument("--seed", type=nonnegative_int, default=0,
@@ -221,8 +223,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="results/compare", help="output folder (default results/compare)")
     parser.add_argument("--resume", action="store_true",
                         help="continue an interrupted comparison in --out (same options) without redoing finished runs")
-    parser.add_argument("--oracle-episodes", type=positive_int, default=500,
-                        help="episodes per ordering of the exhaustive ranking, the oracle (default 500)")
+    parser.add_argument("--oracle-episodes", type=positive_int, default=None,
+                        help="episodes per ordering of the exhaustive ranking, the oracle (default 500; other "
+                             "tasks: 100)")
     parser.add_argument("--cache-dir", default="results/cache", help="where the oracle is cached (default results/cache)")
     parser.add_argument("--batch", type=positive_int, default=40,
                         help="(method, seed) runs learning in lockstep per batch (default 40); "
@@ -235,9 +238,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_params_arguments(parser)
 
 
+#: the defaults of a task other than lifting, whose episodes cost far more: minutes here
+OTHER_TASK_DEFAULTS = {"budgets": (50, 200), "seeds": 5, "oracle_episodes": 100}
+
+
 def config_from_args(args: argparse.Namespace) -> CompareConfig:
-    return CompareConfig(methods=tuple(args.methods), budgets=tuple(args.budgets), seeds=args.seeds,
-                         sb3_seeds=args.sb3_seeds, seed=args.seed, oracle_episodes=args.oracle_episodes,
+    defaults = ({"budgets": DEFAULT_BUDGETS, "seeds": 20, "oracle_episodes": 500} if args.task == "lifting"
+                else OTHER_TASK_DEFAULTS)
+    chosen = {k: (defaults[k] if getattr(args, k) is None else getattr(args, k)) for k in defaults}
+    return CompareConfig(methods=tuple(args.methods), budgets=tuple(chosen["budgets"]), seeds=chosen["seeds"],
+                         sb3_seeds=args.sb3_seeds, seed=args.seed, oracle_episodes=chosen["oracle_episodes"],
                          params=params_from_args(args), task=args.task, task_kwargs=dict(args.task_arg),
                          out=args.out, cache_dir=args.cache_dir,
                          resume=args.resume, batch=args.batch, progress=not args.no_progress)
