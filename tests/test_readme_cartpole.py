@@ -1,5 +1,5 @@
 """The "your own behaviours" example runs as written: the first ```python block under its heading
-in the doc file (the README will carry the same block; point DOC and HEADING at it)."""
+in the README (docs/lunar_lander.md carries the same block)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-DOC = REPO / "docs" / "lunar_lander.md"
+DOC = REPO / "README.md"
+DOCS_COPY = REPO / "docs" / "lunar_lander.md"
 HEADING = "## Your own behaviours"
 
 
@@ -19,6 +20,10 @@ def example_code(path: Path = DOC, heading: str = HEADING) -> str:
     match = re.search(r"```python\n(.*?)```", text[start:], flags=re.S)
     assert match, f"no ```python block under {heading!r} in {path}"
     return match.group(1)
+
+
+def test_the_docs_carry_the_same_example():
+    assert example_code(DOCS_COPY) == example_code()
 
 
 def test_the_example_is_about_twenty_lines():
