@@ -13,7 +13,7 @@ ordering runs every one of them; :func:`ppssa_envs.lifting_task.sample_episodes`
 seed name the same object and starting heights whatever else is in the batch). The value of an
 ordering is its mean episode reward, the team's mean per-step reward (the paper's ``V_T``).
 
-**Top equivalence class** (DESIGN §3): the best ordering is the one with the highest mean
+**Top equivalence class** (docs/design.md §3): the best ordering is the one with the highest mean
 (the lowest index on a tie). An ordering is in the top class when the 95% confidence interval
 of its paired per-episode difference to the best contains 0 (Student-t interval of the mean
 difference). An ordering with the same per-episode rewards as the best (difference identically

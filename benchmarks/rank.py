@@ -1,4 +1,4 @@
-"""Rank every ordering of the lifting task exhaustively and check the calibration (DESIGN §3).
+"""Rank every ordering of the lifting task exhaustively and check the calibration (docs/design.md §3).
 
 ``python -m benchmarks rank [--episodes 500] [--seed 0] [--out results/rank] [--horizon H]
 [--delta-z DZ] [--hurry-up-literal] [--param NAME=VALUE ...] [--cache-dir DIR | --no-cache]``
@@ -121,7 +121,7 @@ def _row(ranking: Ranking, index: int) -> dict[str, Any]:
 
 
 def calibration_checks(ranking: Ranking) -> dict[str, Any]:
-    """The DESIGN §3 calibration checks as a JSON-ready dict (see the module docstring)."""
+    """The calibration checks of docs/design.md §3 as a JSON-ready dict (see the module docstring)."""
     hand = encode(HAND_DESIGNED, len(BEHAVIOR_NAMES))
     checks: dict[str, Any] = {
         "hand_designed": _row(ranking, hand),

@@ -70,6 +70,21 @@ class Learner(ABC):
         staged._load(state)
         self.__dict__.update(staged.__dict__)
 
+    def _checked_options(self, state: Mapping[str, Any], keys: tuple[str, ...] = ()) -> dict[str, Any]:
+        """``state["options"]``, validated as ``__init__`` validates them (a learner is built with
+        them and dropped), after checking that ``state`` has ``keys`` and ``"options"``."""
+        missing = [k for k in ("options", *keys) if k not in state]
+        if missing:
+            raise ValueError(f"the learner state lacks {missing}")
+        options = state["options"]
+        if not isinstance(options, dict):
+            raise ValueError(f"state['options'] must be a dict of the learner's options, got {options!r}")
+        try:
+            type(self)(self.n_behaviors, self.n_layers, **options)
+        except TypeError as error:
+            raise ValueError(f"state['options'] is not this learner's: {error}") from None
+        return options
+
     def _load(self, state: Mapping[str, Any]) -> None:
         """Validate and apply ``state`` (override: call ``super()._load(state)`` first)."""
         missing = [k for k in ("name", "n_behaviors", "n_layers", "episodes", "rng", *self._arrays()) if k not in state]

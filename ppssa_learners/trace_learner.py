@@ -493,18 +493,9 @@ class TraceLearner(Learner):
         return state
 
     def _load(self, state) -> None:
-        missing = [k for k in ("options", "record_sum", "record_count", "episode_mean_sum", "episode_mean_sq",
-                               "episode_count", "reward_moments", "episode_moments", "stats", "group_keys",
-                               "group_moments", "greedy", "greedy_valid") if k not in state]
-        if missing:
-            raise ValueError(f"the learner state lacks {missing}")
-        options = state["options"]
-        if not isinstance(options, dict):
-            raise ValueError(f"state['options'] must be a dict of the learner's options, got {options!r}")
-        try:
-            type(self)(self.n_behaviors, self.n_layers, **options)  # the same validation as __init__
-        except TypeError as error:
-            raise ValueError(f"state['options'] is not this learner's: {error}") from None
+        options = self._checked_options(state, (
+            "record_sum", "record_count", "episode_mean_sum", "episode_mean_sq", "episode_count", "reward_moments",
+            "episode_moments", "stats", "group_keys", "group_moments", "greedy", "greedy_valid"))
         super()._load(state)
         if bool(self.candidates is not None) != bool(options["search"] == "enumerate" or (
                 options["search"] == "auto" and self.n_orderings <= ENUMERATION_LIMIT)):

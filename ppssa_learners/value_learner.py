@@ -223,16 +223,7 @@ class DecompositionLearner(Learner):
         return state
 
     def _load(self, state) -> None:
-        missing = [k for k in ("stats", "options", "tie_seed", "greedy_last") if k not in state]
-        if missing:
-            raise ValueError(f"the learner state lacks {missing}")
-        options = state["options"]
-        if not isinstance(options, dict):
-            raise ValueError(f"state['options'] must be a dict of the learner's options, got {options!r}")
-        try:
-            type(self)(self.n_behaviors, self.n_layers, **options)  # the same validation as __init__
-        except TypeError as error:
-            raise ValueError(f"state['options'] is not this learner's: {error}") from None
+        options = self._checked_options(state, ("stats", "tie_seed", "greedy_last"))
         super()._load(state)
         for key, value in options.items():
             setattr(self, key, value)

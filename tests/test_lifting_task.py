@@ -40,7 +40,7 @@ def test_behaviour_indices_names_and_hand_designed_ordering():
     assert BEHAVIOR_NAMES == ("push_more", "dont_go_fast", "stop_at_goal", "hurry_up", "slow_down")
     assert (lt.PUSH_MORE, lt.DONT_GO_FAST, lt.STOP_AT_GOAL, lt.HURRY_UP, lt.SLOW_DOWN) == (0, 1, 2, 3, 4)
     assert tuple(b.name for b in lt.behaviors(P)) == BEHAVIOR_NAMES
-    # stop_at_goal > slow_down > hurry_up > dont_go_fast > push_more (DESIGN §3)
+    # stop_at_goal > slow_down > hurry_up > dont_go_fast > push_more (docs/design.md §3)
     assert HAND_DESIGNED == (2, 4, 3, 1, 0)
     # the paper's constants are the defaults
     assert (P.delta_v, P.v_max, P.z_goal, P.tau0, P.dt) == (1.0, 5.0, 3.0, 5.0, 0.01)
