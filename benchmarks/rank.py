@@ -267,7 +267,10 @@ def write_csv(ranking: Ranking, path: Path) -> None:
     write_csv_atomic(path, rows, CSV_COLUMNS)
 
 
-def plot(ranking: Ranking, hand: int, path: Path) -> None:
+def plot(ranking: Ranking, hand: int | None, path: Path, ylabel: str | None = None,
+         title: str | None = None) -> None:
+    """Every ordering's value with its 95% interval, sorted, the top class and the hand-designed
+    ordering marked (the lifting task's labels unless ``ylabel`` / ``title`` are given)."""
     import io
 
     import matplotlib
@@ -283,13 +286,14 @@ def plot(ranking: Ranking, hand: int, path: Path) -> None:
                                 (top, "tab:green", f"top class ({int(top.sum())})")):
         ax.errorbar(x[mask], values[mask], yerr=errors[mask], fmt="o", ms=3.5, color=colour,
                     ecolor=colour, elinewidth=1, capsize=1.5, label=label)
-    where = int(np.flatnonzero(order == hand)[0])
-    ax.plot(x[where], values[where], marker="*", ms=16, color="tab:red", mec="k", ls="none",
-            label=f"hand-designed (rank {ranking.rank_of(hand)})", zorder=5)
+    if hand is not None:
+        where = int(np.flatnonzero(order == hand)[0])
+        ax.plot(x[where], values[where], marker="*", ms=16, color="tab:red", mec="k", ls="none",
+                label=f"hand-designed (rank {ranking.rank_of(hand)})", zorder=5)
     ax.set_xlabel("orderings, sorted by value")
-    ax.set_ylabel("mean per-step team reward (95% CI)")
-    ax.set_title(f"All {len(order)} orderings on {ranking.n_episodes} common episodes "
-                 f"(horizon {ranking.params.get('horizon')}, δz {ranking.params.get('delta_z')})")
+    ax.set_ylabel(ylabel or "mean per-step team reward (95% CI)")
+    ax.set_title(title or (f"All {len(order)} orderings on {ranking.n_episodes} common episodes "
+                           f"(horizon {ranking.params.get('horizon')}, δz {ranking.params.get('delta_z')})"))
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left")
     fig.tight_layout()
@@ -491,36 +495,9 @@ def render_task_markdown(ranking: Ranking, checks: dict[str, Any], command: str,
 
 
 def _task_plot(ranking: Ranking, hand: int | None, path: Path) -> None:
-    import io
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    order = ranking.order()
-    x = np.arange(1, len(order) + 1)
-    values, errors, top = ranking.mean[order], ranking.ci95[order], ranking.top_class[order]
-    fig, ax = plt.subplots(figsize=(12, 5), dpi=110)
-    for mask, colour, label in ((~top, "0.6", "other orderings"),
-                                (top, "tab:green", f"top class ({int(top.sum())})")):
-        ax.errorbar(x[mask], values[mask], yerr=errors[mask], fmt="o", ms=3.5, color=colour,
-                    ecolor=colour, elinewidth=1, capsize=1.5, label=label)
-    if hand is not None:
-        where = int(np.flatnonzero(order == hand)[0])
-        ax.plot(x[where], values[where], marker="*", ms=16, color="tab:red", mec="k", ls="none",
-                label=f"hand-designed (rank {ranking.rank_of(hand)})", zorder=5)
-    ax.set_xlabel("orderings, sorted by value")
-    ax.set_ylabel("episode reward (mean per-step reward over the horizon, 95% CI)")
-    ax.set_title(f"{ranking.task}: all {len(order)} orderings on {ranking.n_episodes} common episodes "
-                 f"(horizon {ranking.params.get('horizon')})")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower left")
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png")
-    plt.close(fig)
-    write_bytes_atomic(path, buffer.getvalue())
+    plot(ranking, hand, path, ylabel="episode reward (mean per-step reward over the horizon, 95% CI)",
+         title=f"{ranking.task}: all {len(ranking.orderings)} orderings on {ranking.n_episodes} common episodes "
+               f"(horizon {ranking.params.get('horizon')})")
 
 
 def task_main(args: argparse.Namespace) -> int:
