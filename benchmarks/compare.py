@@ -65,7 +65,8 @@ import ppssa_learners
 from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, ordering_to_str, parse_task_arg,
                                nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
-from benchmarks.oracle import Ranking, exhaustive_ranking, mean_and_ci
+from benchmarks.oracle import Ranking, exhaustive_ranking
+from benchmarks.stats import mean_and_ci
 from ppssa_envs import LiftingParams, all_orderings, lifting_task
 from ppssa_envs.tasks import TASKS, LiftingTask, make_task
 from ppssa_learners.loop import episode_seed_table, run_learning
@@ -818,7 +819,7 @@ def plot(out: Path, config: CompareConfig, oracle: Ranking, data: dict) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.oracle import mean_ci
+    from benchmarks.stats import mean_ci
 
     length = max(config.budgets)
     episodes = np.arange(1, length + 1)

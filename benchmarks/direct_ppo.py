@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 
 from benchmarks.common import prepare_out_dir, write_json_atomic
-from benchmarks.oracle import episode_seeds, mean_and_ci
+from benchmarks.oracle import episode_seeds
+from benchmarks.stats import mean_and_ci
 
 DEFAULT_STEPS = 55_000
 ENV_ID = "LunarLander-v3"

@@ -29,7 +29,8 @@ from tqdm.auto import tqdm
 import ppssa_learners
 from benchmarks.common import (add_params_arguments, at_least_two, machine_info, nonnegative_int, ordering_to_str, params_from_args,
                                positive_int, probability, write_json_atomic, write_text_atomic)
-from benchmarks.oracle import exhaustive_ranking, mean_and_ci, mean_ci
+from benchmarks.oracle import exhaustive_ranking
+from benchmarks.stats import mean_and_ci, mean_ci
 from ppssa_envs import HAND_DESIGNED, lifting_task
 from ppssa_learners.loop import episode_seed_table, evaluate_orderings, run_learning
 from ppssa_envs.tasks import LiftingTask

@@ -244,7 +244,7 @@ def _ci(samples: np.ndarray) -> float:
     samples = np.asarray(samples, dtype=float)
     if samples.size < 2:
         return float("nan")
-    from benchmarks.oracle import t_critical
+    from benchmarks.stats import t_critical
 
     return float(t_critical(samples.size - 1) * samples.std(ddof=1) / np.sqrt(samples.size))
 
