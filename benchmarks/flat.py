@@ -38,7 +38,7 @@ vector env's episode streams).
 **Budget**: ``--budget`` environment steps per run, counted as SB3 counts them, one robot row
 for one step (a lifting episode is 200 steps × 3 robots = 600 of them when it does not fail;
 episodes that fail early use fewer). PPO stops after the first whole rollout at or past the
-budget (a rollout is ``num_copies · 3 · n_steps`` = 6144 steps), so the steps actually used are
+budget (a rollout is ``3 · --num-copies · --n-steps`` = 6144 steps by default), so the steps actually used are
 reported. The trace learners ``zo`` and ``fo`` (``ppssa_learners.loop.run_learning``, the seeds of
 ``python -m benchmarks compare``) get ``budget // 600`` lifting episodes: the same number of
 lifting episodes a flat run could have had with no failures.
@@ -110,6 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="evaluation episodes, the oracle's (default 500, as `rank`)")
     parser.add_argument("--methods", default=",".join(METHODS), metavar="LIST",
                         help=f"comma-separated subset of {','.join(METHODS)} (default all)")
+    parser.add_argument("--num-copies", type=positive_int, default=NUM_COPIES, metavar="N",
+                        help=f"lifting episodes PPO steps together, 3 robot rows each (default {NUM_COPIES})")
+    parser.add_argument("--n-steps", type=positive_int, default=PPO_SETTINGS["n_steps"], metavar="T",
+                        help=f"PPO's steps per row and rollout (default {PPO_SETTINGS['n_steps']}; a rollout is "
+                             "3 · N · T environment steps)")
     parser.add_argument("--checkpoints", type=positive_int, default=10, metavar="K",
                         help="evaluations along each run for the learning curve (default 10)")
     parser.add_argument("--arbiter-fallback", default=ordering_to_str(HAND_DESIGNED), metavar="ORDERING",
@@ -117,8 +122,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default the hand-designed one; `arbiter_push_more` always falls back to push_more)")
     parser.add_argument("--out", default="results/flat", metavar="DIR", help="output folder (default results/flat)")
     cache = parser.add_mutually_exclusive_group()
-    cache.add_argument("--cache-dir", default=None, metavar="DIR",
-                       help="where the oracle is cached (default OUT/cache)")
+    cache.add_argument("--cache-dir", default="results/cache", metavar="DIR",
+                       help="where the oracle is cached (default results/cache, shared with `compare`)")
     cache.add_argument("--no-cache", action="store_true", help="neither read nor write the oracle cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_params_arguments(parser)
@@ -130,6 +135,12 @@ def parse_methods(text: str) -> tuple[str, ...]:
     if not names or unknown:
         raise BenchmarkError(f"--methods must be a comma-separated subset of {','.join(METHODS)}, got {text!r}")
     return tuple(dict.fromkeys(names))
+
+
+def ppo_settings(config: dict[str, Any]) -> dict[str, Any]:
+    """:data:`PPO_SETTINGS` with the run's ``n_steps``; the minibatch at most one rollout."""
+    rollout = N_ROBOTS * config["num_copies"] * config["n_steps"]
+    return {**PPO_SETTINGS, "n_steps": config["n_steps"], "batch_size": min(PPO_SETTINGS["batch_size"], rollout)}
 
 
 def method_fallback(method: str, config: dict[str, Any]) -> tuple[int, ...]:
@@ -286,8 +297,8 @@ def train_run(method: str, run: int, config: dict[str, Any], params: LiftingPara
 
     seed = learner_seed(config["seed"], method, run)
     fallback = method_fallback(method, config)
-    venv = make_training_env(method, params, fallback)
-    model = sb3.PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **PPO_SETTINGS)
+    venv = make_training_env(method, params, fallback, config["num_copies"])
+    model = sb3.PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **ppo_settings(config))
     budget = config["budget"]
     marks = sorted({int(round(budget * (k + 1) / config["checkpoints"])) for k in range(config["checkpoints"])})
     curve: list[dict[str, Any]] = []
@@ -319,8 +330,9 @@ def train_run(method: str, run: int, config: dict[str, Any], params: LiftingPara
 
         def _on_step(self) -> bool:
             self.episodes += int(np.asarray(self.locals["dones"]).sum()) // N_ROBOTS
-            bar.update(min(self.num_timesteps, budget) - self.reported)
-            self.reported = min(self.num_timesteps, budget)
+            done = min(self.num_timesteps, budget)
+            bar.update((done - self.reported) / (N_ROBOTS * params.horizon))  # in lifting episodes
+            self.reported = done
             return True
 
     callback = Progress()
@@ -467,7 +479,7 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     ax.axhline(oracle["best"]["reward"], color="gray", ls=":", label="best ordering")
     ax.set_xlabel(f"lifting episodes of training (env steps / {steps_per_episode})")
     ax.set_ylabel("per-step reward on the oracle's episodes")
-    ax.set_title("Flat PPO and learned arbiter vs fixed orderings")
+    ax.set_title("Flat PPO and learned arbiters vs fixed orderings")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
@@ -492,7 +504,7 @@ def main(args: argparse.Namespace) -> int:
                              f"got {args.arbiter_fallback!r}")
     _require_sb3()
     out = prepare_out_dir(args.out)
-    cache_dir = None if args.no_cache else (Path(args.cache_dir) if args.cache_dir else out / "cache")
+    cache_dir = None if args.no_cache else Path(args.cache_dir)
     if cache_dir is not None:
         prepare_out_dir(cache_dir)
     steps_per_episode = N_ROBOTS * params.horizon
@@ -500,7 +512,7 @@ def main(args: argparse.Namespace) -> int:
     config = {"methods": list(methods), "budget": args.budget, "seeds": args.seeds, "seed": args.seed,
               "episodes": args.episodes, "checkpoints": args.checkpoints, "arbiter_fallback": fallback,
               "arbiter_fallback_names": ordering_to_str(fallback),
-              "num_copies": NUM_COPIES, "ppo": PPO_SETTINGS, "steps_per_lifting_episode": steps_per_episode,
+              "num_copies": args.num_copies, "n_steps": args.n_steps, "steps_per_lifting_episode": steps_per_episode,
               "trace_learner_episodes": n_trace_episodes, "params": params_to_dict(params)}
 
     ranking = exhaustive_ranking(params, n_episodes=args.episodes, seed=args.seed, cache_dir=cache_dir,
@@ -515,7 +527,9 @@ def main(args: argparse.Namespace) -> int:
 
     from tqdm.auto import tqdm
 
-    total = len(methods) * args.seeds * args.budget + len(TRACE_LEARNERS) * args.seeds * n_trace_episodes
+    # progress in lifting episodes: PPO's environment steps / (3 · horizon), the trace learners' episodes
+    total = args.seeds * (len(methods) * args.budget / steps_per_episode + len(TRACE_LEARNERS) * n_trace_episodes)
+    config["ppo"] = ppo_settings(config)
     summary: dict[str, Any] = {"config": config, "machine": machine_info()}
     summary["oracle"] = {
         "hand_designed": _fixed_row(ranking, HAND_DESIGNED), "best": _fixed_row(ranking, ranking.best),
@@ -526,7 +540,8 @@ def main(args: argparse.Namespace) -> int:
     }
     summary["evaluation_check"] = evaluation_check
     summary["methods"], summary["trace_learners"] = {}, {}
-    with tqdm(total=total, unit="step", unit_scale=True, desc="flat", disable=args.no_progress) as bar:
+    with tqdm(total=total, unit="ep", desc="flat (lifting episodes)", disable=args.no_progress,
+              bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} [{elapsed}<{remaining}{postfix}]") as bar:
         if n_trace_episodes >= 1:
             for name in TRACE_LEARNERS:
                 bar.set_postfix_str(name)

@@ -19,15 +19,15 @@ from ppssa_envs import HAND_DESIGNED, LiftingParams  # noqa: E402
 from ppssa_envs.lifting_vector import LiftingVectorEnv  # noqa: E402
 
 HORIZON = 30
-ROLLOUT = flat.NUM_COPIES * 3 * flat.PPO_SETTINGS["n_steps"]  # 6144 environment steps
-TINY = ["--budget", str(ROLLOUT + 1), "--seeds", "2", "--episodes", "12", "--checkpoints", "2", "--horizon",
-        str(HORIZON), "--no-progress"]
+ROLLOUT = 3 * 2 * 16  # environment steps of a rollout of 2 copies × 16 steps
+TINY = ["--budget", str(2 * ROLLOUT + 1), "--seeds", "2", "--episodes", "12", "--checkpoints", "2", "--horizon",
+        str(HORIZON), "--num-copies", "2", "--n-steps", "16", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("flat") / "out"
-    assert cli(["flat", *TINY, "--out", str(out)]) == 0
+    assert cli(["flat", *TINY, "--out", str(out), "--cache-dir", str(out.parent / "cache")]) == 0
     return out, json.loads((out / "summary.json").read_text())
 
 
@@ -35,6 +35,7 @@ def test_writes_every_output(tiny_run):
     out, summary = tiny_run
     assert (out / "learning_curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     table = (out / "table.md").read_text()
+    assert summary["config"]["ppo"]["batch_size"] == ROLLOUT
     for row in ("hand-designed ordering", "best ordering", "zo (final", "fo (final", "flat (PPO)", "arbiter (PPO)",
                 "arbiter_push_more (PPO)"):
         assert f"| {row}" in table
@@ -48,14 +49,14 @@ def test_budget_steps_and_trace_learner_episodes(tiny_run):
     for entry in summary["methods"].values():
         assert len(entry["runs"]) == 2
         for run in entry["runs"]:
-            # PPO finishes the rollout that crosses the budget: two rollouts here
-            assert run["env_steps"] == 2 * ROLLOUT
+            # PPO finishes the rollout that crosses the budget: three rollouts here
+            assert run["env_steps"] == 3 * ROLLOUT
             assert [point["env_steps"] for point in run["curve"]][0] == 0
             assert run["curve"][-1]["env_steps"] == run["env_steps"]
             assert run["curve"][-1]["reward"] == run["reward"]
             assert 0 <= run["success_rate"] <= 1 and 0 <= run["failure_rate"] <= 1
             assert run["train_wall_s"] > 0
-    episodes = (ROLLOUT + 1) // (3 * HORIZON)
+    episodes = (2 * ROLLOUT + 1) // (3 * HORIZON)
     for entry in summary["trace_learners"].values():
         assert entry["lifting_episodes"] == episodes
         assert all(len(run["greedy_value_curve"]) == episodes for run in entry["runs"])
@@ -97,7 +98,8 @@ def test_action_mapping_and_observation_scale():
 def test_same_seed_same_results(tmp_path):
     def run(name):
         options = ["--budget", "100", "--seeds", "1", "--episodes", "4", "--checkpoints", "1", "--horizon", "10",
-                   "--methods", "arbiter_push_more,flat", "--no-progress", "--out", str(tmp_path / name)]
+                   "--num-copies", "2", "--n-steps", "8",
+                   "--methods", "arbiter_push_more,flat", "--no-progress", "--no-cache", "--out", str(tmp_path / name)]
         assert cli(["flat", *options]) == 0
         return json.loads((tmp_path / name / "summary.json").read_text())
 
@@ -120,14 +122,14 @@ def test_same_seed_same_results(tmp_path):
     (["--param", "tilt_limit=1"], "invalid task parameters"),
 ])
 def test_bad_input_is_one_line(options, message, tmp_path, capsys):
-    assert cli(["flat", "--out", str(tmp_path / "out"), "--no-progress", *options]) == 2
+    assert cli(["flat", "--out", str(tmp_path / "out"), "--no-progress", "--no-cache", *options]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
 
 
 def test_bad_budget_is_refused_by_argparse(tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        cli(["flat", "--budget", "0", "--out", str(tmp_path / "out")])
+        cli(["flat", "--budget", "0", "--no-cache", "--out", str(tmp_path / "out")])
     assert exit_info.value.code == 2
     assert "expected an integer in [1," in capsys.readouterr().err
 
