@@ -83,7 +83,7 @@ from ppssa_envs.lifting_arbiter import N_ARBITER_OBS, ArbiterBatch
 from ppssa_envs.lifting_v0 import N_OBS
 from ppssa_envs.lifting_vector import N_ROBOTS, LiftingBatch
 
-HELP = "flat baselines (PPO end to end, PPO learned arbiter) against the fixed orderings and ZO/FO"
+HELP = "flat baselines (PPO end to end, PPO learned arbiters) against the fixed orderings and ZO/FO"
 
 METHODS = ("flat", "arbiter", "arbiter_push_more")
 #: fallback of ``arbiter_push_more``: push_more first, so an inactive choice gives control to the
