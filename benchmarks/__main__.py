@@ -99,7 +99,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 result = module.main(args)
         else:
             result = module.main(args)
-    except BenchmarkError as error:
+    except (BenchmarkError, ValueError) as error:  # bad input, named by the check that refused it
         print(f"{PROG} {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -56,7 +56,7 @@ from benchmarks.common import (
     write_bytes_atomic,
     write_csv_atomic,
     write_json_atomic,
-    write_text_atomic, parse_task_arg)
+    write_text_atomic, parse_task_arg, nonnegative_int)
 from benchmarks.oracle import Ranking, exhaustive_ranking, simulator_fingerprint, task_fingerprint
 from ppssa_envs import BEHAVIOR_NAMES, HAND_DESIGNED, encode
 
@@ -78,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--episodes", type=int, default=None, metavar="N",
                         help="common random episodes per ordering (default 500; another task: its "
                              "oracle_episodes, else 100)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the episode seeds (default 0)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the episode seeds (default 0)")
     parser.add_argument("--out", default=None, metavar="DIR",
                         help="output folder (default results/rank; another task: results/rank_NAME)")
     cache = parser.add_mutually_exclusive_group()

@@ -109,7 +109,9 @@ class LiftingParams:
         load_slowdown: how much the speed cap falls per unit of carried load.
         mass_range: range of the object's (relative) mass, drawn uniformly per episode.
         cg_spread: how far the c.g. may lie from the triangle's centroid, as a fraction of the
-            way to the contacts (0: always at the centroid, 1: anywhere in the triangle).
+            way to the contacts (0: always at the centroid, 1: anywhere in the triangle). Values
+            near 1 let one robot carry nearly all the weight; with the default mass and load
+            constants 1.0 itself is refused (that robot could not move).
         initial_height_max: initial contact heights are drawn uniformly in ``[0, this]``.
         v_command_limit: the motors accept commands in ``[0, v_command_limit]``; commands are
             clipped to it (push_more on top would otherwise grow without bound).
@@ -160,8 +162,8 @@ class LiftingParams:
             raise ValueError(f"LiftingParams.horizon must be an integer >= 1 step, got {self.horizon!r}")
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
             raise ValueError(f"LiftingParams.mass_range must be (lo, hi) with 0 <= lo <= hi, got {self.mass_range!r}")
-        if not (math.isfinite(self.cg_spread) and 0 <= self.cg_spread <= 1):
-            raise ValueError(f"LiftingParams.cg_spread must be in [0, 1], got {self.cg_spread!r}")
+        if not (number(self.cg_spread) and math.isfinite(self.cg_spread) and 0 <= self.cg_spread <= 1):
+            raise ValueError(f"LiftingParams.cg_spread must be a number in [0, 1], got {self.cg_spread!r}")
         if self.tilt_limit <= self.tau0:
             raise ValueError(
                 f"LiftingParams.tilt_limit ({self.tilt_limit}) must exceed tau0 ({self.tau0})"
@@ -170,8 +172,9 @@ class LiftingParams:
         min_cap = self.v_unloaded * (1 - self.load_slowdown * hi * max_share)
         if min_cap <= 0:
             raise ValueError(
-                f"with v_unloaded={self.v_unloaded}, load_slowdown={self.load_slowdown} and "
-                f"mass up to {hi} a fully loaded robot could not move (cap {min_cap:.3g} <= 0)"
+                f"with cg_spread={self.cg_spread} a robot can carry a share {max_share:.3g} of the weight, and "
+                f"with v_unloaded={self.v_unloaded}, load_slowdown={self.load_slowdown} and mass up to {hi} "
+                f"it could not move (cap {min_cap:.3g} <= 0): lower cg_spread, mass_range or load_slowdown"
             )
 
     def replace(self, **changes: Any) -> "LiftingParams":

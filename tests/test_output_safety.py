@@ -102,3 +102,34 @@ def test_corrupt_files_get_a_one_line_error_naming_the_file(tmp_path, capsys, da
 def test_bad_output_folder_names(tmp_path, capsys, out, match):
     code, err = run([*COMPARE, "--out", str(tmp_path / out) if out else out], capsys)
     assert code == 2 and match in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["rank", "--seed", "-1"], "--seed"),
+    (["reproduce", "--seed", "-1"], "--seed"),
+    (["reproduce", "--oracle-episodes", "1"], "--oracle-episodes"),
+    (["synthetic", "--noise", "nan"], "--noise"),
+    (["throughput", "--action", "200"], "200"),
+])
+def test_bad_cli_values_are_one_line_errors(tmp_path, capsys, argv, match):
+    with pytest.raises(SystemExit) if argv[1] in ("--seed", "--oracle-episodes") else _no_exit():
+        code = cli([*argv, "--out", str(tmp_path / "out")])
+        assert code == 2
+    err = capsys.readouterr().err
+    assert match in err and "Traceback" not in err
+
+
+class _no_exit:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_a_cache_dir_that_is_a_file_is_a_one_line_error(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    code, err = run(["rank", "--episodes", "2", "--horizon", "5", "--no-progress", "--cache-dir", str(blocker),
+                     "--out", str(tmp_path / "r")], capsys)
+    assert code == 2 and err.count("\n") == 1 and str(blocker) in err
