@@ -1,0 +1,435 @@
+"""Running a benchmark's independent units in this process or as Ray tasks (``--executor``).
+
+A benchmark that runs many independent *units* (learning runs, batches of runs, instances)
+plans them, skips those its ledger says are finished, and hands the rest to an executor::
+
+    with make_executor(args.executor, address=args.ray_address, workers=args.ray_workers) as executor:
+        for result in executor.run(run_batch, batches, common=(config, oracle), desc="compare"):
+            if result.ok:
+                record(result.value)          # append rows + ledger line, per finished unit
+        report = executor.report()            # workers, wall time, failures: for summary.json
+
+Executors (:data:`EXECUTORS`):
+
+* ``"local"`` (:class:`LocalExecutor`): the units run one after another in this process, in the
+  order given; no dependency beyond the project's.
+* ``"ray"`` (:class:`RayExecutor`): every unit is one Ray task (``num_cpus=1``), at most
+  ``workers`` at a time. With no address (and no ``RAY_ADDRESS`` in the environment) a local Ray
+  instance of ``workers`` CPUs (default: this machine's CPUs) is started for the ``with`` block
+  and shut down after it; with ``address`` (``"auto"``, ``"HOST:6379"`` or ``"ray://HOST:10001"``,
+  default ``RAY_ADDRESS``) the driver joins that cluster and only disconnects from it at the end.
+  If this process already called ``ray.init``, that instance is used and left running. Ray is an
+  optional extra (``pip install -e .[ray]``); without it a :class:`RayMissingError` says so.
+  Ray's own output is kept quiet: ``log_to_driver=False`` (workers' prints and logs stay in
+  Ray's session logs, ``/tmp/ray/session_latest/logs``), no dashboard, driver logging at
+  WARNING; the raylet still prints a line when a worker dies.
+
+**Results and order.** :meth:`Executor.run` yields one :class:`UnitResult` per unit *as units
+finish* (completion order: with Ray, not the order given), so the caller can write each one
+before the next arrives; it must write its final files in a fixed order (sorted by unit key),
+which makes them byte-identical whichever executor ran the units and in whichever order they
+finished. That holds only if a unit's output is a function of its own arguments: seeds and
+options passed in, no global random state, no dependence on which process ran it or which units
+ran before it in the same process (Ray reuses worker processes). The project's units meet this:
+every learner and episode is seeded from the unit's own seed index
+(:func:`benchmarks.harness.episode_seed_table`, :func:`benchmarks.compare.learner_seed`), and
+torch runs single-threaded (:mod:`ppssa_learners.sb3_baselines`), as it does in Ray's workers.
+
+**Failures.** A unit that raises is reported as failed (``result.error`` names the exception,
+``result.detail`` has the traceback); it is not retried, because it would raise again. A unit
+whose worker process dies (killed, out of memory, a crash, a lost node) is resubmitted up to
+``max_retries`` times (Ray's task retries) and reported as failed when they run out. Either way
+the other units go on and their results are delivered: only the failed unit is lost, and a
+benchmark with a ledger redoes just that one on ``--resume``. :func:`raise_for_failures` turns
+the failures into one :class:`UnitsFailedError` naming every failed unit. ``KeyboardInterrupt``
+is not a unit failure: it stops the run (Ray tasks still pending are cancelled); results
+already yielded stay with the caller.
+
+**Code on the workers.** Ray pickles the unit function by reference (module and name), so every
+worker imports the project itself: a local Ray instance inherits this process's environment
+(``PYTHONPATH`` included), a cluster's nodes need the same checkout installed (``pip install -e
+.[ray]`` on each) — or a mismatch in code silently breaks the identical-results guarantee.
+
+**Progress and cost.** One tqdm bar over all units (``weight`` per unit, e.g. its episodes)
+advances as units finish. :meth:`Executor.report` returns what ran where: the executor, the
+address, the worker slots (``workers``), how many distinct worker processes and nodes ran units,
+the start-up time and the wall time of the runs, and the counts of finished and failed units.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import time
+import traceback
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any, Generic, TypeVar
+
+from benchmarks.common import BenchmarkError
+
+__all__ = ["EXECUTORS", "RAY_EXTRA", "DEFAULT_MAX_RETRIES", "ExecutorError", "RayMissingError",
+           "UnitsFailedError", "UnitResult", "Executor", "LocalExecutor", "RayExecutor", "make_executor",
+           "require_ray", "resolve_address", "raise_for_failures", "add_executor_arguments",
+           "executor_from_args"]
+
+EXECUTORS = ("local", "ray")
+RAY_EXTRA = "pip install -e .[ray]"
+#: resubmissions of a unit whose worker process died (Ray's ``max_retries``)
+DEFAULT_MAX_RETRIES = 2
+
+U = TypeVar("U")
+
+
+class ExecutorError(BenchmarkError, ValueError):
+    """A bad executor option (name, worker count, address)."""
+
+
+class RayMissingError(BenchmarkError, ImportError):
+    """``--executor ray`` without Ray installed."""
+
+
+class UnitsFailedError(BenchmarkError):
+    """Some units failed; ``failures`` holds their :class:`UnitResult`."""
+
+    def __init__(self, message: str, failures: Sequence[UnitResult]) -> None:
+        super().__init__(message)
+        self.failures = list(failures)
+
+
+@dataclass(frozen=True)
+class UnitResult(Generic[U]):
+    """One finished unit: ``value`` (what the unit function returned) or ``error``.
+
+    ``error`` is one line, ``"ExceptionType: message"`` (``None`` when the unit succeeded);
+    ``detail`` the traceback or Ray's report; ``worker`` the ``(host, pid)`` that ran it (``None``
+    when its worker died).
+    """
+
+    unit: U
+    value: Any = None
+    error: str | None = None
+    detail: str | None = None
+    worker: tuple[str, int] | None = None
+    seconds: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def require_ray():
+    """The ``ray`` module, or a :class:`RayMissingError` naming ``pip install -e .[ray]``."""
+    try:
+        import ray
+    except ImportError as error:
+        raise RayMissingError(f"--executor ray needs Ray, an optional extra: {RAY_EXTRA} "
+                              f"(import failed: {error})") from None
+    return ray
+
+
+def resolve_address(address: str | None) -> str | None:
+    """The cluster to join: ``address``, else ``RAY_ADDRESS`` from the environment, else ``None``
+    (start a local instance). An empty string counts as not given."""
+    if address is not None and not isinstance(address, str):
+        raise ExecutorError(f"ray address must be a string such as 'auto' or 'HOST:6379', got {address!r}")
+    chosen = (address or os.environ.get("RAY_ADDRESS") or "").strip()
+    return chosen or None
+
+
+def _check_workers(workers: Any) -> int | None:
+    if workers is None:
+        return None
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ExecutorError(f"workers must be an integer >= 1 (or None for every CPU), got {workers!r}")
+    return int(workers)
+
+
+def _label(unit: Any) -> str:
+    key = getattr(unit, "key", None)
+    return repr(unit) if key is None else repr(key)
+
+
+def raise_for_failures(results: Sequence[UnitResult], what: str = "units") -> None:
+    """Raise one :class:`UnitsFailedError` naming every failed unit (none failed: return)."""
+    failures = [r for r in results if not r.ok]
+    if not failures:
+        return
+    shown = "; ".join(f"{_label(r.unit)}: {r.error}" for r in failures[:10])
+    more = f"; and {len(failures) - 10} more" if len(failures) > 10 else ""
+    raise UnitsFailedError(f"{len(failures)} of the {what} failed ({shown}{more}); the others were recorded "
+                           f"and --resume reruns only the failed ones", failures)
+
+
+def _one_line(error: BaseException) -> str:
+    text = str(error).strip().splitlines()
+    return f"{type(error).__name__}: {text[0]}" if text and text[0] else type(error).__name__
+
+
+def _call_unit(function: Callable[..., Any], unit: Any, *common: Any) -> tuple[Any, tuple[str, int], float]:
+    """Run one unit; return its value, the ``(host, pid)`` that ran it and its seconds."""
+    start = time.perf_counter()
+    value = function(unit, *common)
+    return value, (socket.gethostname(), os.getpid()), time.perf_counter() - start
+
+
+@dataclass
+class _Tally:
+    units: int = 0
+    failed: int = 0
+    wall_s: float = 0.0
+    workers_seen: set = field(default_factory=set)
+
+
+class Executor:
+    """Runs units with :meth:`run`; a context manager (``with make_executor(...) as e:``).
+
+    Subclasses: :class:`LocalExecutor`, :class:`RayExecutor`.
+    """
+
+    name = "base"
+
+    def __init__(self, *, progress: bool = True) -> None:
+        self.progress = bool(progress)
+        self.startup_s = 0.0
+        self._tally = _Tally()
+
+    # ------------------------------------------------------------------ lifetime
+    def start(self) -> Executor:
+        return self
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Executor:
+        return self.start()
+
+    def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
+                 trace: TracebackType | None) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ running
+    @property
+    def workers(self) -> int:
+        """How many units can run at the same time."""
+        raise NotImplementedError
+
+    def run(self, function: Callable[..., Any], units: Sequence[U], *, common: Sequence[Any] = (),
+            weight: Callable[[U], float] | None = None, desc: str = "units",
+            bar_unit: str = "unit") -> Iterator[UnitResult[U]]:
+        """Call ``function(unit, *common)`` for every unit; yield a :class:`UnitResult` per unit
+        as it finishes (see the module docstring for the order and for failures).
+
+        ``function`` must be importable by name (a module-level function) for the Ray executor;
+        ``common`` are arguments every unit shares (sent to the workers once); ``weight(unit)``
+        is the unit's share of the progress bar (default 1), counted in ``bar_unit``. Closing the iterator early (a
+        ``break``, an exception in the caller's loop, ``KeyboardInterrupt``) stops the run.
+        """
+        units = list(units)
+        if not callable(function):
+            raise TypeError(f"function must be callable, got {function!r}")
+        from tqdm.auto import tqdm
+
+        weights = [1.0 if weight is None else float(weight(u)) for u in units]
+        bar = tqdm(total=sum(weights), desc=desc, unit=bar_unit,
+                   disable=not self.progress, dynamic_ncols=True)
+        started = time.perf_counter()
+        failed = 0
+        try:
+            for index, result in self._run(function, units, tuple(common)):
+                self._tally.units += 1
+                if result.worker is not None:
+                    self._tally.workers_seen.add(result.worker)
+                if not result.ok:
+                    failed += 1
+                    self._tally.failed += 1
+                    bar.set_postfix_str(f"{failed} failed")
+                bar.update(weights[index])
+                yield result
+        finally:
+            self._tally.wall_s += time.perf_counter() - started
+            bar.close()
+
+    def _run(self, function: Callable[..., Any], units: list[U],
+             common: tuple[Any, ...]) -> Iterator[tuple[int, UnitResult[U]]]:
+        raise NotImplementedError
+
+    def report(self) -> dict[str, Any]:
+        """What ran where, JSON-ready: executor, address, worker slots, distinct worker processes
+        and nodes that ran units, start-up and run wall time (s), finished and failed units."""
+        seen = self._tally.workers_seen
+        return {"executor": self.name, "address": getattr(self, "address", None), "workers": self.workers,
+                "worker_processes": len(seen), "nodes": len({host for host, _ in seen}),
+                "startup_s": self.startup_s, "wall_s": self._tally.wall_s,
+                "units": self._tally.units, "failed_units": self._tally.failed}
+
+
+class LocalExecutor(Executor):
+    """Units one after another in this process, in the given order (today's behaviour)."""
+
+    name = "local"
+
+    @property
+    def workers(self) -> int:
+        return 1
+
+    def _run(self, function, units, common):
+        for index, unit in enumerate(units):
+            start = time.perf_counter()
+            try:
+                value, worker, seconds = _call_unit(function, unit, *common)
+            except Exception as error:  # a failed unit; KeyboardInterrupt and SystemExit stop the run
+                yield index, UnitResult(unit, error=_one_line(error), detail=traceback.format_exc(),
+                                        worker=(socket.gethostname(), os.getpid()),
+                                        seconds=time.perf_counter() - start)
+                continue
+            yield index, UnitResult(unit, value=value, worker=worker, seconds=seconds)
+
+
+class RayExecutor(Executor):
+    """Units as Ray tasks, at most ``workers`` at a time (see the module docstring).
+
+    Args:
+        address: the cluster to join; ``None``: ``RAY_ADDRESS``, else a local instance.
+        workers: CPUs of the local instance / units running at once (default: this machine's
+            CPUs for a local instance, every CPU of the cluster when joining one).
+        max_retries: resubmissions of a unit whose worker died (integer >= 0).
+        progress: show the progress bar.
+    """
+
+    name = "ray"
+
+    def __init__(self, *, address: str | None = None, workers: int | None = None,
+                 max_retries: int = DEFAULT_MAX_RETRIES, progress: bool = True) -> None:
+        super().__init__(progress=progress)
+        self.address = resolve_address(address)
+        self._requested_workers = _check_workers(workers)
+        if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
+            raise ExecutorError(f"max_retries must be an integer >= 0, got {max_retries!r}")
+        self.max_retries = int(max_retries)
+        self._ray = require_ray()
+        self._owns_connection = False
+        self._started_instance = False
+        self._slots: int | None = None
+        self._remote = None
+
+    @property
+    def workers(self) -> int:
+        if self._slots is None:
+            raise RuntimeError("the Ray executor is not started: use it in a with block (or call start())")
+        return self._slots
+
+    @property
+    def started_instance(self) -> bool:
+        """Whether this executor started (and will shut down) a local Ray instance."""
+        return self._started_instance
+
+    def start(self) -> RayExecutor:
+        if self._slots is not None:
+            return self
+        ray = self._ray
+        begin = time.perf_counter()
+        quiet = dict(log_to_driver=False, logging_level=logging.WARNING, include_dashboard=False)
+        if ray.is_initialized():  # the caller's own instance: use it, leave it running
+            pass
+        elif self.address is None:
+            cpus = self._requested_workers or os.cpu_count() or 1
+            # "local" starts a new instance even when RAY_ADDRESS is set (it was resolved above)
+            ray.init(address="local", num_cpus=cpus, **quiet)
+            self._owns_connection = self._started_instance = True
+        else:
+            try:
+                ray.init(address=self.address, **quiet)
+            except (ConnectionError, ValueError, RuntimeError) as error:
+                raise ExecutorError(f"cannot join the Ray cluster at {self.address!r} (from --ray-address or "
+                                    f"RAY_ADDRESS; start one with 'ray start --head'): {_one_line(error)}") from None
+            self._owns_connection = True
+        cluster_cpus = int(ray.cluster_resources().get("CPU", 0))
+        if cluster_cpus < 1:
+            self.close()
+            raise ExecutorError(f"the Ray cluster at {self.address or 'this machine'} has no CPUs to run units on")
+        self._slots = min(self._requested_workers or cluster_cpus, cluster_cpus)
+        self._remote = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)(_call_unit)
+        self.startup_s = time.perf_counter() - begin
+        return self
+
+    def close(self) -> None:
+        if self._owns_connection and self._ray.is_initialized():
+            self._ray.shutdown()  # stops a local instance we started; only disconnects from a cluster
+        self._owns_connection = self._started_instance = False
+        self._slots, self._remote = None, None
+
+    def _run(self, function, units, common):
+        ray = self._ray
+        self.start()
+        shared = [ray.put(value) for value in common]  # sent once, resolved on the workers
+        window = 2 * self._slots  # keep every slot busy without queueing the whole sweep
+        waiting = list(range(len(units)))[::-1]
+        in_flight: dict[Any, int] = {}
+        try:
+            while waiting or in_flight:
+                while waiting and len(in_flight) < window:
+                    index = waiting.pop()
+                    in_flight[self._remote.remote(function, units[index], *shared)] = index
+                ready, _ = ray.wait(list(in_flight), num_returns=1)
+                ref = ready[0]
+                index = in_flight.pop(ref)
+                yield index, self._collect(ref, units[index])
+        finally:
+            for ref in in_flight:  # interrupted or closed early: stop what still runs
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:  # already finished or its worker is gone
+                    pass
+
+    def _collect(self, ref: Any, unit: Any) -> UnitResult:
+        ray = self._ray
+        try:
+            value, worker, seconds = ray.get(ref)
+        except ray.exceptions.RayTaskError as error:  # the unit function raised
+            cause = error.cause if isinstance(getattr(error, "cause", None), BaseException) else error
+            return UnitResult(unit, error=_one_line(cause), detail=str(error))
+        except ray.exceptions.RayError as error:  # its worker died (retries used up), a node was lost, ...
+            retries = f" after {self.max_retries} retr{'y' if self.max_retries == 1 else 'ies'}"
+            return UnitResult(unit, error=f"{type(error).__name__}{retries}: {str(error).strip().splitlines()[0]}",
+                              detail=str(error))
+        return UnitResult(unit, value=value, worker=tuple(worker), seconds=seconds)
+
+
+def make_executor(name: str = "local", *, address: str | None = None, workers: int | None = None,
+                  max_retries: int = DEFAULT_MAX_RETRIES, progress: bool = True) -> Executor:
+    """The executor ``name`` (``"local"`` or ``"ray"``). ``address``, ``workers`` and
+    ``max_retries`` are the Ray executor's options; the local executor ignores them (they come
+    from ``--ray-*`` options and ``RAY_ADDRESS``, which a local run need not clear)."""
+    if name not in EXECUTORS:
+        raise ExecutorError(f"executor must be one of {', '.join(EXECUTORS)}, got {name!r}")
+    if name == "local":
+        return LocalExecutor(progress=progress)
+    return RayExecutor(address=address, workers=workers, max_retries=max_retries, progress=progress)
+
+
+# --------------------------------------------------------------------------- command line
+def add_executor_arguments(parser) -> None:
+    """``--executor {local,ray}``, ``--ray-address``, ``--ray-workers``, ``--ray-retries``."""
+    from benchmarks.common import positive_int
+
+    group = parser.add_argument_group("executor (where the units run; results do not depend on it)")
+    group.add_argument("--executor", choices=EXECUTORS, default="local",
+                       help="local: one after another in this process (default); ray: as Ray tasks "
+                            f"on a local Ray instance or a cluster (needs {RAY_EXTRA})")
+    group.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                       help="Ray cluster to join ('auto', HOST:6379 or ray://HOST:10001); default: "
+                            "$RAY_ADDRESS, else a local Ray instance is started for the run")
+    group.add_argument("--ray-workers", type=positive_int, default=None, metavar="N",
+                       help="CPUs of the local Ray instance / units at once on a cluster "
+                            "(default: every CPU)")
+    group.add_argument("--ray-retries", type=int, default=DEFAULT_MAX_RETRIES, metavar="N",
+                       help=f"resubmissions of a unit whose worker died (default {DEFAULT_MAX_RETRIES})")
+
+
+def executor_from_args(args, progress: bool = True) -> Executor:
+    """The executor the ``add_executor_arguments`` options ask for (not started yet)."""
+    return make_executor(args.executor, address=args.ray_address, workers=args.ray_workers,
+                         max_retries=args.ray_retries, progress=progress)

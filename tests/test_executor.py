@@ -1,0 +1,321 @@
+"""``benchmarks.executor``: local and Ray executors give the same results; failures, retries, interrupts.
+
+The Ray tests share one local Ray instance of 2 workers (started once for the module, shut down at
+its end) and are skipped when Ray is not installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from benchmarks import executor as ex
+from benchmarks.common import BenchmarkError
+from benchmarks.compare import learner_seed
+from benchmarks.executor import (ExecutorError, LocalExecutor, RayMissingError, UnitsFailedError,
+                                 make_executor, raise_for_failures, resolve_address)
+from benchmarks.harness import episode_seed_table, run_learning
+from ppssa_envs import LiftingParams, lifting_task
+from ppssa_envs.tasks import LiftingTask
+
+try:
+    import ray
+except ImportError:
+    ray = None
+
+needs_ray = pytest.mark.skipif(ray is None, reason="ray is not installed (pip install -e .[ray])")
+
+
+# --------------------------------------------------------------------------- unit functions
+def toy_unit(unit: int, offset: float, delays: dict[int, float] | None = None) -> dict:
+    """A deterministic unit: a few numbers from a generator seeded by the unit alone."""
+    if delays:
+        time.sleep(delays.get(unit, 0.0))  # shuffles the finishing order, never the values
+    draws = np.random.default_rng([7, unit]).standard_normal(3)
+    return {"unit": unit, "draws": draws + offset}
+
+
+def failing_unit(unit: int) -> int:
+    if unit == 2:
+        raise ValueError(f"unit {unit} cannot be run")
+    return unit * 10
+
+
+def dying_unit(unit: int, marker_dir: str, die_always: bool) -> int:
+    """Unit 3's worker process dies: every time, or only on the first attempt (a marker file)."""
+    if unit == 3:
+        marker = Path(marker_dir) / "died-once"
+        if die_always or not marker.exists():
+            marker.touch()
+            os._exit(3)
+    return unit * 10
+
+
+def interrupting_unit(unit: int) -> int:
+    if unit == 2:
+        raise KeyboardInterrupt
+    return unit
+
+
+PARAMS = LiftingParams(horizon=30)
+LEARNING_METHODS = ["zo", "fo", "ucb1", "thompson"]
+try:
+    import optuna  # noqa: F401
+
+    LEARNING_METHODS.append("optuna")
+except ImportError:
+    pass
+N_EPISODES = 5
+
+
+def learning_unit(unit: tuple[str, int], params: LiftingParams, seed: int) -> dict[str, np.ndarray]:
+    """A real unit of the project: one learning run through the harness (as ``compare`` seeds it)."""
+    import ppssa_learners
+
+    method, index = unit
+    learner = ppssa_learners.make(method, n_behaviors=lifting_task.N_BEHAVIORS,
+                                  seed=learner_seed(seed, method, index))
+    seeds = episode_seed_table(seed, 1, N_EPISODES, first_run=index)
+    result = run_learning(LiftingTask(params=params), [learner], seeds)
+    return {"rewards": result.rewards[0], "chosen": result.chosen[0], "greedy": result.greedy[0]}
+
+
+def module_file(unit: int) -> str:
+    import benchmarks.executor
+
+    return benchmarks.executor.__file__
+
+
+def collect(executor, function, units, **options) -> tuple[list, dict]:
+    """Run every unit; the results in completion order and, by unit, the successful values."""
+    results = list(executor.run(function, units, **options))
+    return results, {r.unit: r.value for r in results if r.ok}
+
+
+def same_values(a: dict, b: dict) -> bool:
+    if a.keys() != b.keys():
+        return False
+    return all(all(np.asarray(a[k][f]).tobytes() == np.asarray(b[k][f]).tobytes() for f in a[k]) for k in a)
+
+
+@pytest.fixture(scope="module")
+def ray_executor():
+    """One local Ray instance of 2 workers for the module; shut down (and checked) at the end."""
+    if ray is None:
+        pytest.skip("ray is not installed (pip install -e .[ray])")
+    # this module's unit functions travel by value: the workers cannot import the tests folder
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    executor = make_executor("ray", workers=2, max_retries=1, progress=False)
+    with executor:
+        assert executor.started_instance and executor.workers == 2
+        yield executor
+    assert not ray.is_initialized()  # the instance this executor started is shut down
+
+
+# --------------------------------------------------------------------------- options, no Ray needed
+def test_bad_options_are_clear_value_errors():
+    with pytest.raises(ValueError, match="executor must be one of local, ray, got 'dask'"):
+        make_executor("dask")
+    for workers in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ExecutorError, match="workers must be an integer >= 1"):
+            ex._check_workers(workers)
+    with pytest.raises(ExecutorError, match="ray address must be a string"):
+        resolve_address(6379)
+    assert issubclass(ExecutorError, BenchmarkError) and issubclass(ExecutorError, ValueError)
+
+
+def test_address_comes_from_the_argument_then_ray_address(monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert resolve_address(None) is None and resolve_address("") is None
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.5:6379")
+    assert resolve_address(None) == "10.0.0.5:6379"
+    assert resolve_address(" auto ") == "auto"
+
+
+def test_missing_ray_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray now raises ImportError
+    with pytest.raises(RayMissingError, match=r"pip install -e \.\[ray\]") as caught:
+        make_executor("ray")
+    assert isinstance(caught.value, ImportError) and "\n" not in str(caught.value)
+    make_executor("local")  # the local executor never needs Ray
+
+
+def test_command_line_options():
+    parser = argparse.ArgumentParser()
+    ex.add_executor_arguments(parser)
+    args = parser.parse_args([])
+    assert (args.executor, args.ray_address, args.ray_workers) == ("local", None, None)
+    assert isinstance(ex.executor_from_args(args), LocalExecutor)
+    args = parser.parse_args(["--executor", "ray", "--ray-address", "auto", "--ray-workers", "3"])
+    assert (args.executor, args.ray_address, args.ray_workers) == ("ray", "auto", 3)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--executor", "dask"])
+
+
+# --------------------------------------------------------------------------- local executor
+def test_local_runs_in_order_reports_failures_and_one_progress_bar(capsys):
+    executor = make_executor("local", progress=True)
+    with executor:
+        results = list(executor.run(failing_unit, [0, 1, 2, 3], desc="toy"))
+    assert [r.unit for r in results] == [0, 1, 2, 3]
+    assert [r.value for r in results if r.ok] == [0, 10, 30]
+    bad = results[2]
+    assert not bad.ok and bad.error == "ValueError: unit 2 cannot be run" and "Traceback" in bad.detail
+    report = executor.report()
+    assert report["executor"] == "local" and report["workers"] == 1 and report["worker_processes"] == 1
+    assert report["units"] == 4 and report["failed_units"] == 1 and report["wall_s"] >= 0
+    assert "toy" in capsys.readouterr().err  # the one tqdm bar
+    with pytest.raises(UnitsFailedError, match=r"1 of the units failed \(2: ValueError: unit 2 cannot be run\)"):
+        raise_for_failures(results)
+    raise_for_failures(results[:2])  # nothing failed: no error
+
+
+def test_local_keyboard_interrupt_stops_the_run_and_keeps_what_was_yielded():
+    seen = []
+    with pytest.raises(KeyboardInterrupt):
+        for result in make_executor("local", progress=False).run(interrupting_unit, range(5)):
+            seen.append(result.value)
+    assert seen == [0, 1]
+
+
+# --------------------------------------------------------------------------- Ray against local
+@needs_ray
+def test_ray_gives_the_local_results_in_any_finishing_order(ray_executor):
+    units = list(range(6))
+    delays = {0: 0.4, 1: 0.0, 2: 0.2, 3: 0.0, 4: 0.1, 5: 0.0}  # unit 0 finishes late
+    local, local_values = collect(make_executor("local", progress=False), toy_unit, units,
+                                  common=(0.5, delays))
+    remote, remote_values = collect(ray_executor, toy_unit, units, common=(0.5, delays))
+    assert [r.unit for r in local] == units
+    assert sorted(r.unit for r in remote) == units and [r.unit for r in remote] != units
+    assert same_values(local_values, remote_values)
+    assert all(r.ok and r.worker is not None for r in remote)
+    assert len({r.worker for r in remote}) == 2  # both workers ran units
+
+
+@needs_ray
+def test_ray_runs_real_learning_units_bit_for_bit_as_locally(ray_executor):
+    units = [(method, index) for method in LEARNING_METHODS for index in range(2)]
+    _, local = collect(make_executor("local", progress=False), learning_unit, units, common=(PARAMS, 3))
+    results, remote = collect(ray_executor, learning_unit, units, common=(PARAMS, 3))
+    assert all(r.ok for r in results), [r.error for r in results if not r.ok]
+    assert same_values(local, remote)
+    report = ray_executor.report()
+    assert report["executor"] == "ray" and report["workers"] == 2 and 1 <= report["worker_processes"]
+    assert report["nodes"] == 1 and report["startup_s"] > 0 and report["wall_s"] > 0
+    # the workers import this checkout's code, not another copy of the project
+    _, files = collect(ray_executor, module_file, [0, 1])
+    assert set(files.values()) == {ex.__file__}
+
+
+@needs_ray
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(units=st.lists(st.integers(0, 10**6), min_size=1, max_size=8, unique=True),
+       offset=st.floats(-1e3, 1e3))
+def test_every_unit_is_delivered_once_with_its_own_value(ray_executor, units, offset):
+    results, values = collect(ray_executor, toy_unit, units, common=(offset,))
+    assert sorted(r.unit for r in results) == sorted(units)
+    assert same_values(values, {u: toy_unit(u, offset) for u in units})
+
+
+# --------------------------------------------------------------------------- Ray failures
+@needs_ray
+def test_ray_unit_that_raises_is_reported_by_name_and_not_retried(ray_executor):
+    results, values = collect(ray_executor, failing_unit, [0, 1, 2, 3])
+    assert values == {0: 0, 1: 10, 3: 30}
+    (bad,) = [r for r in results if not r.ok]
+    assert bad.unit == 2 and bad.error == "ValueError: unit 2 cannot be run"
+    with pytest.raises(UnitsFailedError, match=r"\(2: ValueError: unit 2 cannot be run\)"):
+        raise_for_failures(results)
+
+
+@needs_ray
+def test_ray_worker_that_dies_is_retried(ray_executor, tmp_path):
+    results, values = collect(ray_executor, dying_unit, [1, 2, 3, 4], common=(str(tmp_path), False))
+    assert (tmp_path / "died-once").exists()  # unit 3's first worker died ...
+    assert values == {1: 10, 2: 20, 3: 30, 4: 40}  # ... and its retry succeeded
+
+
+@needs_ray
+def test_ray_worker_that_keeps_dying_loses_only_its_unit(ray_executor, tmp_path):
+    results, values = collect(ray_executor, dying_unit, [1, 2, 3, 4, 5], common=(str(tmp_path), True))
+    assert values == {1: 10, 2: 20, 4: 40, 5: 50}
+    (lost,) = [r for r in results if not r.ok]
+    assert lost.unit == 3 and lost.error.startswith("WorkerCrashedError after 1 retry")
+    assert lost.worker is None
+
+
+@needs_ray
+def test_ray_interrupt_keeps_the_yielded_results_and_the_rest_can_be_resumed(ray_executor):
+    units = list(range(8))
+    _, expected = collect(make_executor("local", progress=False), toy_unit, units, common=(1.0,))
+
+    class Interrupt(Exception):
+        pass
+
+    recorded = {}  # what a benchmark writes per finished unit
+    with pytest.raises(Interrupt):
+        for result in ray_executor.run(toy_unit, units, common=(1.0, {u: 0.05 for u in units})):
+            recorded[result.unit] = result.value
+            if len(recorded) == 3:
+                raise Interrupt  # e.g. Ctrl-C between two units: pending tasks are cancelled
+    assert len(recorded) == 3
+    rest = [u for u in units if u not in recorded]
+    _, resumed = collect(ray_executor, toy_unit, rest, common=(1.0,))  # the same instance goes on
+    assert same_values({**recorded, **resumed}, expected)
+
+
+# --------------------------------------------------------------------------- the compare command
+def _compare_has_executor() -> bool:
+    from benchmarks.compare import CompareConfig
+
+    return "executor" in inspect.signature(CompareConfig).parameters
+
+
+@needs_ray
+@pytest.mark.skipif(not _compare_has_executor(), reason="benchmarks.compare is not wired to the executor yet")
+def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_path):
+    import json
+
+    from benchmarks.compare import CompareConfig, run_compare
+
+    def tiny(name: str, **changes) -> CompareConfig:
+        options = dict(methods=("zo", "fo", "random", "ucb1"), budgets=(3, 6), seeds=3, oracle_episodes=4,
+                       params=PARAMS, out=tmp_path / name, cache_dir=tmp_path / "cache", batch=2,
+                       progress=False, executor="ray", ray_workers=2)
+        options.update(changes)
+        return CompareConfig(**options)
+
+    run_compare(tiny("local", executor="local"))
+    whole = (tmp_path / "local" / "runs.csv").read_bytes()
+    summary = run_compare(tiny("ray"))  # uses the module's Ray instance, leaves it running
+    assert (tmp_path / "ray" / "runs.csv").read_bytes() == whole
+    assert summary["execution"]["executor"] == "ray" and summary["execution"]["workers"] == 2
+    stored = json.loads((tmp_path / "ray" / "summary.json").read_text())
+    assert stored["execution"]["workers"] == 2
+
+    class Interrupt(Exception):
+        pass
+
+    finished = []
+
+    def stop_after_three(unit):
+        finished.append(unit)
+        if len(finished) == 3:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        run_compare(tiny("cut"), on_unit=stop_after_three)
+    redone = []
+    run_compare(tiny("cut", resume=True), on_unit=redone.append)
+    assert (tmp_path / "cut" / "runs.csv").read_bytes() == whole
+    assert len(redone) == 4 * 3 - 3 and not set(redone) & set(finished)
