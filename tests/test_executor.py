@@ -319,3 +319,16 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
     run_compare(tiny("cut", resume=True), on_unit=redone.append)
     assert (tmp_path / "cut" / "runs.csv").read_bytes() == whole
     assert len(redone) == 4 * 3 - 3 and not set(redone) & set(finished)
+
+
+@needs_ray
+def test_speedup_benchmark_writes_its_json(ray_executor, tmp_path):
+    import json
+
+    from benchmarks import executor_speedup
+
+    argv = ["--methods", "zo,ucb1", "--seeds", "2", "--budget", "3", "--out", str(tmp_path), "--no-progress"]
+    assert executor_speedup.main(argv) == 0
+    stored = json.loads((tmp_path / "speedup.json").read_text())
+    assert stored["identical_results"] and stored["workload"]["runs"] == 4
+    assert stored["trials"][0]["ray"]["workers"] == 2 and stored["median"]["local_wall_s"] > 0

@@ -1,0 +1,141 @@
+"""Wall time of the same learning runs on the local executor and on Ray (``docs/ray.md``).
+
+``python -m benchmarks.executor_speedup [options]`` plans the learning runs of a reduced
+comparison (:func:`benchmarks.compare.plan_units`: ``--methods`` × ``--seeds`` runs of ``--budget``
+lifting episodes, each seeded as ``compare`` seeds it), cuts them into batches that learn in
+lockstep (as ``compare --batch`` does; ``--batch`` runs at most, and at least 4 batches per Ray
+worker; seed-major, so that every batch mixes the methods and costs about the same), runs every batch on the local executor and then on Ray (a local instance of
+``--workers`` CPUs, or the cluster at ``--ray-address`` / ``RAY_ADDRESS``), checks that both give
+the same rewards and orderings bit for bit, and writes ``speedup.json`` to ``--out``: the workload,
+per trial (``--repeat`` local/Ray pairs, alternating) both executors' reports
+(:meth:`benchmarks.executor.Executor.report`) and the speed-up of the runs (local wall time / Ray
+wall time, Ray's start-up excluded) and with the start-up included, the medians, and the machine. Every option is echoed in the JSON, so a figure can be reproduced from it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from benchmarks.common import (BenchmarkError, machine_info, params_to_dict, positive_int, prepare_out_dir,
+                               write_json_atomic)
+from benchmarks.compare import CompareConfig, Unit, _batches, check_extras, make_learner, parse_methods, plan_units
+from benchmarks.executor import RAY_EXTRA, make_executor, raise_for_failures
+from benchmarks.harness import episode_seed_table, run_learning
+from ppssa_envs import LiftingParams
+from ppssa_envs.tasks import LiftingTask
+
+DEFAULT_METHODS = "zo,fo,ucb1,thompson,optuna,ppo"
+
+
+def learning_batch(batch: list[Unit], config: CompareConfig) -> dict[tuple, dict[str, np.ndarray]]:
+    """The runs of ``batch`` (same length) in lockstep: per run key its rewards, chosen and greedy orderings."""
+    length = batch[0].run_budget
+    seeds = np.concatenate([episode_seed_table(int(config.seed), 1, length, first_run=u.seed) for u in batch])
+    learners = [make_learner(u, config) for u in batch]
+    try:
+        result = run_learning(LiftingTask(params=config.params), learners, seeds)
+    finally:
+        for learner in learners:
+            getattr(learner, "close", lambda: None)()
+    return {u.key: {"rewards": result.rewards[i], "chosen": result.chosen[i], "greedy": result.greedy[i]}
+            for i, u in enumerate(batch)}
+
+
+def _load_average() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
+def _run(executor, batches: list[list[Unit]], config: CompareConfig) -> tuple[dict, dict[str, Any]]:
+    before = _load_average()
+    begin = time.perf_counter()
+    with executor:
+        results = list(executor.run(learning_batch, batches, common=(config,), desc=executor.name,
+                                    weight=lambda b: sum(u.run_budget for u in b), bar_unit="ep"))
+        report = executor.report()
+    raise_for_failures(results, "batches")
+    report["total_s"] = time.perf_counter() - begin  # start-up, runs and shut-down
+    # the machine's 1-, 5- and 15-minute load averages before and after: how shared it was
+    report["load_average_before"], report["load_average_after"] = before, _load_average()
+    return {k: v for r in results for k, v in r.value.items()}, report
+
+
+def _same(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(
+        np.asarray(a[k][f]).tobytes() == np.asarray(b[k][f]).tobytes() for k in a for f in a[k])
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.executor_speedup", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--methods", default=DEFAULT_METHODS, help=f"compare's methods (default {DEFAULT_METHODS})")
+    parser.add_argument("--seeds", type=positive_int, default=6, help="runs per method (default 6)")
+    parser.add_argument("--budget", type=positive_int, default=200, help="lifting episodes per run (default 200)")
+    parser.add_argument("--batch", type=positive_int, default=40, help="runs in lockstep per batch, at most (default 40)")
+    parser.add_argument("--workers", type=positive_int, default=2, help="Ray workers (default 2)")
+    parser.add_argument("--ray-address", default=None, help="Ray cluster to join (default: $RAY_ADDRESS, else local)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes and learners (default 0)")
+    parser.add_argument("--out", default="results/executor_speedup", help="output folder")
+    parser.add_argument("--repeat", type=positive_int, default=1,
+                        help="local/Ray pairs, alternating; the JSON has each and the medians (default 1)")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        config = CompareConfig(methods=tuple(parse_methods(args.methods)), budgets=(args.budget,), seeds=args.seeds,
+                               seed=args.seed, params=LiftingParams(), out=args.out, cache_dir=None)
+        check_extras(config.methods)
+        out = prepare_out_dir(args.out)
+        units = plan_units(config)
+        size = min(args.batch, max(1, math.ceil(len(units) / (4 * args.workers))))
+        # seed-major order: every batch mixes the methods, so batches cost about the same and no
+        # slow batch (all PPO) is left for one worker at the end; results do not depend on batching
+        batches = _batches(sorted(units, key=lambda u: (u.run_budget, u.seed)), size)
+        progress = not args.no_progress
+        trials = []
+        for _ in range(args.repeat):  # alternating, so that a change in the machine's load hits both
+            local_values, local = _run(make_executor("local", progress=progress), batches, config)
+            ray_values, remote = _run(make_executor("ray", address=args.ray_address, workers=args.workers,
+                                                    progress=progress), batches, config)
+            trials.append({"local": local, "ray": remote, "identical_results": _same(local_values, ray_values),
+                           "speedup_runs": local["wall_s"] / remote["wall_s"],
+                           "speedup_with_startup": local["total_s"] / remote["total_s"]})
+    except BenchmarkError as error:
+        print(f"{parser.prog}: error: {error}", file=sys.stderr)
+        return 2
+    identical = all(t["identical_results"] for t in trials)
+    result = {
+        "command": "python -m benchmarks.executor_speedup " + " ".join(sys.argv[1:] if argv is None else argv),
+        "workload": {"methods": list(config.methods), "seeds": config.seeds, "budget": args.budget,
+                     "runs": len(units), "batches": len(batches), "batch_size": size, "seed": args.seed,
+                     "params": params_to_dict(config.params)},
+        "trials": trials,
+        "median": {"local_wall_s": float(np.median([t["local"]["wall_s"] for t in trials])),
+                   "ray_wall_s": float(np.median([t["ray"]["wall_s"] for t in trials])),
+                   "ray_startup_s": float(np.median([t["ray"]["startup_s"] for t in trials])),
+                   "speedup_runs": float(np.median([t["speedup_runs"] for t in trials])),
+                   "speedup_with_startup": float(np.median([t["speedup_with_startup"] for t in trials]))},
+        "identical_results": identical,
+        "machine": machine_info(),
+        "notes": ["wall times on a machine shared with other processes are noisy: see the load averages",
+                  f"the ray executor needs {RAY_EXTRA}"],
+    }
+    write_json_atomic(out / "speedup.json", result)
+    for t in trials:
+        print(f"{len(units)} runs in {len(batches)} batches: local {t['local']['wall_s']:.1f} s, ray "
+              f"({t['ray']['workers']} workers) {t['ray']['wall_s']:.1f} s + {t['ray']['startup_s']:.1f} s start-up; "
+              f"speed-up {t['speedup_runs']:.2f}x ({t['speedup_with_startup']:.2f}x with start-up)")
+    print(f"identical results: {identical}; written to {out / 'speedup.json'}")
+    return 0 if identical else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
