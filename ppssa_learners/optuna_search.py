@@ -34,14 +34,17 @@ one search over several processes or machines: ``storage`` is
 * or an ``optuna.storages.BaseStorage`` object, used as is.
 
 Every learner created with the same storage and ``study_name`` joins the same study
-(``load_if_exists=True``): each asks its own trials, TPE models the trials of all of them, and
+(``if_exists="join"``, the default, Optuna's ``load_if_exists=True``): each asks its own trials, TPE models the trials of all of them, and
 ``greedy()`` is the best trial of the whole study. ``study_name=None`` makes a new study with a
 name Optuna generates (nothing is shared). A learner refuses to join a study that minimises or
 that was made for another search space (``space``, ``n_behaviors``, ``n_layers``, recorded in the
 study's user attribute ``"ppssa"``). A learner alone in a fresh study proposes exactly what the
 in-memory learner with the same seed proposes; once studies are shared, what a learner proposes
 depends on when the other processes told their trials, so shared runs are not reproducible bit for
-bit. With a storage the trials live in the storage: ``state_dict()`` is not supported (create a
+bit. ``if_exists="replace"`` deletes a study of that name first (a seeded run that is rerun, say
+after an interrupt, then starts from nothing and proposes what it proposed the first time; never
+give it a study other processes are using), ``if_exists="error"`` refuses to reuse one. With a
+storage the trials live in the storage: ``state_dict()`` is not supported (create a
 learner with the same storage and ``study_name`` to continue the study).
 
 Optuna's logging is set to WARNING when a learner is created (it prints a line per trial
@@ -67,6 +70,7 @@ from ppssa_learners.registry import register
 __all__ = ["SPACES", "STUDY_ATTRIBUTE", "OptunaLearner", "make_storage", "require_optuna"]
 
 SPACES = ("layers", "index")
+IF_EXISTS = ("join", "replace", "error")
 #: the study's user attribute that records what a shared study was made for
 STUDY_ATTRIBUTE = "ppssa"
 _URL_SCHEME = re.compile(r"^[A-Za-z][A-Za-z0-9+.\-]+:")  # "sqlite:" but not a drive letter "C:"
@@ -144,7 +148,9 @@ class OptunaLearner(Learner):
     Options: ``space`` (``"layers"`` or ``"index"``, see the module docstring),
     ``n_startup_trials`` (integer >= 1, default 10), ``multivariate`` (bool, default False),
     ``storage`` (``None``: in memory; a database URL or a journal file path, see the module
-    docstring) and ``study_name`` (``None`` or a non-empty string: the study to create or join).
+    docstring), ``study_name`` (``None`` or a non-empty string: the study to create or join) and
+    ``if_exists`` (``"join"``, ``"replace"`` or ``"error"``: what to do with an existing study of
+    that name).
     """
 
     name = "optuna"
@@ -152,7 +158,7 @@ class OptunaLearner(Learner):
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  space: str = "layers", n_startup_trials: int = 10, multivariate: bool = False,
-                 storage: Any = None, study_name: str | None = None) -> None:
+                 storage: Any = None, study_name: str | None = None, if_exists: str = "join") -> None:
         super().__init__(n_behaviors, n_layers, seed)
         optuna = require_optuna()
         if space not in SPACES:
@@ -164,6 +170,8 @@ class OptunaLearner(Learner):
             raise ValueError(f"multivariate must be True or False, got {multivariate!r}")
         if study_name is not None and (not isinstance(study_name, str) or not study_name.strip()):
             raise ValueError(f"study_name must be None or a non-empty string, got {study_name!r}")
+        if if_exists not in IF_EXISTS:
+            raise ValueError(f"if_exists must be one of {IF_EXISTS}, got {if_exists!r}")
         storage_object = make_storage(storage)
         self.space = space
         self.n_startup_trials = int(n_startup_trials)
@@ -182,6 +190,12 @@ class OptunaLearner(Learner):
             sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=self.n_startup_trials,
                                                  multivariate=multivariate)
         self.storage, self.study_name = storage, study_name
+        if storage_object is not None and study_name is not None and if_exists != "join":
+            existing = set(optuna.get_all_study_names(storage_object))
+            if study_name in existing and if_exists == "error":
+                raise ValueError(f"study {study_name!r} already exists in storage {storage!r} (if_exists='error')")
+            if study_name in existing:
+                optuna.delete_study(study_name=study_name, storage=storage_object)
         self.study = optuna.create_study(direction="maximize", sampler=sampler, storage=storage_object,
                                          study_name=study_name, load_if_exists=storage_object is not None)
         if storage_object is not None:

@@ -128,3 +128,17 @@ def test_state_dict_is_not_supported_with_a_storage(tmp_path):
     with pytest.raises(NotImplementedError):
         learner.load_state_dict(OptunaLearner(N, seed=0).state_dict())
     OptunaLearner(N, seed=0).state_dict()  # in memory: as before
+
+
+def test_if_exists_replace_reruns_a_seeded_run_identically_and_error_refuses(tmp_path):
+    url = f"sqlite:///{tmp_path / 'optuna.db'}"
+    first = play(OptunaLearner(N, seed=3, storage=url, study_name="run", if_exists="replace"), 12)
+    interrupted = OptunaLearner(N, seed=3, storage=url, study_name="run", if_exists="replace")
+    play(interrupted, 4)  # a rerun cut short leaves 4 trials behind
+    again = OptunaLearner(N, seed=3, storage=url, study_name="run", if_exists="replace")
+    assert len(again.study.trials) == 0 and play(again, 12) == first
+    with pytest.raises(ValueError, match="already exists"):
+        OptunaLearner(N, seed=3, storage=url, study_name="run", if_exists="error")
+    OptunaLearner(N, seed=3, storage=url, study_name="new", if_exists="error")
+    with pytest.raises(ValueError, match="if_exists must be one of"):
+        OptunaLearner(N, seed=3, storage=url, study_name="run", if_exists="overwrite")
