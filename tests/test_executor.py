@@ -288,8 +288,13 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
 
     from benchmarks.compare import CompareConfig, run_compare
 
+    METHODS = ("zo", "fo", "random", "optuna") if "optuna" in LEARNING_METHODS else ("zo", "fo", "random", "ucb1")
+    storage = {}  # the optuna runs keep their studies in a journal file shared by the workers
+    if "optuna" in METHODS and "optuna_storage" in inspect.signature(CompareConfig).parameters:
+        storage = {"optuna_storage": str(tmp_path / "optuna.log")}
+
     def tiny(name: str, **changes) -> CompareConfig:
-        options = dict(methods=("zo", "fo", "random", "ucb1"), budgets=(3, 6), seeds=3, oracle_episodes=4,
+        options = dict(methods=METHODS, budgets=(3, 6), seeds=3, oracle_episodes=4,
                        params=PARAMS, out=tmp_path / name, cache_dir=tmp_path / "cache", batch=2,
                        progress=False, executor="ray", ray_workers=2)
         options.update(changes)
@@ -297,7 +302,7 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
 
     run_compare(tiny("local", executor="local"))
     whole = (tmp_path / "local" / "runs.csv").read_bytes()
-    summary = run_compare(tiny("ray"))  # uses the module's Ray instance, leaves it running
+    summary = run_compare(tiny("ray", **storage))  # uses the module's Ray instance, leaves it running
     assert (tmp_path / "ray" / "runs.csv").read_bytes() == whole
     assert summary["execution"]["executor"] == "ray" and summary["execution"]["workers"] == 2
     stored = json.loads((tmp_path / "ray" / "summary.json").read_text())
@@ -314,9 +319,9 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
             raise Interrupt
 
     with pytest.raises(Interrupt):
-        run_compare(tiny("cut"), on_unit=stop_after_three)
+        run_compare(tiny("cut", **storage), on_unit=stop_after_three)
     redone = []
-    run_compare(tiny("cut", resume=True), on_unit=redone.append)
+    run_compare(tiny("cut", resume=True, **storage), on_unit=redone.append)
     assert (tmp_path / "cut" / "runs.csv").read_bytes() == whole
     assert len(redone) == 4 * 3 - 3 and not set(redone) & set(finished)
 
