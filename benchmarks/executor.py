@@ -72,7 +72,7 @@ from benchmarks.common import BenchmarkError
 
 __all__ = ["EXECUTORS", "RAY_EXTRA", "DEFAULT_MAX_RETRIES", "ExecutorError", "RayMissingError",
            "UnitsFailedError", "UnitResult", "Executor", "LocalExecutor", "RayExecutor", "make_executor",
-           "require_ray", "resolve_address", "raise_for_failures", "add_executor_arguments",
+           "require_ray", "resolve_address", "check_reachable", "raise_for_failures", "add_executor_arguments",
            "executor_from_args"]
 
 EXECUTORS = ("local", "ray")
@@ -137,6 +137,19 @@ def resolve_address(address: str | None) -> str | None:
         raise ExecutorError(f"ray address must be a string such as 'auto' or 'HOST:6379', got {address!r}")
     chosen = (address or os.environ.get("RAY_ADDRESS") or "").strip()
     return chosen or None
+
+
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Fail fast (:class:`ExecutorError`) when ``HOST:PORT`` / ``ray://HOST:PORT`` does not accept a
+    connection: ``ray.init`` would otherwise retry for minutes. Other forms (``"auto"``) are left to Ray."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as error:
+        raise ExecutorError(f"cannot reach the Ray cluster at {address!r} (from --ray-address or RAY_ADDRESS): "
+                            f"{error.strerror or error}; start one with 'ray start --head' or fix the address") from None
 
 
 def _check_workers(workers: Any) -> int | None:
@@ -310,6 +323,8 @@ class RayExecutor(Executor):
             raise ExecutorError(f"max_retries must be an integer >= 0, got {max_retries!r}")
         self.max_retries = int(max_retries)
         self._ray = require_ray()
+        if self.address is not None:
+            check_reachable(self.address)  # now, before the caller spends time on anything else
         self._owns_connection = False
         self._started_instance = False
         self._slots: int | None = None

@@ -337,3 +337,17 @@ def test_speedup_benchmark_writes_its_json(ray_executor, tmp_path):
     stored = json.loads((tmp_path / "speedup.json").read_text())
     assert stored["identical_results"] and stored["workload"]["runs"] == 4
     assert stored["trials"][0]["ray"]["workers"] == 2 and stored["median"]["local_wall_s"] > 0
+
+
+def test_an_address_nobody_listens_on_fails_at_once(monkeypatch):
+    import socket
+
+    with socket.socket() as probe:  # a port that was free a moment ago
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    monkeypatch.setenv("RAY_ADDRESS", f"127.0.0.1:{port}")
+    if ray is None:
+        pytest.skip("ray is not installed (pip install -e .[ray])")
+    with pytest.raises(ExecutorError, match=f"cannot reach the Ray cluster at '127.0.0.1:{port}'"):
+        make_executor("ray")
+    ex.check_reachable("auto")  # left to Ray
