@@ -50,6 +50,10 @@ worker imports the project itself: a local Ray instance inherits this process's 
 (``PYTHONPATH`` included), a cluster's nodes need the same checkout installed (``pip install -e
 .[ray]`` on each) — or a mismatch in code silently breaks the identical-results guarantee.
 
+**Batches.** Units that learn in lockstep batches are cheaper per unit in a big batch (the
+simulation is vectorised over it); :func:`balanced_batches` cuts them into as few batches as a size
+limit allows, in rounds of one batch per worker, so that the workers finish together.
+
 **Progress and cost.** One tqdm bar over all units (``weight`` per unit, e.g. its episodes)
 advances as units finish. :meth:`Executor.report` returns what ran where: the executor, the
 address, the worker slots (``workers``), how many distinct worker processes and nodes ran units,
@@ -72,8 +76,8 @@ from benchmarks.common import BenchmarkError
 
 __all__ = ["EXECUTORS", "RAY_EXTRA", "DEFAULT_MAX_RETRIES", "ExecutorError", "RayMissingError",
            "UnitsFailedError", "UnitResult", "Executor", "LocalExecutor", "RayExecutor", "make_executor",
-           "require_ray", "resolve_address", "check_reachable", "raise_for_failures", "add_executor_arguments",
-           "executor_from_args"]
+           "require_ray", "resolve_address", "check_reachable", "balanced_batches", "raise_for_failures",
+           "add_executor_arguments", "executor_from_args"]
 
 EXECUTORS = ("local", "ray")
 RAY_EXTRA = "pip install -e .[ray]"
@@ -105,7 +109,8 @@ class UnitResult(Generic[U]):
 
     ``error`` is one line, ``"ExceptionType: message"`` (``None`` when the unit succeeded);
     ``detail`` the traceback or Ray's report; ``worker`` the ``(host, pid)`` that ran it (``None``
-    when its worker died).
+    when its worker died); ``seconds`` and ``cpu_seconds`` the wall and CPU time (of the whole
+    worker process) the unit took: a CPU share well below 1 means the worker waited for a core.
     """
 
     unit: U
@@ -114,6 +119,7 @@ class UnitResult(Generic[U]):
     detail: str | None = None
     worker: tuple[str, int] | None = None
     seconds: float | None = None
+    cpu_seconds: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -161,6 +167,10 @@ def _check_workers(workers: Any) -> int | None:
 
 
 def _label(unit: Any) -> str:
+    """A unit for a message: its ``key`` when it has one; a batch (list or tuple) by its first few."""
+    if isinstance(unit, list) or (isinstance(unit, tuple) and any(hasattr(u, "key") for u in unit)):
+        shown = ", ".join(_label(u) for u in unit[:3])
+        return f"[{shown}{f', ... {len(unit)} in all' if len(unit) > 3 else ''}]"
     key = getattr(unit, "key", None)
     return repr(unit) if key is None else repr(key)
 
@@ -181,11 +191,11 @@ def _one_line(error: BaseException) -> str:
     return f"{type(error).__name__}: {text[0]}" if text and text[0] else type(error).__name__
 
 
-def _call_unit(function: Callable[..., Any], unit: Any, *common: Any) -> tuple[Any, tuple[str, int], float]:
-    """Run one unit; return its value, the ``(host, pid)`` that ran it and its seconds."""
-    start = time.perf_counter()
+def _call_unit(function: Callable[..., Any], unit: Any, *common: Any) -> tuple[Any, tuple[str, int], float, float]:
+    """Run one unit; return its value, the ``(host, pid)`` that ran it, its wall and CPU seconds."""
+    start, cpu = time.perf_counter(), time.process_time()
     value = function(unit, *common)
-    return value, (socket.gethostname(), os.getpid()), time.perf_counter() - start
+    return value, (socket.gethostname(), os.getpid()), time.perf_counter() - start, time.process_time() - cpu
 
 
 @dataclass
@@ -193,6 +203,8 @@ class _Tally:
     units: int = 0
     failed: int = 0
     wall_s: float = 0.0
+    unit_s: float = 0.0
+    unit_cpu_s: float = 0.0
     workers_seen: set = field(default_factory=set)
 
 
@@ -237,24 +249,31 @@ class Executor:
 
         ``function`` must be importable by name (a module-level function) for the Ray executor;
         ``common`` are arguments every unit shares (sent to the workers once); ``weight(unit)``
-        is the unit's share of the progress bar (default 1), counted in ``bar_unit``. Closing the iterator early (a
-        ``break``, an exception in the caller's loop, ``KeyboardInterrupt``) stops the run.
+        is the unit's share of the progress bar (default 1), counted in ``bar_unit``. Closing the
+        iterator early (a ``break``, an exception in the caller's loop, ``KeyboardInterrupt``)
+        stops the run; so does leaving the executor's ``with`` block.
         """
         units = list(units)
         if not callable(function):
             raise TypeError(f"function must be callable, got {function!r}")
+        weights = [1.0 if weight is None else float(weight(u)) for u in units]
+        if any(not w >= 0 for w in weights):
+            raise ValueError(f"weight(unit) must be a number >= 0, got {min(weights)!r}")
+        return self._stream(function, units, tuple(common), weights, desc, bar_unit)
+
+    def _stream(self, function, units, common, weights, desc, bar_unit):
         from tqdm.auto import tqdm
 
-        weights = [1.0 if weight is None else float(weight(u)) for u in units]
-        bar = tqdm(total=sum(weights), desc=desc, unit=bar_unit,
-                   disable=not self.progress, dynamic_ncols=True)
+        bar = tqdm(total=sum(weights), desc=desc, unit=bar_unit, disable=not self.progress, dynamic_ncols=True)
         started = time.perf_counter()
         failed = 0
         try:
-            for index, result in self._run(function, units, tuple(common)):
+            for index, result in self._run(function, units, common):
                 self._tally.units += 1
                 if result.worker is not None:
                     self._tally.workers_seen.add(result.worker)
+                self._tally.unit_s += result.seconds or 0.0
+                self._tally.unit_cpu_s += result.cpu_seconds or 0.0
                 if not result.ok:
                     failed += 1
                     self._tally.failed += 1
@@ -271,12 +290,15 @@ class Executor:
 
     def report(self) -> dict[str, Any]:
         """What ran where, JSON-ready: executor, address, worker slots, distinct worker processes
-        and nodes that ran units, start-up and run wall time (s), finished and failed units."""
+        and nodes that ran units, start-up and run wall time (s), finished and failed units, and
+        the units' summed wall and CPU seconds (``unit_s``, ``unit_cpu_s``: their ratio is the
+        share of a core the workers got)."""
         seen = self._tally.workers_seen
         return {"executor": self.name, "address": getattr(self, "address", None), "workers": self.workers,
                 "worker_processes": len(seen), "nodes": len({host for host, _ in seen}),
                 "startup_s": self.startup_s, "wall_s": self._tally.wall_s,
-                "units": self._tally.units, "failed_units": self._tally.failed}
+                "units": self._tally.units, "failed_units": self._tally.failed,
+                "unit_s": self._tally.unit_s, "unit_cpu_s": self._tally.unit_cpu_s}
 
 
 class LocalExecutor(Executor):
@@ -292,13 +314,13 @@ class LocalExecutor(Executor):
         for index, unit in enumerate(units):
             start = time.perf_counter()
             try:
-                value, worker, seconds = _call_unit(function, unit, *common)
+                value, worker, seconds, cpu_seconds = _call_unit(function, unit, *common)
             except Exception as error:  # a failed unit; KeyboardInterrupt and SystemExit stop the run
                 yield index, UnitResult(unit, error=_one_line(error), detail=traceback.format_exc(),
                                         worker=(socket.gethostname(), os.getpid()),
                                         seconds=time.perf_counter() - start)
                 continue
-            yield index, UnitResult(unit, value=value, worker=worker, seconds=seconds)
+            yield index, UnitResult(unit, value=value, worker=worker, seconds=seconds, cpu_seconds=cpu_seconds)
 
 
 class RayExecutor(Executor):
@@ -329,6 +351,7 @@ class RayExecutor(Executor):
         self._started_instance = False
         self._slots: int | None = None
         self._remote = None
+        self._active: list[dict[Any, int]] = []  # per run() not finished yet: its tasks -> unit indices
 
     @property
     def workers(self) -> int:
@@ -371,6 +394,8 @@ class RayExecutor(Executor):
         return self
 
     def close(self) -> None:
+        for in_flight in self._active:  # a run() left unfinished (its iterator not closed yet)
+            self._cancel(in_flight)
         if self._owns_connection and self._ray.is_initialized():
             self._ray.shutdown()  # stops a local instance we started; only disconnects from a cluster
         self._owns_connection = self._started_instance = False
@@ -383,6 +408,7 @@ class RayExecutor(Executor):
         window = 2 * self._slots  # keep every slot busy without queueing the whole sweep
         waiting = list(range(len(units)))[::-1]
         in_flight: dict[Any, int] = {}
+        self._active.append(in_flight)
         try:
             while waiting or in_flight:
                 while waiting and len(in_flight) < window:
@@ -392,17 +418,22 @@ class RayExecutor(Executor):
                 ref = ready[0]
                 index = in_flight.pop(ref)
                 yield index, self._collect(ref, units[index])
-        finally:
-            for ref in in_flight:  # interrupted or closed early: stop what still runs
-                try:
-                    ray.cancel(ref, force=True)
-                except Exception:  # already finished or its worker is gone
-                    pass
+        finally:  # interrupted or closed early: stop what still runs
+            self._cancel(in_flight)
+            self._active.remove(in_flight)
+
+    def _cancel(self, in_flight: dict[Any, int]) -> None:
+        for ref in list(in_flight):
+            try:
+                self._ray.cancel(ref, force=True)
+            except Exception:  # already finished, or its worker is gone
+                pass
+            del in_flight[ref]
 
     def _collect(self, ref: Any, unit: Any) -> UnitResult:
         ray = self._ray
         try:
-            value, worker, seconds = ray.get(ref)
+            value, worker, seconds, cpu_seconds = ray.get(ref)
         except ray.exceptions.RayTaskError as error:  # the unit function raised
             cause = error.cause if isinstance(getattr(error, "cause", None), BaseException) else error
             return UnitResult(unit, error=_one_line(cause), detail=str(error))
@@ -410,7 +441,39 @@ class RayExecutor(Executor):
             retries = f" after {self.max_retries} retr{'y' if self.max_retries == 1 else 'ies'}"
             return UnitResult(unit, error=f"{type(error).__name__}{retries}: {str(error).strip().splitlines()[0]}",
                               detail=str(error))
-        return UnitResult(unit, value=value, worker=tuple(worker), seconds=seconds)
+        return UnitResult(unit, value=value, worker=tuple(worker), seconds=seconds, cpu_seconds=cpu_seconds)
+
+
+def balanced_batches(units: Sequence[U], max_size: int, workers: int,
+                     group: Callable[[U], Hashable] | None = None) -> list[list[U]]:
+    """``units`` cut into batches for ``workers`` workers: per ``group(unit)`` (units of different
+    groups never share a batch; groups in order of first appearance), consecutive units in as few
+    batches of at most ``max_size`` as possible, their number rounded up to a multiple of
+    ``workers`` and their sizes differing by at most one.
+
+    For benchmarks whose units learn in lockstep batches: a batch is much cheaper per unit than
+    single units (the simulation is vectorised over it), so keep batches big, but give every worker
+    a share of about the same cost in every round. Sort ``units`` so that a batch mixes their kinds
+    (e.g. seed-major) to make batches cost about the same.
+    """
+    if isinstance(max_size, bool) or not isinstance(max_size, int) or max_size < 1:
+        raise ExecutorError(f"max_size must be an integer >= 1, got {max_size!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ExecutorError(f"workers must be an integer >= 1, got {workers!r}")
+    groups: dict[Hashable, list[U]] = {}
+    for unit in units:
+        groups.setdefault(None if group is None else group(unit), []).append(unit)
+    batches = []
+    for members in groups.values():
+        count = -(-len(members) // max_size)  # as few as the size limit allows ...
+        count = min(len(members), -(-count // workers) * workers)  # ... a multiple of workers
+        size, extra = divmod(len(members), count)
+        start = 0
+        for b in range(count):
+            end = start + size + (1 if b < extra else 0)
+            batches.append(members[start:end])
+            start = end
+    return batches
 
 
 def make_executor(name: str = "local", *, address: str | None = None, workers: int | None = None,

@@ -3,9 +3,10 @@
 ``python -m benchmarks.executor_speedup [options]`` plans the learning runs of a reduced
 comparison (:func:`benchmarks.compare.plan_units`: ``--methods`` × ``--seeds`` runs of ``--budget``
 lifting episodes, each seeded as ``compare`` seeds it), cuts them into batches that learn in
-lockstep (as ``compare --batch`` does; ``--batch`` runs at most, and at least 4 batches per Ray
-worker; seed-major, so that every batch mixes the methods and costs about the same), runs every batch on the local executor and then on Ray (a local instance of
-``--workers`` CPUs, or the cluster at ``--ray-address`` / ``RAY_ADDRESS``), checks that both give
+lockstep exactly as ``compare`` does for each executor (at most ``--batch`` runs; locally in plan
+order, for Ray in rounds of one batch per worker, each mixing the methods:
+:func:`benchmarks.executor.balanced_batches`), runs them on the local executor and then on Ray (a
+local instance of ``--workers`` CPUs, or the cluster at ``--ray-address`` / ``RAY_ADDRESS``), checks that both give
 the same rewards and orderings bit for bit, and writes ``speedup.json`` to ``--out``: the workload,
 per trial (``--repeat`` local/Ray pairs, alternating) both executors' reports
 (:meth:`benchmarks.executor.Executor.report`) and the speed-up of the runs (local wall time / Ray
@@ -15,7 +16,6 @@ wall time, Ray's start-up excluded) and with the start-up included, the medians,
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import time
@@ -26,7 +26,7 @@ import numpy as np
 from benchmarks.common import (BenchmarkError, machine_info, params_to_dict, positive_int, prepare_out_dir,
                                write_json_atomic)
 from benchmarks.compare import CompareConfig, Unit, _batches, check_extras, make_learner, parse_methods, plan_units
-from benchmarks.executor import RAY_EXTRA, make_executor, raise_for_failures
+from benchmarks.executor import RAY_EXTRA, balanced_batches, make_executor, raise_for_failures
 from benchmarks.harness import episode_seed_table, run_learning
 from ppssa_envs import LiftingParams
 from ppssa_envs.tasks import LiftingTask
@@ -63,6 +63,8 @@ def _run(executor, batches: list[list[Unit]], config: CompareConfig) -> tuple[di
                                     weight=lambda b: sum(u.run_budget for u in b), bar_unit="ep"))
         report = executor.report()
     raise_for_failures(results, "batches")
+    # where the time went: per batch (completion order) its runs and its seconds inside the worker
+    report["batches"] = [{"runs": len(r.unit), "seconds": r.seconds, "cpu_seconds": r.cpu_seconds} for r in results]
     report["total_s"] = time.perf_counter() - begin  # start-up, runs and shut-down
     # the machine's 1-, 5- and 15-minute load averages before and after: how shared it was
     report["load_average_before"], report["load_average_after"] = before, _load_average()
@@ -95,16 +97,16 @@ def main(argv: list[str] | None = None) -> int:
         check_extras(config.methods)
         out = prepare_out_dir(args.out)
         units = plan_units(config)
-        size = min(args.batch, max(1, math.ceil(len(units) / (4 * args.workers))))
-        # seed-major order: every batch mixes the methods, so batches cost about the same and no
-        # slow batch (all PPO) is left for one worker at the end; results do not depend on batching
-        batches = _batches(sorted(units, key=lambda u: (u.run_budget, u.seed)), size)
+        # the batches of compare --executor local and --executor ray --ray-workers N (see run_compare)
+        local_batches = _batches(units, args.batch)
+        ray_batches = balanced_batches(sorted(units, key=lambda u: (u.run_budget, u.seed)), args.batch,
+                                       args.workers, group=lambda u: u.run_budget)
         progress = not args.no_progress
         trials = []
         for _ in range(args.repeat):  # alternating, so that a change in the machine's load hits both
-            local_values, local = _run(make_executor("local", progress=progress), batches, config)
+            local_values, local = _run(make_executor("local", progress=progress), local_batches, config)
             ray_values, remote = _run(make_executor("ray", address=args.ray_address, workers=args.workers,
-                                                    progress=progress), batches, config)
+                                                    progress=progress), ray_batches, config)
             trials.append({"local": local, "ray": remote, "identical_results": _same(local_values, ray_values),
                            "speedup_runs": local["wall_s"] / remote["wall_s"],
                            "speedup_with_startup": local["total_s"] / remote["total_s"]})
@@ -115,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "command": "python -m benchmarks.executor_speedup " + " ".join(sys.argv[1:] if argv is None else argv),
         "workload": {"methods": list(config.methods), "seeds": config.seeds, "budget": args.budget,
-                     "runs": len(units), "batches": len(batches), "batch_size": size, "seed": args.seed,
+                     "runs": len(units), "seed": args.seed, "batch": args.batch,
+                     "local_batch_sizes": [len(b) for b in local_batches],
+                     "ray_batch_sizes": [len(b) for b in ray_batches],
                      "params": params_to_dict(config.params)},
         "trials": trials,
         "median": {"local_wall_s": float(np.median([t["local"]["wall_s"] for t in trials])),
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     write_json_atomic(out / "speedup.json", result)
     for t in trials:
-        print(f"{len(units)} runs in {len(batches)} batches: local {t['local']['wall_s']:.1f} s, ray "
+        print(f"{len(units)} runs: local {t['local']['wall_s']:.1f} s, ray "
               f"({t['ray']['workers']} workers) {t['ray']['wall_s']:.1f} s + {t['ray']['startup_s']:.1f} s start-up; "
               f"speed-up {t['speedup_runs']:.2f}x ({t['speedup_with_startup']:.2f}x with start-up)")
     print(f"identical results: {identical}; written to {out / 'speedup.json'}")

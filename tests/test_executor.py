@@ -212,6 +212,7 @@ def test_ray_runs_real_learning_units_bit_for_bit_as_locally(ray_executor):
     report = ray_executor.report()
     assert report["executor"] == "ray" and report["workers"] == 2 and 1 <= report["worker_processes"]
     assert report["nodes"] == 1 and report["startup_s"] > 0 and report["wall_s"] > 0
+    assert all(r.seconds >= 0 and r.cpu_seconds >= 0 for r in results) and report["unit_cpu_s"] > 0
     # the workers import this checkout's code, not another copy of the project
     _, files = collect(ray_executor, module_file, [0, 1])
     assert set(files.values()) == {ex.__file__}
@@ -269,6 +270,7 @@ def test_ray_interrupt_keeps_the_yielded_results_and_the_rest_can_be_resumed(ray
             if len(recorded) == 3:
                 raise Interrupt  # e.g. Ctrl-C between two units: pending tasks are cancelled
     assert len(recorded) == 3
+    assert ray_executor._active == []  # the interrupted run cancelled its tasks and let go of them
     rest = [u for u in units if u not in recorded]
     _, resumed = collect(ray_executor, toy_unit, rest, common=(1.0,))  # the same instance goes on
     assert same_values({**recorded, **resumed}, expected)
@@ -351,3 +353,21 @@ def test_an_address_nobody_listens_on_fails_at_once(monkeypatch):
     with pytest.raises(ExecutorError, match=f"cannot reach the Ray cluster at '127.0.0.1:{port}'"):
         make_executor("ray")
     ex.check_reachable("auto")  # left to Ray
+
+
+@given(n=st.integers(0, 200), max_size=st.integers(1, 50), workers=st.integers(1, 8), kinds=st.integers(1, 3))
+def test_balanced_batches_keep_order_size_and_groups(n, max_size, workers, kinds):
+    units = [(u % kinds, u) for u in range(n)]
+    batches = ex.balanced_batches(units, max_size, workers, group=lambda u: u[0])
+    for kind in range(kinds):
+        mine = [b for b in batches if b[0][0] == kind]
+        members = [u for u in units if u[0] == kind]
+        assert [u for b in mine for u in b] == members  # every unit once, in order, groups apart
+        if members:
+            sizes = [len(b) for b in mine]
+            assert max(sizes) <= max_size and max(sizes) - min(sizes) <= 1
+            assert len(mine) % workers == 0 or len(mine) == len(members)  # rounds of `workers` batches
+            assert len(mine) < -(-len(members) // max_size) + workers  # as few as that allows
+    # compare's 200 runs of 1000 episodes at --batch 40 on 2 workers: 6 batches (3 rounds), not 5
+    default = ex.balanced_batches(list(range(200)), 40, 2)
+    assert [len(b) for b in default] == [34, 34, 33, 33, 33, 33] and sum(default, []) == list(range(200))
