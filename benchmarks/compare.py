@@ -43,6 +43,16 @@ ordering, its reward, the greedy ordering after the episode and the greedy order
 the ledger after them, so an interrupted comparison continues with ``--resume`` (same options)
 without redoing finished runs; the final ``runs.csv`` is written in a fixed order and is
 identical to an uninterrupted run's.
+
+Where the runs are computed: ``--executor local`` (default) runs the batches one after another in
+this process; ``--executor ray`` runs each batch as a Ray task on a local Ray instance or on the
+cluster at ``--ray-address`` / ``RAY_ADDRESS`` (:mod:`benchmarks.executor`, ``docs/ray.md``). Batches
+are written as they finish, in any order, and the final files are sorted, so ``runs.csv`` is
+byte-identical for both executors; with Ray, the batches (at most ``--batch`` runs, each mixing the
+methods) come in rounds of one per worker. A batch whose worker dies is retried, then reported; the
+other batches are recorded and ``--resume`` redoes only the failed ones. ``summary.json`` records the
+executor, its workers and the wall time under ``execution``. ``--optuna-storage`` keeps every optuna
+run's study in an Optuna storage (one study per run, started afresh when the run is redone).
 """
 
 from __future__ import annotations
@@ -65,6 +75,7 @@ import ppssa_learners
 from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, ordering_to_str, parse_task_arg,
                                nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
+from benchmarks.executor import add_executor_arguments, balanced_batches, make_executor, raise_for_failures
 from benchmarks.oracle import Ranking, exhaustive_ranking
 from benchmarks.stats import mean_and_ci
 from ppssa_envs import LiftingParams, all_orderings, lifting_task
@@ -114,6 +125,11 @@ class CompareConfig:
     resume: bool = False
     batch: int = 40
     progress: bool = True
+    executor: str = "local"  # where the runs are computed (benchmarks.executor); not in identity()
+    ray_address: str | None = None  # None: RAY_ADDRESS, else a local Ray instance
+    ray_workers: int | None = None  # None: every CPU
+    ray_retries: int = 2
+    optuna_storage: str | None = None  # where the optuna runs keep their studies; not in identity()
 
     def __post_init__(self) -> None:
         self.methods = tuple(parse_methods(",".join(self.methods)) if not isinstance(self.methods, str)
@@ -236,7 +252,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a registered task (default lifting; e.g. lunar_lander, with the box2d extra)")
     parser.add_argument("--task-arg", action="append", type=parse_task_arg, default=[], metavar="NAME=VALUE",
                         help="a keyword argument of a task other than lifting, VALUE as JSON (repeatable)")
+    parser.add_argument("--optuna-storage", default=None, metavar="URL",
+                        help="keep the optuna runs' studies in this Optuna storage: sqlite:///FILE.db or a journal "
+                             "file path (one study per run, named compare-<options hash>/optuna/<seed>/<budget>, "
+                             "started afresh on a rerun; results do not depend on it)")
     add_params_arguments(parser)
+    add_executor_arguments(parser)
 
 
 #: the defaults of a task other than lifting, whose episodes cost far more: minutes here
@@ -251,7 +272,9 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
                          sb3_seeds=args.sb3_seeds, seed=args.seed, oracle_episodes=chosen["oracle_episodes"],
                          params=params_from_args(args), task=args.task, task_kwargs=dict(args.task_arg),
                          out=args.out, cache_dir=args.cache_dir,
-                         resume=args.resume, batch=args.batch, progress=not args.no_progress)
+                         resume=args.resume, batch=args.batch, progress=not args.no_progress,
+                         executor=args.executor, ray_address=args.ray_address, ray_workers=args.ray_workers,
+                         ray_retries=args.ray_retries, optuna_storage=args.optuna_storage)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -310,7 +333,17 @@ def check_extras(methods: Sequence[str]) -> None:
 def make_learner(unit: Unit, config: CompareConfig, n: int = lifting_task.N_BEHAVIORS):
     seed = learner_seed(config.seed, unit.method, unit.seed)
     options = {"budget": unit.run_budget} if ppssa_learners.spec(unit.method).needs_budget else {}
+    if ppssa_learners.spec(unit.method).group == "optuna" and config.optuna_storage is not None:
+        # one study per run, replaced when the run is redone (a resume), so it learns as in memory
+        options.update(storage=config.optuna_storage, study_name=optuna_study_name(unit, config),
+                       if_exists="replace")
     return ppssa_learners.make(unit.method, n_behaviors=n, seed=seed, **options)
+
+
+def optuna_study_name(unit: Unit, config: CompareConfig) -> str:
+    """The study of an optuna run in ``--optuna-storage``: the comparison's options (hashed), the run."""
+    options = _sha(json.dumps(config.identity(), sort_keys=True))[:12]
+    return f"compare-{options}/{unit.method}/{unit.seed}/{unit.run_budget}"
 
 
 class _Timed:
@@ -465,6 +498,45 @@ def _batches(units: list[Unit], size: int) -> list[list[Unit]]:
     return [group[i:i + size] for group in by_length.values() for i in range(0, len(group), size)]
 
 
+def run_batch(batch: list[Unit], config: CompareConfig, oracle: Ranking) -> list[tuple[Unit, str, dict[str, Any]]]:
+    """Run ``batch`` (runs of the same length) in lockstep; per run its ``runs.csv`` rows and ledger entry.
+
+    A function of its arguments only (every run is seeded from its own seed index), so it gives the
+    same rows in this process or on a Ray worker, in any batch.
+    """
+    length = batch[0].run_budget
+    task = config.make_task()
+    # row u.seed of episode_seed_table(seed, max_seeds, max(budgets)), as every run reads it
+    seeds = np.concatenate([episode_seed_table(int(config.seed), 1, max(config.budgets), first_run=u.seed)
+                            for u in batch])[:, :length]
+    learners = [_Timed(make_learner(u, config, task.n_behaviors), length) for u in batch]
+    try:
+        clock = [time.perf_counter()]
+
+        def on_episode(e: int) -> None:
+            now = time.perf_counter()
+            own = sum(t.seconds[e] for t in learners)
+            share = max(now - clock[0] - own, 0.0) / len(learners)
+            for t in learners:
+                t.sim[e] = share
+            clock[0] = now
+
+        result = run_learning(task, learners, seeds, on_episode=on_episode)
+    finally:
+        for t in learners:
+            t.close()
+    records = []
+    for i, unit in enumerate(batch):
+        text = _unit_lines(unit, result.rewards[i], result.chosen[i], result.greedy[i], oracle)
+        cumulative = np.cumsum(learners[i].seconds + learners[i].sim)
+        entry = {"method": unit.method, "seed": unit.seed, "run_budget": unit.run_budget,
+                 "rows": length, "sha256": _sha(text),
+                 "wall_s": {str(b): float(cumulative[b - 1]) for b in config.budgets if b <= length},
+                 "learner_s": float(learners[i].seconds.sum())}
+        records.append((unit, text, entry))
+    return records
+
+
 def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = None) -> dict[str, Any]:
     """Run (or resume) the comparison; write every output file; return the summary.
 
@@ -472,7 +544,16 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
     """
     started = time.perf_counter()
     check_extras(config.methods)
+    if config.optuna_storage is not None and any(ppssa_learners.spec(m).group == "optuna" for m in config.methods):
+        from ppssa_learners.optuna_search import make_storage
+
+        try:
+            make_storage(config.optuna_storage)
+        except (TypeError, ValueError) as error:
+            raise BenchmarkError(f"--optuna-storage: {error}") from None
     out = prepare_out_dir(config.out)
+    executor = make_executor(config.executor, address=config.ray_address, workers=config.ray_workers,
+                             max_retries=config.ray_retries, progress=config.progress)  # bad options fail here
     task = config.make_task()
     if config.task == "lifting":
         oracle = exhaustive_ranking(config.params, n_episodes=config.oracle_episodes, seed=int(config.seed),
@@ -493,47 +574,28 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
     units = plan_units(config)
     pending = [u for u in units if u.key not in done]
 
-    from tqdm.auto import tqdm
-
-    max_seeds = max(config.n_seeds(m) for m in config.methods)
-    table = episode_seed_table(int(config.seed), max_seeds, max(config.budgets))
-    bar = tqdm(total=sum(u.run_budget for u in pending), unit="ep", desc="compare", disable=not config.progress)
-    try:
-        for batch in _batches(pending, config.batch):
-            length = batch[0].run_budget
-            learners = [_Timed(make_learner(u, config, task.n_behaviors), length) for u in batch]
-            try:
-                bar.set_postfix_str(",".join(sorted({u.method for u in batch})))
-                clock = [time.perf_counter()]
-
-                def on_episode(e: int) -> None:
-                    now = time.perf_counter()
-                    own = sum(t.seconds[e] for t in learners)
-                    share = max(now - clock[0] - own, 0.0) / len(learners)
-                    for t in learners:
-                        t.sim[e] = share
-                    clock[0] = now
-                    bar.update(len(learners))
-
-                seeds = table[[u.seed for u in batch], :length]
-                result = run_learning(task, learners, seeds, on_episode=on_episode)
-            finally:
-                for t in learners:
-                    t.close()
-            for i, unit in enumerate(batch):
-                text = _unit_lines(unit, result.rewards[i], result.chosen[i], result.greedy[i], oracle)
-                cumulative = np.cumsum(learners[i].seconds + learners[i].sim)
-                entry = {"method": unit.method, "seed": unit.seed, "run_budget": unit.run_budget,
-                         "rows": length, "sha256": _sha(text),
-                         "wall_s": {str(b): float(cumulative[b - 1]) for b in config.budgets if b <= length},
-                         "learner_s": float(learners[i].seconds.sum())}
+    with executor:
+        batches = _batches(pending, config.batch)
+        if executor.workers > 1:
+            # rounds of one batch per worker, each batch mixing the methods (seed-major) so that they
+            # cost about the same; batches stay as big as --batch allows, since a lockstep batch is
+            # far cheaper per run than small ones; results do not depend on the batching
+            batches = balanced_batches(sorted(pending, key=lambda u: (u.run_budget, u.seed)), config.batch,
+                                       executor.workers, group=lambda u: u.run_budget)
+        results = []
+        for result in executor.run(run_batch, batches, common=(config, oracle), desc="compare",
+                                   weight=lambda batch: sum(u.run_budget for u in batch), bar_unit="ep"):
+            results.append(result)
+            if not result.ok:
+                continue
+            for unit, text, entry in result.value:
                 _append(out / "runs.csv", text)
                 _append(out / LEDGER, json.dumps(entry) + "\n")
                 done[unit.key] = entry
                 if on_unit is not None:
                     on_unit(unit)
-    finally:
-        bar.close()
+        execution = executor.report()
+    raise_for_failures(results, "batches of runs")
 
     # the final runs.csv: every run in the canonical order (identical after a resume)
     groups = _read_runs(out / "runs.csv")
@@ -544,6 +606,7 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
         notes.append(f"the SB3 methods ran {config.sb3_seeds} seeds, the others {config.seeds}")
     summary["notes"] = notes + summary["notes"]
     summary["elapsed_s"] = time.perf_counter() - started
+    summary["execution"] = execution
     summary["machine"] = machine_info()
     text = render_table(summary)
     summary["text"] = text
@@ -794,7 +857,10 @@ def render_table(summary: dict[str, Any]) -> str:
         lines += [_fastest_sentence(f), ""]
     if "elapsed_s" in summary:
         resumed = any(note.startswith("resumed") for note in summary["notes"])
-        lines += [f"Wall time of this invocation of the command: {summary['elapsed_s']:.0f} s"
+        execution = summary.get("execution") or {"executor": "local", "workers": 1}
+        lines += [f"Wall time of this invocation of the command: {summary['elapsed_s']:.0f} s "
+                  f"({execution['executor']} executor, {execution['workers']} worker"
+                  f"{'s' if execution['workers'] != 1 else ''})"
                   + (" (resumed: the runs it reused took their time earlier)." if resumed else "."), ""]
     lines += ["![regret](regret.png)", "", "![learning curves](learning_curves.png)", ""]
     return "\n".join(lines)
