@@ -72,7 +72,7 @@ from typing import Any
 import numpy as np
 
 import ppssa_learners
-from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, ordering_to_str, parse_task_arg,
+from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, parse_task_arg,
                                nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.executor import add_executor_arguments, balanced_batches, make_executor, raise_for_failures
@@ -716,7 +716,7 @@ def summarize(config: CompareConfig, oracle: Ranking, data: dict, ledger: dict) 
                            "budgets": per_budget}
     summary = {
         "config": {**config.identity(), "out": str(config.out), "batch": config.batch},
-        "oracle": {"best": ordering_to_str(oracle.best), "best_value": oracle.best_value,
+        "oracle": {"best": oracle.label(oracle.best), "best_value": oracle.best_value,
                    "random_value": random_value,
                    "reach_threshold_value": random_value + REACH_FRACTION * (oracle.best_value - random_value),
                    "top_class_size": oracle.top_class_size, "n_episodes": oracle.n_episodes,
@@ -821,7 +821,7 @@ def _fastest_sentence(f: dict[str, Any]) -> str:
 
 def render_table(summary: dict[str, Any]) -> str:
     o, c = summary["oracle"], summary["config"]
-    lines = ["# Comparison at equal budgets of lifting episodes", "",
+    lines = [f"# Comparison at equal budgets of {'lifting ' if 'task' not in c else ''}episodes", "",
              (f"Task: the lifting task, δz = {c['params']['delta_z']}, horizon {c['params']['horizon']} steps. "
               if "task" not in c else f"Task: `{c['task']}` ({c['task_kwargs'] or 'default arguments'}). ") +
              f"Oracle: every ordering on {o['n_episodes']} common episodes; best `{o['best']}` "
@@ -907,7 +907,7 @@ def plot(out: Path, config: CompareConfig, oracle: Ranking, data: dict) -> None:
     ax.set_xscale("log")
     ax.set_xlabel("episode")
     ax.set_ylabel("simple regret of the greedy ordering (oracle value)")
-    ax.set_title(f"Regret against lifting episodes (mean over seeds, 95% bands); best {oracle.best_value:.3f}",
+    ax.set_title(f"Regret against episodes (mean over seeds, 95% bands); best {oracle.best_value:.3f}",
                  fontsize=10)
     ax = figures["learning_curves.png"][1]
     ax.axhline(oracle.best_value, color="black", ls=":", lw=1, label="best ordering")
