@@ -58,8 +58,24 @@ confounded with action, a misspecified form) can reorder good orderings, but it 
 learner for ever on an ordering whose own returns are worse: the bounds are recomputed every
 episode, every ordering keeps being sampled, and the width grows only like ``sqrt(ln t)``, so a
 worse greedy ordering is ruled out once its returns and a better ordering's are known well
-enough — consistency, at the speed of the returns (see the figures in ``docs/``; on the lifting
-task with ``form="weighted"`` it is still slow after 1000 episodes).
+enough — consistency, at the speed of the returns (measured below: slow for the lifting task's
+misspecified ``form="weighted"``).
+
+**Measured** on the lifting task by ``python -m benchmarks compare --methods trace,fo,zo,ppo
+--budgets 50,200,1000 --seeds 20``, at
+δz = 0.2 and with ``--delta-z 0.05``: the final greedy ordering is in the top class in 20 of 20
+seeds at budgets 50, 200 and 1000, regret 0.0000 at 1000, at both δz; episodes to 95% *and
+stay*: median 6 (δz = 0.2) and 5.5 (δz = 0.05), the slowest seed 23, against PPO's 100 and 220
+(the best baseline). Ablations, δz = 0.2, 20 seeds: without Thompson sampling (greedy ordering
+plus the uniform probes) 85% in the top class at budget 50 (100% from 200 on); ``form="zo"``
+85% at 50, 90% at 1000; ``form="weighted"`` 0% at every budget (it prefers a tilt-blind
+ordering), regret at 1000 0.095 with the returns and 0.150 without them; without the uniform
+probes (``uniform0=0``) the same top-class shares and a median of 3 episodes to stay, but no
+guarantee of consistency. With the default form the returns never changed the greedy ordering on
+the lifting task (20 runs × 50 episodes): its decomposition is not biased there. Where it is —
+CartPole's rewards are all positive, so (22)'s unweighted sum favours the always-active behaviour
+on top (README, "Your own behaviours") — the returns correct it: seed 0 still had it on top
+after 30 episodes, and had the right ordering after 60 and 100.
 
 **Ties**: scores within 1e-12 of the best (relative) tie; the previous greedy ordering stays when
 it is among them, otherwise one is drawn uniformly by the learner's generator — never by index,
