@@ -97,11 +97,10 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
-from gymnasium.vector.utils import batch_space
 
 from ppssa_envs import lifting_task as task
 from ppssa_envs.lifting_v0 import INFO_KEYS, N_OBS
-from ppssa_envs.lifting_vector import INFO_DTYPES, N_ROBOTS, LiftingBatch, LiftingVectorEnv, _check_seed
+from ppssa_envs.lifting_vector import INFO_DTYPES, N_ROBOTS, LiftingBatch, LiftingVectorEnv
 from ppssa_envs.orderings import validate_ordering
 
 __all__ = ["ARBITER_INFO_KEYS", "N_ARBITER_OBS", "ArbiterBatch", "LiftingArbiterVectorEnv", "sb3_arbiter_vec_env",
@@ -209,44 +208,11 @@ class LiftingArbiterVectorEnv(LiftingVectorEnv):
 
     def __init__(self, num_copies: int = 1, params: task.LiftingParams | None = None,
                  fallback: Any = task.HAND_DESIGNED, **overrides: Any) -> None:
-        self.core = ArbiterBatch(num_copies, params, fallback, **overrides)
-        self.params = self.core.params
+        self._adopt(ArbiterBatch(num_copies, params, fallback, **overrides))
         self.fallback = self.core.fallback
-        self.num_copies = self.core.num_copies
-        self.num_envs = N_ROBOTS * self.num_copies
-        self.render_mode = None
-        self.single_observation_space = self.core.single_observation_space
-        self.single_action_space = self.core.single_action_space
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._ended = np.zeros(self.num_copies, dtype=bool)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super(LiftingVectorEnv, self).reset(seed=_check_seed(seed))  # VectorEnv.reset: seeds self.np_random
-        self.core.reset_all(seed=seed, options=options)
-        self._ended[:] = False
-        return self._observations(), self._infos(self.core.info_columns())
-
-    def step(self, actions: Any):
-        if self.core.state is None:
-            raise RuntimeError("step() called before reset()")
-        command = self.core.commands_from(actions)
-        result = self.core.step(command)  # the copies that ended last step do not move
-        columns = self.core.info_columns(result)
-        ended_before = np.flatnonzero(self._ended)
-        if ended_before.size:  # NEXT_STEP autoreset: their next episode starts now
-            self.core.start(ended_before)
-            rows = (ended_before[:, None] * N_ROBOTS + np.arange(N_ROBOTS)).ravel()
-            for key, values in self.core.info_columns(None, ended_before).items():
-                columns[key][rows] = values
-        self._ended = result["failed"] | result["truncated"]
-        rewards = result["reward"].reshape(-1)  # zero for the copies that were reset
-        terminations = np.repeat(result["failed"], N_ROBOTS)
-        truncations = np.repeat(result["truncated"], N_ROBOTS)
-        return self._observations(), rewards, terminations, truncations, self._infos(columns)
-
-    def _observations(self) -> np.ndarray:
-        return self.core.observations().reshape(self.num_envs, N_ARBITER_OBS)
+    # reset() and step() are LiftingVectorEnv's: the batch core (ArbiterBatch) turns choices into
+    # commands and adds the activation mask to the observation
 
     def render(self) -> None:
         raise NotImplementedError(

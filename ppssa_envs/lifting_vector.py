@@ -301,7 +301,11 @@ class LiftingVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_copies: int = 1, params: task.LiftingParams | None = None, **overrides: Any) -> None:
-        self.core = LiftingBatch(num_copies, params, **overrides)
+        self._adopt(LiftingBatch(num_copies, params, **overrides))
+
+    def _adopt(self, core: LiftingBatch) -> None:
+        """Take ``core``'s sizes and spaces (a subclass passes its own batch core)."""
+        self.core = core
         self.params = self.core.params
         self.num_copies = self.core.num_copies
         self.num_envs = N_ROBOTS * self.num_copies
@@ -316,7 +320,7 @@ class LiftingVectorEnv(VectorEnv):
         super().reset(seed=_check_seed(seed))  # seeds self.np_random, Gymnasium's convention
         self.core.reset_all(seed=seed, options=options)
         self._ended[:] = False
-        return self.core.observations().reshape(self.num_envs, N_OBS), self._infos(self.core.info_columns())
+        return self._observations(), self._infos(self.core.info_columns())
 
     def step(self, actions: Any):
         if self.core.state is None:
@@ -331,11 +335,14 @@ class LiftingVectorEnv(VectorEnv):
             for key, values in self.core.info_columns(None, ended_before).items():
                 columns[key][rows] = values
         self._ended = result["failed"] | result["truncated"]
-        observations = self.core.observations().reshape(self.num_envs, N_OBS)
         rewards = result["reward"].reshape(-1)  # zero for the copies that were reset
         terminations = np.repeat(result["failed"], N_ROBOTS)
         truncations = np.repeat(result["truncated"], N_ROBOTS)
-        return observations, rewards, terminations, truncations, self._infos(columns)
+        return self._observations(), rewards, terminations, truncations, self._infos(columns)
+
+    def _observations(self) -> np.ndarray:
+        """Every row's observation, ``(num_envs, obs)`` (a subclass with a wider observation keeps this)."""
+        return self.core.observations().reshape(self.num_envs, self.single_observation_space.shape[0])
 
     def _infos(self, columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         infos: dict[str, np.ndarray] = {}
