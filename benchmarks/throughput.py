@@ -66,7 +66,7 @@ HELP = "measure env-steps/s of the PettingZoo env and robot-steps/s of the batch
 
 BATCH_SIZES = (1, 4, 16, 64, 256, 1024, 4096)
 FULL_RECORD_BATCH = 4096
-TARGET_SINGLE_ENV = 10_000  # env-steps/s
+TARGET_SINGLE_ENV = 30_000  # env-steps/s (the first round asked for 10,000)
 TARGET_BATCH = 20_000_000  # robot-steps/s at batch 4096, numpy core
 TARGET_COMPILED = 50_000_000  # robot-steps/s at batch 4096, compiled core
 STRETCH_COMPILED = 100_000_000
