@@ -40,9 +40,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 import ppssa_learners
+from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, positive_int, probability, write_bytes_atomic,
                                write_json_atomic, write_text_atomic)
 from ppssa_envs.synthetic import MAX_EXACT_BEHAVIORS, SyntheticTask
@@ -111,6 +111,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="base seed of instances, episodes and learners")
     parser.add_argument("--out", default="results/synthetic", help="output folder (default results/synthetic)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(parser)
 
 
 # --------------------------------------------------------------------------- running
@@ -168,6 +169,57 @@ def _run_group(task: SyntheticTask, learners: dict[str, list[Learner]], seeds: n
             for method, group in learners.items()}
 
 
+class _NoBar:
+    """Progress is the executor's, per finished instance."""
+
+    def update(self, _: int) -> None:
+        pass
+
+
+def run_instance(unit: tuple[int, str, int], args: argparse.Namespace, methods: tuple[str, ...]) -> dict[str, Any]:
+    """One instance (n, shape, index): every method's runs on it, in lockstep. A function of its
+    arguments only, so it gives the same runs in this process or on a Ray worker."""
+    n, shape, inst = unit
+    instance_seed = args.seed * 1000 + inst
+    task = SyntheticTask(n_behaviors=n, shape=shape, instance_seed=instance_seed, horizon=args.horizon,
+                         noise=args.noise, correlation=args.correlation)
+    exact = n <= MAX_EXACT_BEHAVIORS
+    t0 = time.perf_counter()
+    best, best_value = task.best() if exact else (None, np.nan)
+    exact_s = time.perf_counter() - t0
+    rand_value = task.random_value(seed=instance_seed)
+    seeds = episode_seed_table(args.seed * 7919 + n * 101 + inst * 13 + (shape == "fo"), args.seeds, args.episodes)
+    learners: dict[str, list[Learner]] = {}
+    skipped: dict[str, str] = {}
+    for method in methods:
+        group = []
+        for r in range(args.seeds):
+            try:
+                group.append(_make_learner(method, n, args.seed * 100_003 + r, args))
+            except (ValueError, MemoryError) as error:
+                skipped.setdefault(f"{method}@n={n}", str(error).split(";")[0])
+                group = []
+                break
+        if group:
+            learners[method] = group
+    result = _run_group(task, learners, seeds, _NoBar())
+    finals = [v[:, -1].max() for v, _, _ in result.values()]
+    reference = best_value if exact else float(max(finals))
+    instance = {"n": n, "shape": shape, "instance": inst, "instance_seed": instance_seed,
+                "optimum": best_value if exact else None, "optimum_ordering": best,
+                "reference": reference, "reference_is_exact": exact,
+                "random_value": rand_value, "exact_seconds": exact_s}
+    runs, snapshots = [], {}
+    for method, (values, timing, finals_) in result.items():
+        for r in range(values.shape[0]):
+            learner = learners[method][r]
+            runs.append(Run(method, n, shape, inst, r, values[r], finals_[r], timing[r],
+                            getattr(learner, "last_selection", None)))
+        if method in DECOMPOSITION and shape == method[:2]:
+            snapshots.setdefault((n, method), learners[method][0])
+    return {"instance": instance, "runs": runs, "snapshots": snapshots, "skipped": skipped}
+
+
 def main(args: argparse.Namespace) -> int:
     out = Path(args.out)
     started = time.perf_counter()
@@ -179,57 +231,33 @@ def main(args: argparse.Namespace) -> int:
     skipped: dict[str, str] = {}
     methods = list(args.methods)
 
-    total = sum(len(methods) * len(shapes) * args.instances * args.seeds * args.episodes for _ in args.sizes)
-    bar = tqdm(total=total, unit="ep", disable=args.no_progress, desc="synthetic")
+    units = [(n, shape, inst) for n in args.sizes for shape in shapes for inst in range(args.instances)]
+    results: dict[tuple[int, str, int], dict[str, Any]] = {}
+    finished = []
+    with executor_from_args(args, progress=not args.no_progress) as executor:
+        for result in executor.run(run_instance, units, common=(args, tuple(methods)), desc="synthetic",
+                                   weight=lambda unit: len(methods) * args.seeds * args.episodes, bar_unit="ep"):
+            finished.append(result)
+            if result.ok:
+                results[result.unit] = result.value
+        execution = executor.report()
+    raise_for_failures(finished, "instances")
     runs: list[Run] = []
     instances: list[dict[str, Any]] = []
     snapshots: dict[tuple[int, str], Learner] = {}  # (n, method) -> a learner after learning
-    for n in args.sizes:
-        for shape in shapes:
-            for inst in range(args.instances):
-                instance_seed = args.seed * 1000 + inst
-                task = SyntheticTask(n_behaviors=n, shape=shape, instance_seed=instance_seed, horizon=args.horizon,
-                                     noise=args.noise, correlation=args.correlation)
-                exact = n <= MAX_EXACT_BEHAVIORS
-                t0 = time.perf_counter()
-                best, best_value = task.best() if exact else (None, np.nan)
-                exact_s = time.perf_counter() - t0
-                rand_value = task.random_value(seed=instance_seed)
-                seeds = episode_seed_table(args.seed * 7919 + n * 101 + inst * 13 + (shape == "fo"),
-                                           args.seeds, args.episodes)
-                learners: dict[str, list[Learner]] = {}
-                for method in methods:
-                    group = []
-                    for r in range(args.seeds):
-                        try:
-                            group.append(_make_learner(method, n, args.seed * 100_003 + r, args))
-                        except (ValueError, MemoryError) as error:
-                            skipped.setdefault(f"{method}@n={n}", str(error).split(";")[0])
-                            group = []
-                            break
-                    if group:
-                        learners[method] = group
-                    else:
-                        bar.update(args.seeds * args.episodes)
-                result = _run_group(task, learners, seeds, bar)
-                finals = [v[:, -1].max() for v, _, _ in result.values()]
-                reference = best_value if exact else float(max(finals))
-                instances.append({"n": n, "shape": shape, "instance": inst, "instance_seed": instance_seed,
-                                  "optimum": best_value if exact else None, "optimum_ordering": best,
-                                  "reference": reference, "reference_is_exact": exact,
-                                  "random_value": rand_value, "exact_seconds": exact_s})
-                for method, (values, timing, finals_) in result.items():
-                    for r in range(values.shape[0]):
-                        learner = learners[method][r]
-                        runs.append(Run(method, n, shape, inst, r, values[r], finals_[r], timing[r],
-                                        getattr(learner, "last_selection", None)))
-                    if method in DECOMPOSITION and shape == method[:2]:
-                        snapshots.setdefault((n, method), learners[method][0])
-    bar.close()
+    for unit in units:  # in the planned order, whichever executor ran them and in whatever order
+        done = results[unit]
+        instances.append(done["instance"])
+        runs.extend(done["runs"])
+        for key, learner in done["snapshots"].items():
+            snapshots.setdefault(key, learner)
+        for key, reason in done["skipped"].items():
+            skipped.setdefault(key, reason)
     summary = _summarise(runs, instances, methods, args)
     summary["skipped"] = skipped
     summary["selection_table"] = _selection_table(snapshots, args.timing_repeats)
     summary["elapsed_s"] = time.perf_counter() - started
+    summary["execution"] = execution
     summary["machine"] = machine_info()
     write_json_atomic(out / "summary.json", summary)
     write_text_atomic(out / "table.md", _table(summary))

@@ -371,3 +371,23 @@ def test_balanced_batches_keep_order_size_and_groups(n, max_size, workers, kinds
     # compare's 200 runs of 1000 episodes at --batch 40 on 2 workers: 6 batches (3 rounds), not 5
     default = ex.balanced_batches(list(range(200)), 40, 2)
     assert [len(b) for b in default] == [34, 34, 33, 33, 33, 33] and sum(default, []) == list(range(200))
+
+
+def test_synthetic_on_ray_gives_the_local_runs(ray_executor, tmp_path):
+    import json
+
+    from benchmarks.__main__ import main as cli
+
+    argv = ["synthetic", "--sizes", "4,5", "--instances", "2", "--seeds", "2", "--episodes", "4", "--horizon", "6",
+            "--methods", "fo-conditional,zo-pooled,random-search", "--timing-repeats", "1", "--no-progress"]
+    assert cli([*argv, "--out", str(tmp_path / "local")]) == 0
+    assert cli([*argv, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
+    local, remote = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("local", "ray"))
+    assert remote["execution"]["executor"] == "ray" and local["execution"]["executor"] == "local"
+
+    def outcomes(summary):  # everything but the timings
+        return [{k: v for k, v in r.items() if "ms" not in k and "seconds" not in k} for r in summary["results"]]
+
+    assert outcomes(local) == outcomes(remote)
+    assert [{k: v for k, v in i.items() if k != "exact_seconds"} for i in local["instances"]] == \
+        [{k: v for k, v in i.items() if k != "exact_seconds"} for i in remote["instances"]]
