@@ -24,11 +24,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 import ppssa_learners
 from benchmarks.common import (add_params_arguments, at_least_two, machine_info, nonnegative_int, ordering_to_str, params_from_args,
                                positive_int, probability, write_json_atomic, write_text_atomic)
+from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.oracle import exhaustive_ranking
 from benchmarks.stats import mean_and_ci, mean_ci
 from ppssa_envs import HAND_DESIGNED, lifting_task
@@ -100,7 +100,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--chunk", type=positive_int, default=50,
                         help="runs per batch; curves.csv is appended after each (default 50)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_params_arguments(parser)  # --delta-z: every method under that δz only (default: both, crossed)
+    add_params_arguments(parser)
+    add_executor_arguments(parser)  # --delta-z: every method under that δz only (default: both, crossed)
 
 
 def _methods(sensitivity: bool, delta_z: float | None = None) -> list[Method]:
@@ -148,13 +149,13 @@ def main(args: argparse.Namespace) -> int:
 
     curves_path = out / "curves.csv"
     write_text_atomic(curves_path, _csv_line(CURVE_FIELDS))
-    lines = []
+    hand_lines = []
     for dz in delta_zs:  # the hand-designed reference on the same episodes
         for r in range(n_runs):
             for e in range(n_episodes):
-                lines.append(_csv_line(["hand_designed", "hand_designed", "", dz, r, e, repr(float(hand[dz][r, e])),
-                                        ordering_to_str(HAND_DESIGNED), ordering_to_str(HAND_DESIGNED)]))
-    _append(curves_path, "".join(lines))
+                hand_lines.append(_csv_line(["hand_designed", "hand_designed", "", dz, r, e, repr(float(hand[dz][r, e])),
+                                             ordering_to_str(HAND_DESIGNED), ordering_to_str(HAND_DESIGNED)]))
+    _append(curves_path, "".join(hand_lines))
 
     summary: dict[str, Any] = {
         "protocol": {"runs": n_runs, "episodes": n_episodes, "seed": args.seed, "alpha0": 0.1, "decay": 0.99,
@@ -170,42 +171,35 @@ def main(args: argparse.Namespace) -> int:
         "machine": machine_info(),
     }
     results: dict[Method, dict[str, np.ndarray]] = {}
-    bar = tqdm(total=len(methods) * n_runs * n_episodes, unit="episode", disable=args.no_progress,
-               desc="reproduce")
-    for dz in delta_zs:
-        # every method that shares this δz learns in lockstep: one batch-core call per episode
-        group = [m for m in methods if m.delta_z == dz]
-        rewards = {m: np.zeros((n_runs, n_episodes)) for m in group}
-        greedy = {m: np.zeros((n_runs, n_episodes, lifting_task.N_BEHAVIORS), dtype=np.int64) for m in group}
-        for start in range(0, n_runs, args.chunk):
-            runs = range(start, min(start + args.chunk, n_runs))
-            learners = [ppssa_learners.make(m.learner, n_behaviors=lifting_task.N_BEHAVIORS,
-                                            seed=args.seed * 100_003 + r, **m.options(args.explore))
-                        for m in group for r in runs]
-            chunk_seeds = np.tile(seeds[start:runs.stop], (len(group), 1))
-            result = run_learning(tasks[dz], learners, chunk_seeds,
-                                  on_episode=lambda e: bar.update(len(learners)))
-            lines = []
-            for g, m in enumerate(group):
-                rows = slice(g * len(runs), (g + 1) * len(runs))
-                rewards[m][start:runs.stop] = result.rewards[rows]
-                greedy[m][start:runs.stop] = result.greedy[rows]
-                chosen = result.chosen[rows]
-                lines += [
-                    _csv_line([m.label, m.learner, m.variant, m.delta_z, r, e,
-                               repr(float(rewards[m][r, e])), ordering_to_str(chosen[i, e]),
-                               ordering_to_str(greedy[m][r, e])])
-                    for i, r in enumerate(runs) for e in range(n_episodes)
-                ]
-            _append(curves_path, "".join(lines))
-        for m in group:
-            greedy_eval = evaluate_orderings(tasks[dz], greedy[m][:, -1], eval_seeds)
-            split = _gap_split(tasks[dz], greedy[m], seeds, rewards[m], hand[dz])
-            results[m] = {"rewards": rewards[m], "greedy_final": greedy[m][:, -1], "greedy_eval": greedy_eval}
-            summary["methods"][m.label] = _method_summary(
-                m, rewards[m], greedy[m][:, -1], greedy_eval, hand[dz], hand_eval[dz], rankings[dz], split)
-        write_json_atomic(out / "summary.json", summary)
-    bar.close()
+    # units: chunks of runs per δz; every method that shares a δz learns in lockstep in a chunk
+    units = [(dz, start) for dz in delta_zs for start in range(0, n_runs, args.chunk)]
+    chunks: dict[tuple[float, int], dict[str, Any]] = {}
+    finished = []
+    with executor_from_args(args, progress=not args.no_progress) as executor:
+        for done in executor.run(run_chunk, units, common=(methods, tasks, seeds, args), desc="reproduce",
+                                 weight=lambda unit: sum(m.delta_z == unit[0] for m in methods)
+                                 * (min(unit[1] + args.chunk, n_runs) - unit[1]) * n_episodes, bar_unit="episode"):
+            finished.append(done)
+            if not done.ok:
+                continue
+            chunks[done.unit] = done.value
+            _append(curves_path, done.value["lines"])
+            dz = done.unit[0]
+            if all((dz, start) in chunks for d, start in units if d == dz):  # the δz group is complete
+                group = [m for m in methods if m.delta_z == dz]
+                for m in group:
+                    rewards = np.concatenate([chunks[u]["rewards"][m] for u in units if u[0] == dz])
+                    greedy = np.concatenate([chunks[u]["greedy"][m] for u in units if u[0] == dz])
+                    greedy_eval = evaluate_orderings(tasks[dz], greedy[:, -1], eval_seeds)
+                    split = _gap_split(tasks[dz], greedy, seeds, rewards, hand[dz])
+                    results[m] = {"rewards": rewards, "greedy_final": greedy[:, -1], "greedy_eval": greedy_eval}
+                    summary["methods"][m.label] = _method_summary(
+                        m, rewards, greedy[:, -1], greedy_eval, hand[dz], hand_eval[dz], rankings[dz], split)
+                write_json_atomic(out / "summary.json", summary)
+        summary["execution"] = executor.report()
+    raise_for_failures(finished, "chunks of runs")
+    # the final curves.csv in the planned order (the same file whichever executor ran the chunks)
+    write_text_atomic(curves_path, _csv_line(CURVE_FIELDS) + "".join(hand_lines) + "".join(chunks[u]["lines"] for u in units))
     summary["methods"] = {m.label: summary["methods"][m.label] for m in methods}  # the methods' order
 
     summary["early_fo_minus_zo"] = _early_differences(methods, results)
@@ -218,6 +212,29 @@ def main(args: argparse.Namespace) -> int:
     print(f"wrote {out}/curves.csv, summary.json, fig3.png, fig4.png, fig5.png, report.md "
           f"in {summary['elapsed_s']:.1f} s")
     return 0
+
+
+def run_chunk(unit: tuple[float, int], methods: list[Method], tasks: dict[float, LiftingTask], seeds: np.ndarray,
+              args: argparse.Namespace) -> dict[str, Any]:
+    """Runs ``start .. start + chunk`` of every method of one δz, in lockstep: their rewards and
+    greedy orderings, and their curves.csv lines. A function of its arguments only (every learner
+    is seeded from its run index), so it gives the same chunk here or on a Ray worker."""
+    dz, start = unit
+    n_runs, n_episodes = seeds.shape
+    runs = range(start, min(start + args.chunk, n_runs))
+    group = [m for m in methods if m.delta_z == dz]
+    learners = [ppssa_learners.make(m.learner, n_behaviors=lifting_task.N_BEHAVIORS,
+                                    seed=args.seed * 100_003 + r, **m.options(args.explore))
+                for m in group for r in runs]
+    result = run_learning(tasks[dz], learners, np.tile(seeds[start:runs.stop], (len(group), 1)))
+    rewards, greedy, lines = {}, {}, []
+    for g, m in enumerate(group):
+        rows = slice(g * len(runs), (g + 1) * len(runs))
+        rewards[m], greedy[m], chosen = result.rewards[rows], result.greedy[rows], result.chosen[rows]
+        lines += [_csv_line([m.label, m.learner, m.variant, m.delta_z, r, e, repr(float(rewards[m][i, e])),
+                             ordering_to_str(chosen[i, e]), ordering_to_str(greedy[m][i, e])])
+                  for i, r in enumerate(runs) for e in range(n_episodes)]
+    return {"rewards": rewards, "greedy": greedy, "lines": "".join(lines)}
 
 
 def _gap_split(task: LiftingTask, greedy: np.ndarray, seeds: np.ndarray, rewards: np.ndarray,

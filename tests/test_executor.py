@@ -391,3 +391,17 @@ def test_synthetic_on_ray_gives_the_local_runs(ray_executor, tmp_path):
     assert outcomes(local) == outcomes(remote)
     assert [{k: v for k, v in i.items() if k != "exact_seconds"} for i in local["instances"]] == \
         [{k: v for k, v in i.items() if k != "exact_seconds"} for i in remote["instances"]]
+
+
+def test_reproduce_on_ray_writes_the_local_curves(ray_executor, tmp_path):
+    import json
+
+    from benchmarks.__main__ import main as cli
+
+    argv = ["reproduce", "--runs", "4", "--episodes", "3", "--chunk", "2", "--oracle-episodes", "4", "--eval-episodes",
+            "2", "--horizon", "30", "--no-sensitivity", "--no-progress", "--cache-dir", str(tmp_path / "cache")]
+    assert cli([*argv, "--out", str(tmp_path / "local")]) == 0
+    assert cli([*argv, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
+    assert (tmp_path / "local" / "curves.csv").read_bytes() == (tmp_path / "ray" / "curves.csv").read_bytes()
+    local, remote = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("local", "ray"))
+    assert local["methods"] == remote["methods"] and remote["execution"]["executor"] == "ray"
