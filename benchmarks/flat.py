@@ -77,6 +77,7 @@ import numpy as np
 from benchmarks.common import (BenchmarkError, add_params_arguments, as_ordering, machine_info, ordering_to_str,
                                params_from_args, params_to_dict, positive_int, nonnegative_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
+from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.oracle import Ranking, episode_seeds, exhaustive_ranking, mean_and_ci, paired_difference
 from ppssa_envs import HAND_DESIGNED, LiftingParams, encode, lifting_task
 from ppssa_envs.lifting_arbiter import N_ARBITER_OBS, ArbiterBatch
@@ -126,6 +127,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="where the oracle is cached (default results/cache, shared with `compare`)")
     cache.add_argument("--no-cache", action="store_true", help="neither read nor write the oracle cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_arguments(parser)
     add_params_arguments(parser)
 
 
@@ -489,6 +491,27 @@ def plot(summary: dict[str, Any], path: Path) -> None:
     write_bytes_atomic(path, buffer.getvalue())
 
 
+class _NoBar:
+    """Progress is the executor's, per finished unit."""
+
+    def update(self, *_: Any) -> None:
+        pass
+
+    def set_postfix_str(self, *_: Any) -> None:
+        pass
+
+
+def flat_unit(unit: tuple[str, Any], config: dict[str, Any], params: LiftingParams, seeds: np.ndarray,
+              ranking: Ranking, hand_index: int, n_trace_episodes: int) -> Any:
+    """One unit of the benchmark: a trace learner's runs (``("trace", name)``) or one PPO training
+    run (``(method, run)``). A function of its arguments only (seeded by the run index), so it gives
+    the same result here or on a Ray worker."""
+    if unit[0] == "trace":
+        return trace_learner_runs(unit[1], n_trace_episodes, config, params, ranking, _NoBar())
+    method, run = unit
+    return train_run(method, run, config, params, seeds, ranking.rewards[hand_index], _NoBar())
+
+
 def main(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     params = params_from_args(args)
@@ -525,10 +548,7 @@ def main(args: argparse.Namespace) -> int:
     if evaluation_check["max_abs_episode_difference"] > 1e-9:
         raise BenchmarkError(f"the evaluation loop disagrees with the oracle on the hand-designed ordering: {evaluation_check}")
 
-    from tqdm.auto import tqdm
-
     # progress in lifting episodes: PPO's environment steps / (3 · horizon), the trace learners' episodes
-    total = args.seeds * (len(methods) * args.budget / steps_per_episode + len(TRACE_LEARNERS) * n_trace_episodes)
     config["ppo"] = ppo_settings(config)
     summary: dict[str, Any] = {"config": config, "machine": machine_info()}
     summary["oracle"] = {
@@ -540,20 +560,28 @@ def main(args: argparse.Namespace) -> int:
     }
     summary["evaluation_check"] = evaluation_check
     summary["methods"], summary["trace_learners"] = {}, {}
-    with tqdm(total=total, unit="ep", desc="flat (lifting episodes)", disable=args.no_progress,
-              bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} [{elapsed}<{remaining}{postfix}]") as bar:
-        if n_trace_episodes >= 1:
-            for name in TRACE_LEARNERS:
-                bar.set_postfix_str(name)
-                runs = trace_learner_runs(name, n_trace_episodes, config, params, ranking, bar)
-                summary["trace_learners"][name] = {"lifting_episodes": n_trace_episodes, "runs": runs,
-                                                   "aggregate": aggregate(runs)}
-        for method in methods:
-            runs = []
-            for run in range(args.seeds):
-                bar.set_postfix_str(f"{method} run {run}")
-                runs.append(train_run(method, run, config, params, seeds, ranking.rewards[hand_index], bar))
-            summary["methods"][method] = {"runs": runs, "aggregate": aggregate(runs)}
+    units = ([("trace", name) for name in TRACE_LEARNERS] if n_trace_episodes >= 1 else []) + \
+        [(method, run) for method in methods for run in range(args.seeds)]
+    done: dict[tuple[str, Any], Any] = {}
+    finished = []
+    with executor_from_args(args, progress=not args.no_progress) as executor:
+        common = (config, params, seeds, ranking, hand_index, n_trace_episodes)
+        for result in executor.run(flat_unit, units, common=common, desc="flat (lifting episodes)", bar_unit="ep",
+                                   weight=lambda u: n_trace_episodes * args.seeds if u[0] == "trace"
+                                   else args.budget / steps_per_episode):
+            finished.append(result)
+            if result.ok:
+                done[result.unit] = result.value
+        summary["execution"] = executor.report()
+    raise_for_failures(finished, "training runs")
+    for unit in units:  # in the planned order, whichever executor ran them
+        if unit[0] == "trace":
+            runs = done[unit]
+            summary["trace_learners"][unit[1]] = {"lifting_episodes": n_trace_episodes, "runs": runs,
+                                                  "aggregate": aggregate(runs)}
+    for method in methods:
+        runs = [done[(method, run)] for run in range(args.seeds)]
+        summary["methods"][method] = {"runs": runs, "aggregate": aggregate(runs)}
     summary["wall_s"] = time.perf_counter() - started
     write_json_atomic(out / "summary.json", summary)
     write_table(summary, out / "table.md")

@@ -405,3 +405,23 @@ def test_reproduce_on_ray_writes_the_local_curves(ray_executor, tmp_path):
     assert (tmp_path / "local" / "curves.csv").read_bytes() == (tmp_path / "ray" / "curves.csv").read_bytes()
     local, remote = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("local", "ray"))
     assert local["methods"] == remote["methods"] and remote["execution"]["executor"] == "ray"
+
+
+def test_flat_on_ray_gives_the_local_results(ray_executor, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import json
+
+    from benchmarks.__main__ import main as cli
+
+    argv = ["flat", "--budget", "193", "--seeds", "1", "--episodes", "6", "--checkpoints", "2", "--horizon", "30",
+            "--num-copies", "2", "--n-steps", "16", "--methods", "flat,arbiter", "--no-progress",
+            "--cache-dir", str(tmp_path / "cache")]
+    assert cli([*argv, "--out", str(tmp_path / "local")]) == 0
+    assert cli([*argv, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
+    local, remote = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("local", "ray"))
+
+    def outcomes(summary):  # every reward and rate, not the wall times
+        return {m: [{k: v for k, v in run.items() if "wall" not in k and "_s" not in k} for run in s["runs"]]
+                for m, s in summary["methods"].items()}
+
+    assert outcomes(local) == outcomes(remote) and remote["execution"]["executor"] == "ray"
