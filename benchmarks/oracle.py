@@ -35,6 +35,7 @@ otherwise a Cornish-Fisher expansion accurate to about 1e-4 for 10 or more episo
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -413,68 +414,87 @@ def _save_cache(ranking: Ranking, npz_path: Path, json_path: Path, task: Any = N
 
 
 # --------------------------------------------------------------------------- evaluation
-def _evaluate(params: LiftingParams, seeds: np.ndarray, chunk: int, progress: bool) -> tuple[np.ndarray, dict]:
+def _lifting_chunk(start: int, params: LiftingParams, seeds: np.ndarray, chunk: int) -> dict[str, np.ndarray]:
+    """Episodes ``start .. start + chunk`` of the (ordering, episode) grid, flattened: rewards and
+    per-episode outcomes (a unit of the oracle: the same here or on a Ray worker)."""
     orderings = all_orderings(N_BEHAVIORS)
-    n_orderings, n_episodes = len(orderings), len(seeds)
-    total = n_orderings * n_episodes
-    rewards = np.empty(total)
-    stats = {name: np.empty(total) for name in ("success", "failed", "mean_tilt", "max_tilt")}
-    from tqdm.auto import tqdm
+    total = len(orderings) * len(seeds)
+    flat = np.arange(start, min(start + chunk, total))
+    trace = lifting_task.simulate(orderings[flat // len(seeds)], seeds[flat % len(seeds)], params, record="none")
+    return {"reward": trace.episode_reward, "success": trace.success, "failed": trace.failed,
+            "mean_tilt": trace.mean_tilt, "max_tilt": trace.max_tilt}
 
-    with tqdm(total=total, unit="ep", desc="oracle: 120 orderings", disable=not progress, leave=False) as bar:
-        for start in range(0, total, chunk):
-            flat = np.arange(start, min(start + chunk, total))
-            trace = lifting_task.simulate(orderings[flat // n_episodes], seeds[flat % n_episodes],
-                                          params, record="none")
-            rewards[flat] = trace.episode_reward
-            stats["success"][flat] = trace.success
-            stats["failed"][flat] = trace.failed
-            stats["mean_tilt"][flat] = trace.mean_tilt
-            stats["max_tilt"][flat] = trace.max_tilt
-            bar.update(len(flat))
+
+def _grid(function: Any, common: tuple, n_orderings: int, n_episodes: int, chunk: int, progress: bool,
+          executor: Any, desc: str) -> dict[str, np.ndarray]:
+    """Every chunk of the (ordering, episode) grid through ``executor`` (default: this process),
+    assembled into flat arrays ``(n_orderings * n_episodes,)`` per field."""
+    from benchmarks.executor import make_executor, raise_for_failures
+
+    total = n_orderings * n_episodes
+    starts = list(range(0, total, chunk))
+    owned = executor is None
+    executor = make_executor("local", progress=progress) if owned else executor
+    out: dict[str, np.ndarray] = {}
+    finished = []
+    with (executor if owned else contextlib.nullcontext(executor)) as running:
+        for result in running.run(function, starts, common=common, desc=desc, bar_unit="ep",
+                                  weight=lambda start: min(start + chunk, total) - start):
+            finished.append(result)
+            if result.ok:
+                flat = np.arange(result.unit, min(result.unit + chunk, total))
+                for name, values in result.value.items():
+                    out.setdefault(name, np.empty(total))[flat] = values
+    raise_for_failures(finished, "oracle chunks")
+    return out
+
+
+def _evaluate(params: LiftingParams, seeds: np.ndarray, chunk: int, progress: bool,
+              executor: Any = None) -> tuple[np.ndarray, dict]:
+    n_orderings, n_episodes = len(all_orderings(N_BEHAVIORS)), len(seeds)
+    grid = _grid(_lifting_chunk, (params, seeds, chunk), n_orderings, n_episodes, chunk, progress, executor,
+                 "oracle: 120 orderings")
     shape = (n_orderings, n_episodes)
     per_ordering = {
-        "success_rate": stats["success"].reshape(shape).mean(axis=1),
-        "failure_rate": stats["failed"].reshape(shape).mean(axis=1),
-        "mean_tilt": stats["mean_tilt"].reshape(shape).mean(axis=1),
-        "max_tilt": stats["max_tilt"].reshape(shape).mean(axis=1),
+        "success_rate": grid["success"].reshape(shape).mean(axis=1),
+        "failure_rate": grid["failed"].reshape(shape).mean(axis=1),
+        "mean_tilt": grid["mean_tilt"].reshape(shape).mean(axis=1),
+        "max_tilt": grid["max_tilt"].reshape(shape).mean(axis=1),
     }
-    return rewards.reshape(shape), per_ordering
+    return grid["reward"].reshape(shape), per_ordering
 
 
-def _evaluate_task(task: Any, seeds: np.ndarray, chunk: int, progress: bool) -> tuple[np.ndarray, dict]:
+def _task_chunk(start: int, task: Any, seeds: np.ndarray, chunk: int) -> dict[str, np.ndarray]:
+    """One chunk of the (ordering, episode) grid of ``task``: rewards, the numeric and boolean
+    per-episode outcomes (``<key>_rate`` / ``mean_<key>``) and the steps run (``mean_steps``)."""
+    orderings = all_orderings(task.n_behaviors)
+    total = len(orderings) * len(seeds)
+    flat = np.arange(start, min(start + chunk, total))
+    batch = task.run(orderings[flat // len(seeds)], seeds[flat % len(seeds)], record="none")
+    values = {"reward": np.asarray(batch.episode_reward, dtype=np.float64)}
+    for key, value in batch.outcome.items():
+        value = np.asarray(value)
+        if value.shape == (len(flat),) and (value.dtype == bool or np.issubdtype(value.dtype, np.number)):
+            values[f"{key}_rate" if value.dtype == bool else f"mean_{key}"] = value.astype(np.float64)
+    values["mean_steps"] = np.asarray(batch.n_steps, dtype=np.float64)
+    return values
+
+
+def _evaluate_task(task: Any, seeds: np.ndarray, chunk: int, progress: bool,
+                   executor: Any = None) -> tuple[np.ndarray, dict]:
     """Every ordering of ``task`` on every seed: the rewards matrix and the per-ordering means of
     the task's per-episode outcomes (``<key>_rate`` for a boolean outcome, ``mean_<key>``
     otherwise) and of the steps run (``mean_steps``)."""
-    orderings = all_orderings(task.n_behaviors)
-    n_orderings, n_episodes = len(orderings), len(seeds)
-    total = n_orderings * n_episodes
-    rewards = np.empty(total)
-    sums: dict[str, np.ndarray] = {}
-    from tqdm.auto import tqdm
-
-    with tqdm(total=total, unit="ep", desc=f"oracle: {n_orderings} orderings", disable=not progress,
-              leave=False) as bar:
-        for start in range(0, total, chunk):
-            flat = np.arange(start, min(start + chunk, total))
-            batch = task.run(orderings[flat // n_episodes], seeds[flat % n_episodes], record="none")
-            rewards[flat] = batch.episode_reward
-            values = {}
-            for key, value in batch.outcome.items():
-                value = np.asarray(value)
-                if value.shape == (len(flat),) and (value.dtype == bool or np.issubdtype(value.dtype, np.number)):
-                    values[f"{key}_rate" if value.dtype == bool else f"mean_{key}"] = value.astype(np.float64)
-            values["mean_steps"] = np.asarray(batch.n_steps, dtype=np.float64)
-            for name, value in values.items():
-                sums.setdefault(name, np.empty(total))[flat] = value
-            bar.update(len(flat))
+    n_orderings, n_episodes = len(all_orderings(task.n_behaviors)), len(seeds)
+    grid = _grid(_task_chunk, (task, seeds, chunk), n_orderings, n_episodes, chunk, progress, executor,
+                 f"oracle: {n_orderings} orderings")
     shape = (n_orderings, n_episodes)
-    per_ordering = {name: values.reshape(shape).mean(axis=1) for name, values in sums.items()}
-    return rewards.reshape(shape), per_ordering
+    rewards = grid.pop("reward").reshape(shape)
+    return rewards, {name: values.reshape(shape).mean(axis=1) for name, values in grid.items()}
 
 
 def _task_ranking(task: Any, n_episodes: int, seed: int, cache_dir: str | Path | None, progress: bool,
-                  chunk: int) -> Ranking:
+                  chunk: int, executor: Any = None) -> Ranking:
     seeds = episode_seeds(seed, n_episodes)
     params_dict = to_jsonable(task.config())
     simulator = task_fingerprint(task)
@@ -489,7 +509,7 @@ def _task_ranking(task: Any, n_episodes: int, seed: int, cache_dir: str | Path |
                 warnings.warn(f"oracle cache {paths[0]} is unusable ({problem}); recomputing it",
                               OracleCacheWarning, stacklevel=3)
     started = time.perf_counter()
-    rewards, per_ordering = _evaluate_task(task, seeds, int(chunk), progress)
+    rewards, per_ordering = _evaluate_task(task, seeds, int(chunk), progress, executor)
     ranking = Ranking.from_arrays(rewards, per_ordering, params_dict, n_episodes, seed,
                                   elapsed_s=time.perf_counter() - started, **extra)
     if paths is not None:
@@ -508,6 +528,7 @@ def exhaustive_ranking(
     *,
     task: Any = None,
     task_kwargs: dict[str, Any] | None = None,
+    executor: Any = None,
 ) -> Ranking:
     """Evaluate every ordering on the same ``n_episodes`` episodes and rank them.
 
@@ -522,6 +543,8 @@ def exhaustive_ranking(
             task name (built with ``task_kwargs``) or a :class:`~ppssa_envs.tasks.Task` object.
             Its value is ``task.run(...).episode_reward``, its cache key covers ``task.config()``
             and :func:`task_fingerprint`; per-ordering outcome means are in ``Ranking.outcomes``.
+        executor: a started :mod:`benchmarks.executor` executor that runs the chunks (e.g. on
+            Ray); default: one after another in this process. The ranking does not depend on it.
     """
     if task is not None and not (task == "lifting" if isinstance(task, str) else False):
         if params is not None:
@@ -537,7 +560,7 @@ def exhaustive_ranking(
         if isinstance(task, LiftingTask):
             params = task.params
         else:
-            return _task_ranking(task, n_episodes, seed, cache_dir, progress, chunk)
+            return _task_ranking(task, n_episodes, seed, cache_dir, progress, chunk, executor)
     elif task_kwargs:
         params = (LiftingParams() if params is None else params).replace(**task_kwargs)
     params = LiftingParams() if params is None else params
@@ -561,7 +584,7 @@ def exhaustive_ranking(
                 )
 
     started = time.perf_counter()
-    rewards, per_ordering = _evaluate(params, seeds, int(chunk), progress)
+    rewards, per_ordering = _evaluate(params, seeds, int(chunk), progress, executor)
     ranking = Ranking.from_arrays(rewards, per_ordering, params_dict, n_episodes, seed,
                                   elapsed_s=time.perf_counter() - started)
     if paths is not None:

@@ -57,6 +57,7 @@ from benchmarks.common import (
     write_csv_atomic,
     write_json_atomic,
     write_text_atomic, parse_task_arg, nonnegative_int)
+from benchmarks.executor import add_executor_arguments, executor_from_args
 from benchmarks.oracle import Ranking, exhaustive_ranking, simulator_fingerprint, task_fingerprint
 from ppssa_envs import BEHAVIOR_NAMES, HAND_DESIGNED, encode
 
@@ -87,6 +88,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     cache.add_argument("--no-cache", action="store_true", help="neither read nor write the oracle cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_params_arguments(parser)
+    add_executor_arguments(parser)
 
 
 # --------------------------------------------------------------------------- checks
@@ -320,8 +322,9 @@ def main(args: argparse.Namespace) -> int:
     cache_dir = None if args.no_cache else (Path(args.cache_dir) if args.cache_dir else out / "cache")
     if cache_dir is not None:
         prepare_out_dir(cache_dir)
-    ranking = exhaustive_ranking(params, n_episodes=args.episodes, seed=args.seed, cache_dir=cache_dir,
-                                 progress=not args.no_progress)
+    with executor_from_args(args, progress=not args.no_progress) as executor:
+        ranking = exhaustive_ranking(params, n_episodes=args.episodes, seed=args.seed, cache_dir=cache_dir,
+                                     progress=not args.no_progress, executor=executor)
     checks = calibration_checks(ranking)
     hand = checks["hand_designed"]["index"]
 
@@ -511,8 +514,9 @@ def task_main(args: argparse.Namespace) -> int:
     cache_dir = None if args.no_cache else (Path(args.cache_dir) if args.cache_dir else out / "cache")
     if cache_dir is not None:
         prepare_out_dir(cache_dir)
-    ranking = exhaustive_ranking(n_episodes=episodes, seed=args.seed, cache_dir=cache_dir,
-                                 progress=not args.no_progress, task=task)
+    with executor_from_args(args, progress=not args.no_progress) as executor:
+        ranking = exhaustive_ranking(n_episodes=episodes, seed=args.seed, cache_dir=cache_dir,
+                                     progress=not args.no_progress, task=task, executor=executor)
     checks = task_calibration_checks(ranking, task)
     hand = None if checks["hand_designed"] is None else checks["hand_designed"]["index"]
     rows = [_task_row(ranking, int(i)) for i in ranking.order()]

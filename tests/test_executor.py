@@ -425,3 +425,12 @@ def test_flat_on_ray_gives_the_local_results(ray_executor, tmp_path):
                 for m, s in summary["methods"].items()}
 
     assert outcomes(local) == outcomes(remote) and remote["execution"]["executor"] == "ray"
+
+
+def test_rank_on_ray_writes_the_local_ranking(ray_executor, tmp_path):
+    from benchmarks.__main__ import main as cli
+
+    argv = ["rank", "--episodes", "6", "--horizon", "30", "--no-progress", "--no-cache"]
+    assert cli([*argv, "--out", str(tmp_path / "local")]) == 0
+    assert cli([*argv, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
+    assert (tmp_path / "local" / "rank.csv").read_bytes() == (tmp_path / "ray" / "rank.csv").read_bytes()
