@@ -31,7 +31,7 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
     ) from error
 
 from ppssa_envs import lifting_task as task
-from ppssa_envs.lifting_v0 import INFO_KEYS, N_OBS
+from ppssa_envs.lifting_v0 import INFO_KEYS
 from ppssa_envs.lifting_vector import N_ROBOTS, LiftingBatch, _check_seed
 
 __all__ = ["LiftingSB3VecEnv"]
@@ -48,15 +48,27 @@ class LiftingSB3VecEnv(VecEnv):
     ``env_method(name)`` calls the method once and returns its result once per requested row.
     """
 
+    #: the info keys of every row at reset, and at every step (a subclass with more keys sets both)
+    info_keys: tuple[str, ...] = INFO_KEYS
+    step_keys: tuple[str, ...] = _STEP_KEYS
+
     def __init__(self, num_copies: int = 1, params: task.LiftingParams | None = None, **overrides: Any) -> None:
-        self.core = LiftingBatch(num_copies, params, **overrides)
+        self._adopt(LiftingBatch(num_copies, params, **overrides))
+
+    def _adopt(self, core: LiftingBatch) -> None:
+        """Take ``core``'s sizes and spaces (a subclass passes its own batch core)."""
+        self.core = core
         self.params = self.core.params
         self.num_copies = self.core.num_copies
         self.render_mode = None
         self._actions: np.ndarray | None = None
         self._base_seed: int | None = None  # set by seed(), used by the next reset()
-        super().__init__(N_ROBOTS * self.num_copies, self.core.single_observation_space,
-                         self.core.single_action_space)
+        VecEnv.__init__(self, N_ROBOTS * self.num_copies, self.core.single_observation_space,
+                        self.core.single_action_space)
+
+    def _observations(self) -> np.ndarray:
+        """Every row's observation, ``(num_envs, obs)``."""
+        return self.core.observations().reshape(self.num_envs, self.observation_space.shape[0])
 
     # ------------------------------------------------------------------ seeding
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -76,8 +88,8 @@ class LiftingSB3VecEnv(VecEnv):
         self._base_seed = None
         self._reset_seeds()
         self._reset_options()
-        self.reset_infos = self._info_dicts(self.core.info_columns())
-        return self.core.observations().reshape(self.num_envs, N_OBS)
+        self.reset_infos = self._info_dicts(self.core.info_columns(), self.info_keys)
+        return self._observations()
 
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = actions
@@ -92,24 +104,25 @@ class LiftingSB3VecEnv(VecEnv):
         result = self.core.step(command)
         columns = self.core.info_columns(result)
         columns["TimeLimit.truncated"] = np.repeat(result["truncated"], N_ROBOTS)
-        infos = self._info_dicts(columns, _STEP_KEYS)
+        infos = self._info_dicts(columns, self.step_keys)
         ended = result["failed"] | result["truncated"]
-        observations = self.core.observations().reshape(self.num_envs, N_OBS)
+        observations = self._observations()
         if ended.any():  # SB3 resets in the same step and keeps the last observation in the info
             copies = np.flatnonzero(ended)
             rows = (copies[:, None] * N_ROBOTS + np.arange(N_ROBOTS)).ravel()
             for row in rows.tolist():
                 infos[row]["terminal_observation"] = observations[row].copy()
             self.core.start(copies)
-            fresh = self.core.observations().reshape(self.num_envs, N_OBS)
+            fresh = self._observations()
             observations[rows] = fresh[rows]
-            for row, info in zip(rows.tolist(), self._info_dicts(self.core.info_columns(None, copies))):
+            reset_infos = self._info_dicts(self.core.info_columns(None, copies), self.info_keys)
+            for row, info in zip(rows.tolist(), reset_infos):
                 self.reset_infos[row] = info
         dones = np.repeat(ended, N_ROBOTS)
         return observations, result["reward"].reshape(-1), dones, infos
 
     @staticmethod
-    def _info_dicts(columns: dict[str, np.ndarray], keys: tuple[str, ...] = INFO_KEYS) -> list[dict[str, Any]]:
+    def _info_dicts(columns: dict[str, np.ndarray], keys: tuple[str, ...]) -> list[dict[str, Any]]:
         # SB3 wants one dict per row: built from Python lists in one pass (the cost of this facade)
         values = [columns[key].tolist() for key in keys]
         return [dict(zip(keys, row)) for row in zip(*values)]
@@ -146,4 +159,4 @@ class LiftingSB3VecEnv(VecEnv):
         )
 
     def __repr__(self) -> str:
-        return f"LiftingSB3VecEnv(num_copies={self.num_copies}, num_envs={self.num_envs})"
+        return f"{type(self).__name__}(num_copies={self.num_copies}, num_envs={self.num_envs})"
