@@ -192,6 +192,28 @@ def _shown_rows(ranking: Ranking, hand: int) -> list[int | None]:
     return rows
 
 
+def _parameters_and_result(ranking: Ranking, best: dict[str, Any]) -> list[str]:
+    """The report's parameter table and result lines, down to the calibration heading."""
+    return [
+        "## Parameters",
+        "",
+        "| parameter | value |",
+        "|---|---|",
+        f"| episodes per ordering | {ranking.n_episodes} |",
+        f"| seed | {ranking.seed} |",
+        *(f"| `{k}` | {v} |" for k, v in ranking.params.items()),
+        "",
+        "## Result",
+        "",
+        f"* Best ordering: `{best['ordering']}` (index {best['index']}), value {_fmt(best['value'])} ± "
+        f"{_fmt(best['ci95'])}.",
+        f"* Top-class size: **{ranking.top_class_size}** of {len(ranking.orderings)}.",
+        "",
+        "## Calibration checks",
+        "",
+    ]
+
+
 def render_markdown(ranking: Ranking, checks: dict[str, Any], wall_s: float | None = None) -> str:
     hand = checks["hand_designed"]["index"]
     best = _row(ranking, ranking.best_index)
@@ -204,24 +226,7 @@ def render_markdown(ranking: Ranking, checks: dict[str, Any], wall_s: float | No
         "confidence half-width. *diff to best* is the mean paired per-episode difference to the best "
         "ordering; the **top class** holds the orderings whose 95% CI of that difference contains 0.",
         "",
-        "## Parameters",
-        "",
-        "| parameter | value |",
-        "|---|---|",
-        f"| episodes per ordering | {ranking.n_episodes} |",
-        f"| seed | {ranking.seed} |",
-    ]
-    lines += [f"| `{k}` | {v} |" for k, v in ranking.params.items()]
-    lines += [
-        "",
-        "## Result",
-        "",
-        f"* Best ordering: `{best['ordering']}` (index {best['index']}), value {_fmt(best['value'])} ± "
-        f"{_fmt(best['ci95'])}.",
-        f"* Top-class size: **{ranking.top_class_size}** of {len(ranking.orderings)}.",
-        "",
-        "## Calibration checks",
-        "",
+        *_parameters_and_result(ranking, best),
     ]
     h = checks["hand_designed"]
     lines.append(
@@ -449,24 +454,7 @@ def render_task_markdown(ranking: Ranking, checks: dict[str, Any], command: str,
         "per-episode difference to the best ordering; the **top class** holds the orderings whose 95% CI of "
         "that difference contains 0. Rates and means after it are per ordering over its episodes.",
         "",
-        "## Parameters",
-        "",
-        "| parameter | value |",
-        "|---|---|",
-        f"| episodes per ordering | {ranking.n_episodes} |",
-        f"| seed | {ranking.seed} |",
-    ]
-    lines += [f"| `{k}` | {v} |" for k, v in ranking.params.items()]
-    lines += [
-        "",
-        "## Result",
-        "",
-        f"* Best ordering: `{best['ordering']}` (index {best['index']}), value {_fmt(best['value'])} ± "
-        f"{_fmt(best['ci95'])}.",
-        f"* Top-class size: **{ranking.top_class_size}** of {n}.",
-        "",
-        "## Calibration checks",
-        "",
+        *_parameters_and_result(ranking, best),
     ]
     if hand is None:
         lines.append("* The task has no hand-designed ordering: no checks.")
