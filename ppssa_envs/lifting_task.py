@@ -48,6 +48,7 @@ import numpy as np
 
 from ppssa_envs.orderings import validate_ordering
 from ppssa_envs.seeding import episode_uniforms
+from ppssa_envs.validation import is_number
 from ppssa_envs.ppssa import NO_LAYER, Behavior, arbitration_tables
 
 __all__ = [
@@ -135,12 +136,9 @@ class LiftingParams:
     v_command_limit: float = 100.0
 
     def __post_init__(self) -> None:
-        def number(value: Any) -> bool:
-            return isinstance(value, (int, float, np.number)) and not isinstance(value, (bool, np.bool_))
-
         def positive(name: str) -> None:
             value = getattr(self, name)
-            if not (number(value) and math.isfinite(value) and value > 0):
+            if not (is_number(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"LiftingParams.{name} must be a finite number > 0, got {value!r}")
 
         for name in ("dt", "delta_v", "v_max", "z_goal", "tau0", "contact_radius", "tilt_limit",
@@ -148,7 +146,7 @@ class LiftingParams:
             positive(name)
         for name in ("delta_z", "load_slowdown", "initial_height_max"):
             value = getattr(self, name)
-            if not (number(value) and math.isfinite(value) and value >= 0):
+            if not (is_number(value) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"LiftingParams.{name} must be a finite number >= 0, got {value!r}")
         if not isinstance(self.hurry_up_literal, (bool, np.bool_)):
             raise ValueError(f"LiftingParams.hurry_up_literal must be True or False, got {self.hurry_up_literal!r}")
@@ -162,7 +160,7 @@ class LiftingParams:
             raise ValueError(f"LiftingParams.horizon must be an integer >= 1 step, got {self.horizon!r}")
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
             raise ValueError(f"LiftingParams.mass_range must be (lo, hi) with 0 <= lo <= hi, got {self.mass_range!r}")
-        if not (number(self.cg_spread) and math.isfinite(self.cg_spread) and 0 <= self.cg_spread <= 1):
+        if not (is_number(self.cg_spread) and math.isfinite(self.cg_spread) and 0 <= self.cg_spread <= 1):
             raise ValueError(f"LiftingParams.cg_spread must be a number in [0, 1], got {self.cg_spread!r}")
         if self.tilt_limit <= self.tau0:
             raise ValueError(
