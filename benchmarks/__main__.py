@@ -26,7 +26,7 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from benchmarks.common import BenchmarkError, claim_out_dir
-from ppssa_envs.registry import Registry
+from ppssa_envs.core.registry import Registry
 
 #: name -> module path of every command (a registry like the tasks' and the learners': a taken
 #: name is refused)

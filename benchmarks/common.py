@@ -30,7 +30,7 @@ from typing import IO, Any
 import numpy as np
 
 from ppssa_envs import BEHAVIOR_NAMES, LiftingParams, validate_ordering
-from ppssa_envs.validation import SEED_MAX
+from ppssa_envs.core.validation import SEED_MAX
 
 __all__ = [
     "BenchmarkError",

@@ -7,13 +7,13 @@ baseline — the plain bandits (``random``, ``egreedy``, ``ucb1``, ``thompson``)
 
 Protocol: every method runs ``--seeds`` independent learning runs (seed index ``s``) under the same
 task parameters (the :class:`~ppssa_envs.LiftingParams` defaults, δz = 0.2, unless overridden),
-and run ``s`` of every method plays the same episodes (:func:`ppssa_learners.loop.episode_seed_table`
+and run ``s`` of every method plays the same episodes (:func:`ppssa_learners.common.loop.episode_seed_table`
 row ``s``). One run of length ``max(--budgets)`` per (method, seed) serves every budget: the
 metrics at budget ``b`` are read from its first ``b`` episodes — honest because none of these
 learners knows its budget, except DQN, whose ε schedule spans a fraction of ``total_timesteps``:
 DQN gets one run per budget (``run_budget`` in ``runs.csv``). Runs are batched: ``--batch``
 (method, seed) runs at a time learn in lockstep with one batch-core call per episode index (SB3
-runs too, see :class:`ppssa_learners.sb3_baselines.SB3Learner`); a run's results do not depend on
+runs too, see :class:`ppssa_learners.baselines.sb3_baselines.SB3Learner`); a run's results do not depend on
 which runs share its batch. Every chosen and greedy ordering is scored by its true value from the
 exhaustive ranking (:func:`benchmarks.oracle.exhaustive_ranking`, cached under ``--cache-dir``; a
 corrupt or mismatched cache is detected and recomputed).
@@ -78,10 +78,12 @@ from benchmarks.common import (BenchmarkError, add_params_arguments, machine_inf
 from benchmarks.executor import add_executor_arguments, balanced_batches, make_executor, raise_for_failures
 from benchmarks.oracle import Ranking, exhaustive_ranking
 from benchmarks.stats import mean_and_ci
-from ppssa_envs import LiftingParams, all_orderings, lifting_task
-from ppssa_envs.tasks import TASKS, LiftingTask, make_task
-from ppssa_learners.loop import episode_seed_table, run_learning
-from ppssa_learners.registry import EXTRA_INSTALL
+from ppssa_envs import LiftingParams, all_orderings
+from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.core.task import TASKS, make_task
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.common.loop import episode_seed_table, run_learning
+from ppssa_learners.common.registry import EXTRA_INSTALL
 
 HELP = "compare ZO/FO with plain bandits, SB3 (PPO, A2C, DQN) and Optuna at equal budgets of lifting episodes"
 
@@ -318,11 +320,11 @@ def check_extras(methods: Sequence[str]) -> None:
     for group in sorted(groups):
         try:
             if group == "sb3":
-                from ppssa_learners.sb3_baselines import require_sb3
+                from ppssa_learners.baselines.sb3_baselines import require_sb3
 
                 require_sb3()
             else:
-                from ppssa_learners.optuna_search import require_optuna
+                from ppssa_learners.baselines.optuna_search import require_optuna
 
                 require_optuna()
         except ImportError as error:
@@ -545,7 +547,7 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
     started = time.perf_counter()
     check_extras(config.methods)
     if config.optuna_storage is not None and any(ppssa_learners.spec(m).group == "optuna" for m in config.methods):
-        from ppssa_learners.optuna_search import make_storage
+        from ppssa_learners.baselines.optuna_search import make_storage
 
         try:
             make_storage(config.optuna_storage)

@@ -48,7 +48,7 @@ def evaluate_policy_on_seeds(predict, seeds: np.ndarray, horizon: int, pad_half_
     at most ``horizon`` steps; per-episode ``return``, ``success``, ``failed``, ``n_steps``."""
     import gymnasium as gym
 
-    from ppssa_envs.lunar_lander import landing_outcome
+    from ppssa_envs.worlds.lunar_lander import landing_outcome
 
     env = gym.make(ENV_ID)
     returns, success, failed, steps = [], [], [], []
@@ -79,7 +79,7 @@ def train_and_evaluate(steps: int = DEFAULT_STEPS, seed: int = 0, eval_episodes:
         from stable_baselines3.common.env_util import make_vec_env
     except ImportError as error:
         raise ImportError("direct PPO needs Stable-Baselines3: pip install 'ppssa[sb3]'") from error
-    from ppssa_envs.lunar_lander import LunarLanderParams, require_box2d
+    from ppssa_envs.worlds.lunar_lander import LunarLanderParams, require_box2d
 
     require_box2d()
     params = LunarLanderParams()

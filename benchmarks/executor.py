@@ -32,8 +32,8 @@ finished. That holds only if a unit's output is a function of its own arguments:
 options passed in, no global random state, no dependence on which process ran it or which units
 ran before it in the same process (Ray reuses worker processes). The project's units meet this:
 every learner and episode is seeded from the unit's own seed index
-(:func:`ppssa_learners.loop.episode_seed_table`, :func:`benchmarks.compare.learner_seed`), and
-torch runs single-threaded (:mod:`ppssa_learners.sb3_baselines`), as it does in Ray's workers.
+(:func:`ppssa_learners.common.loop.episode_seed_table`, :func:`benchmarks.compare.learner_seed`), and
+torch runs single-threaded (:mod:`ppssa_learners.baselines.sb3_baselines`), as it does in Ray's workers.
 
 **Failures.** A unit that raises is reported as failed (``result.error`` names the exception,
 ``result.detail`` has the traceback); it is not retried, because it would raise again. A unit

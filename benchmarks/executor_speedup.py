@@ -28,8 +28,8 @@ from benchmarks.common import (BenchmarkError, machine_info, params_to_dict, pos
 from benchmarks.compare import CompareConfig, Unit, _batches, check_extras, make_learner, parse_methods, plan_units
 from benchmarks.executor import RAY_EXTRA, balanced_batches, make_executor, raise_for_failures
 from ppssa_envs import LiftingParams
-from ppssa_envs.tasks import LiftingTask
-from ppssa_learners.loop import episode_seed_table, run_learning
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.common.loop import episode_seed_table, run_learning
 
 DEFAULT_METHODS = "zo,fo,ucb1,thompson,optuna,ppo"
 

@@ -9,13 +9,13 @@ Policies learned end to end with Stable-Baselines3 PPO, each robot one row of a 
 with one policy shared by the three robots (parameter sharing), compared with the PPSSA's fixed
 orderings on the same episodes:
 
-* **flat** (:func:`ppssa_envs.lifting_vector.sb3_vec_env`): the policy outputs the robot's
+* **flat** (:func:`ppssa_envs.lifting.vector.sb3_vec_env`): the policy outputs the robot's
   commanded velocity from its observation. Action scale: the policy acts in ``[-1, 1]``, mapped
   affinely onto ``[0, v_unloaded]`` (8 by default) — no robot moves faster than ``v_unloaded``
   whatever it commands, and every command above ``v_max`` (5) draws the same penalty (35), so the
   commands this leaves out change nothing but the observed ``v``; SB3 clips the Gaussian's samples
   to ``[-1, 1]`` before the mapping.
-* **arbiter** (:func:`ppssa_envs.lifting_arbiter.sb3_arbiter_vec_env`): the policy picks, every
+* **arbiter** (:func:`ppssa_envs.lifting.arbiter.sb3_arbiter_vec_env`): the policy picks, every
   step, which behaviour controls (``Discrete(5)``), seeing its observation and the 5
   activations; a choice of an inactive behaviour is masked to the ``--arbiter-fallback``
   ordering's highest active behaviour (default the hand-designed one), not penalised, and
@@ -39,7 +39,7 @@ vector env's episode streams).
 for one step (a lifting episode is 200 steps × 3 robots = 600 of them when it does not fail;
 episodes that fail early use fewer). PPO stops after the first whole rollout at or past the
 budget (a rollout is ``3 · --num-copies · --n-steps`` = 6144 steps by default), so the steps actually used are
-reported. The trace learners ``zo`` and ``fo`` (``ppssa_learners.loop.run_learning``, the seeds of
+reported. The trace learners ``zo`` and ``fo`` (``ppssa_learners.common.loop.run_learning``, the seeds of
 ``python -m benchmarks compare``) get ``budget // 600`` lifting episodes: the same number of
 lifting episodes a flat run could have had with no failures.
 
@@ -79,10 +79,11 @@ from benchmarks.common import (BenchmarkError, add_params_arguments, as_ordering
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.oracle import Ranking, episode_seeds, exhaustive_ranking, mean_and_ci, paired_difference
-from ppssa_envs import HAND_DESIGNED, LiftingParams, encode, lifting_task
-from ppssa_envs.lifting_arbiter import N_ARBITER_OBS, ArbiterBatch
-from ppssa_envs.lifting_v0 import N_OBS
-from ppssa_envs.lifting_vector import N_ROBOTS, LiftingBatch
+from ppssa_envs import HAND_DESIGNED, LiftingParams, encode
+from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.lifting.arbiter import N_ARBITER_OBS, ArbiterBatch
+from ppssa_envs.lifting.lifting import N_OBS
+from ppssa_envs.lifting.vector import N_ROBOTS, LiftingBatch
 
 HELP = "flat baselines (PPO end to end, PPO learned arbiters) against the fixed orderings and ZO/FO"
 
@@ -184,12 +185,12 @@ def make_training_env(method: str, params: LiftingParams, fallback: Sequence[int
     from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
     if method == "flat":
-        from ppssa_envs.lifting_vector import sb3_vec_env
+        from ppssa_envs.lifting.vector import sb3_vec_env
 
         venv = sb3_vec_env(num_copies, params)
         action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
     else:
-        from ppssa_envs.lifting_arbiter import sb3_arbiter_vec_env
+        from ppssa_envs.lifting.arbiter import sb3_arbiter_vec_env
 
         venv = sb3_arbiter_vec_env(num_copies, params, fallback)
         action_space = venv.action_space
@@ -361,8 +362,8 @@ def trace_learner_runs(name: str, n_episodes: int, config: dict[str, Any], param
     (the seeds of ``compare``), scored by the oracle."""
     import ppssa_learners
     from benchmarks.compare import learner_seed
-    from ppssa_envs.tasks import LiftingTask
-    from ppssa_learners.loop import episode_seed_table, run_learning
+    from ppssa_envs.lifting.task import LiftingTask
+    from ppssa_learners.common.loop import episode_seed_table, run_learning
 
     n_runs = config["seeds"]
     learners = [ppssa_learners.make(name, n_behaviors=lifting_task.N_BEHAVIORS,

@@ -1,7 +1,7 @@
 """The exhaustive ranking of every ordering of a task (the lifting task by default): the oracle.
 
 Any registered task works (``exhaustive_ranking(task="lunar_lander")``, or a task object such as
-a :class:`ppssa_envs.behavior_task.BehaviorTask`): its ``n!`` orderings run through ``task.run``
+a :class:`ppssa_envs.core.behavior_task.BehaviorTask`): its ``n!`` orderings run through ``task.run``
 on the same episode seeds, the value is the batch's ``episode_reward``, and the per-ordering
 means of the task's per-episode outcomes land in ``Ranking.outcomes``. Its cache key covers
 ``task.config()`` and :func:`task_fingerprint` in place of the lifting parameters and simulator
@@ -9,7 +9,7 @@ fingerprint; the lifting task's keys and files are what they always were.
 
 :func:`exhaustive_ranking` evaluates all ``5! = 120`` orderings on the **same** random episodes
 (common random numbers: the episode seeds come from ``np.random.SeedSequence(seed)`` and every
-ordering runs every one of them; :func:`ppssa_envs.lifting_task.sample_episodes` makes an episode
+ordering runs every one of them; :func:`ppssa_envs.lifting.simulator.sample_episodes` makes an episode
 seed name the same object and starting heights whatever else is in the batch). The value of an
 ordering is its mean episode reward, the team's mean per-step reward (the paper's ``V_T``).
 
@@ -60,8 +60,8 @@ from benchmarks.common import (
     write_json_atomic,
 )
 from ppssa_envs import BEHAVIOR_NAMES, LiftingParams, all_orderings, encode
-from ppssa_envs import lifting_task
-from ppssa_envs.tasks import LiftingTask
+from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.lifting.task import LiftingTask
 
 __all__ = [
     "FORMAT_VERSION",
@@ -249,7 +249,7 @@ class Ranking:
 
 
 # --------------------------------------------------------------------------- cache
-_SIMULATOR_MODULES = ("ppssa_envs.lifting_task", "ppssa_envs.ppssa", "ppssa_envs.orderings", "ppssa_envs.seeding")
+_SIMULATOR_MODULES = ("ppssa_envs.lifting.simulator", "ppssa_envs.core.ppssa", "ppssa_envs.core.orderings", "ppssa_envs.core.seeding")
 
 
 @lru_cache(maxsize=1)
@@ -279,7 +279,7 @@ def task_fingerprint(task: Any) -> str:
 
     modules = task.source_modules() if hasattr(task, "source_modules") else (type(task).__module__,)
     digest = hashlib.sha256(f"gymnasium {gymnasium.__version__}".encode())
-    for name in sorted(set(modules) | {"ppssa_envs.ppssa", "ppssa_envs.orderings"}):
+    for name in sorted(set(modules) | {"ppssa_envs.core.ppssa", "ppssa_envs.core.orderings"}):
         digest.update(name.encode())
         try:
             digest.update(inspect.getsource(importlib.import_module(name)).encode("utf-8"))
@@ -538,9 +538,9 @@ def exhaustive_ranking(
         seed: seeds the episode seeds (:func:`episode_seeds`).
         cache_dir: when given, load the ranking from / store it in this folder (see module doc).
         progress: show a tqdm bar.
-        chunk: episodes per :func:`ppssa_envs.lifting_task.simulate` (or ``task.run``) call.
+        chunk: episodes per :func:`ppssa_envs.lifting.simulator.simulate` (or ``task.run``) call.
         task: None or ``"lifting"`` for the lifting task (with ``params``); otherwise a registered
-            task name (built with ``task_kwargs``) or a :class:`~ppssa_envs.tasks.Task` object.
+            task name (built with ``task_kwargs``) or a :class:`~ppssa_envs.core.task.Task` object.
             Its value is ``task.run(...).episode_reward``, its cache key covers ``task.config()``
             and :func:`task_fingerprint`; per-ordering outcome means are in ``Ranking.outcomes``.
         executor: a started :mod:`benchmarks.executor` executor that runs the chunks (e.g. on
@@ -552,7 +552,7 @@ def exhaustive_ranking(
         if isinstance(chunk, bool) or not isinstance(chunk, (int, np.integer)) or chunk < 1:
             raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
         if isinstance(task, str):
-            from ppssa_envs.tasks import make_task
+            from ppssa_envs.core.task import make_task
 
             task = make_task(task, **(task_kwargs or {}))
         elif task_kwargs:

@@ -26,7 +26,7 @@ ordering with ``push_more`` above ``dont_go_fast``.
 The ranking is cached in ``--cache-dir`` (default ``OUT/cache``) keyed by the parameters, the
 number of episodes and the seed.
 
-**Other tasks** (``--task NAME``, any name registered with :func:`ppssa_envs.tasks.register_task`,
+**Other tasks** (``--task NAME``, any name registered with :func:`ppssa_envs.core.task.register_task`,
 e.g. ``--task lunar_lander``; ``--task-arg NAME=VALUE`` sets the task's keyword arguments, the
 value read as JSON when it parses, else as a string; ``--horizon`` is passed on as
 ``horizon=``): all ``n!`` orderings on common episodes the same way, default ``--episodes`` the
@@ -365,7 +365,7 @@ def main(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- other tasks
 def build_task(args: argparse.Namespace) -> Any:
     """The task named by ``--task`` with its ``--task-arg`` (and ``--horizon``) keyword arguments."""
-    from ppssa_envs.tasks import TASKS, make_task
+    from ppssa_envs.core.task import TASKS, make_task
 
     lifting_only = [flag for flag, value in (("--delta-z", args.delta_z), ("--hurry-up-literal", args.hurry_up_literal),
                                              ("--param", args.param)) if value]

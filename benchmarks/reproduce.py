@@ -31,9 +31,10 @@ from benchmarks.common import (add_params_arguments, at_least_two, machine_info,
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.oracle import exhaustive_ranking
 from benchmarks.stats import mean_and_ci, mean_ci
-from ppssa_envs import HAND_DESIGNED, lifting_task
-from ppssa_learners.loop import episode_seed_table, evaluate_orderings, run_learning
-from ppssa_envs.tasks import LiftingTask
+from ppssa_envs import HAND_DESIGNED
+from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_learners.common.loop import episode_seed_table, evaluate_orderings, run_learning
+from ppssa_envs.lifting.task import LiftingTask
 
 HELP = "reproduce the paper's experiment (Fig. 3-5): ZO and FO vs the hand-designed ordering"
 

@@ -2,13 +2,13 @@
 
 ``python -m benchmarks synthetic [--sizes 5,8,12,16,20] [--instances 2] [--seeds 2] [--episodes 80]``
 
-On synthetic instances (:mod:`ppssa_envs.synthetic`) of ``n`` behaviours (``m = n`` layers), of
+On synthetic instances (:mod:`ppssa_envs.synthetic.paper_shapes`) of ``n`` behaviours (``m = n`` layers), of
 both shapes (a ZO-shaped world, where the reward depends on the controlling behaviour and its
 layer, and an FO-shaped one, where it depends on the controlling and the next active behaviour),
 every method learns for ``--episodes`` episodes on the same episode seeds:
 
 * ``zo-conditional``, ``zo-pooled``, ``fo-conditional``, ``fo-pooled``, ``fo-weighted``: the paper's
-  learners under each reading of ``P(L_i controls)`` (:mod:`ppssa_learners.scores`), sample-mean updates
+  learners under each reading of ``P(L_i controls)`` (:mod:`ppssa_learners.common.scores`), sample-mean updates
   (``--schedule count``), exploration ``--explore``; greedy selection by ``--search``
   (default ``scalable``: the exact assignment or DP over placed sets where it fits, local search
   beyond, never enumeration; ``auto``: the learners' default, which enumerates up to 8!);
@@ -18,7 +18,7 @@ every method learns for ``--episodes`` episodes on the same episode seeds:
 
 Measured per run: the exact value ``V_T`` of the greedy ordering after every episode; **regret**
 of the final greedy ordering against the exact optimum (the DP of
-:meth:`~ppssa_envs.synthetic.SyntheticTask.best`; beyond its size the best final ordering of any
+:meth:`~ppssa_envs.synthetic.paper_shapes.SyntheticTask.best`; beyond its size the best final ordering of any
 method, and then said so); **normalised regret** ``(V* - V) / (V* - V_rand)`` with ``V_rand`` the
 mean value of a uniformly random ordering; **episodes to 95%**: the first episode after which the
 greedy ordering closes 95% of the gap from ``V_rand`` to ``V*``; **selection time**: wall time of
@@ -45,10 +45,10 @@ import ppssa_learners
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, positive_int, probability, write_bytes_atomic,
                                write_json_atomic, write_text_atomic)
-from ppssa_envs.synthetic import MAX_EXACT_BEHAVIORS, SyntheticTask
-from ppssa_learners.base import Learner
-from ppssa_learners.loop import episode_seed_table
-from ppssa_learners.search import ENUMERATION_LIMIT, resolve_search, select
+from ppssa_envs.synthetic.paper_shapes import MAX_EXACT_BEHAVIORS, SyntheticTask
+from ppssa_learners.common.base import Learner
+from ppssa_learners.common.loop import episode_seed_table
+from ppssa_learners.common.search import ENUMERATION_LIMIT, resolve_search, select
 
 HELP = "synthetic instances with exact values: regret and selection time of ZO, FO and baselines against n"
 

@@ -6,13 +6,13 @@ compiled), and Gymnasium's vectorised CartPole as a yardstick.
 
 Writes ``throughput.json`` into ``--out`` and prints a short table:
 
-* **single env**: env-steps/s of ``ppssa_envs.lifting_v0.parallel_env()`` (one ``step`` call,
+* **single env**: env-steps/s of ``ppssa_envs.lifting.lifting.parallel_env()`` (one ``step`` call,
   all three agents, is one env-step), stepped with fixed valid actions (every robot commands
   ``--action`` (4.0)), reset whenever the episode ends; resets are inside the timing. Median
   over ``--repeats`` runs of ``--env-steps`` steps.
-* **batch core**: robot-steps/s of ``ppssa_envs.lifting_task.simulate(..., record="none")`` at
+* **batch core**: robot-steps/s of ``ppssa_envs.lifting.simulator.simulate(..., record="none")`` at
   batch sizes 1, 4, 16, 64, 256, 1024, 4096, for each backend: ``numpy`` (the reference) and
-  ``compiled`` (the numba kernel, :mod:`ppssa_envs.lifting_kernel`); at 4096 also with the trace
+  ``compiled`` (the numba kernel, :mod:`ppssa_envs.lifting.kernel`); at 4096 also with the trace
   (``record="trace"``, compiled only), the full record (``"full"``) and the hand-designed
   ordering for every episode. Each episode gets an ordering drawn at random from the 120 (fixed
   seed) and its own episode seed, as in the oracle. Robot-steps = the steps each episode
@@ -114,7 +114,7 @@ def pinned_to_one_core(enabled: bool = True) -> Iterator[int | None]:
 # --------------------------------------------------------------------------- measurements
 def measure_single_env(n_steps: int, repeats: int, action: float) -> dict[str, Any]:
     """Env-steps/s of the PettingZoo env under fixed actions (median over repeats)."""
-    from ppssa_envs import lifting_v0
+    from ppssa_envs.lifting import lifting as lifting_v0
 
     env = lifting_v0.parallel_env()
     actions = {agent: np.array([action]) for agent in env.possible_agents}
@@ -188,7 +188,7 @@ def _repeat_rate(call: Any, work: int, repeats: int, min_time: float) -> tuple[l
 def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none",
                   workload: str = "random", backend: str = "numpy") -> dict[str, Any]:
     """Robot-steps/s of ``simulate`` at one batch size (median over repeats)."""
-    from ppssa_envs import lifting_task
+    from ppssa_envs.lifting import simulator as lifting_task
 
     orderings, seeds = _batch_inputs(batch, workload=workload)
 
@@ -247,7 +247,7 @@ def measure_cartpole_vector(num_envs: int, repeats: int, min_time: float, seed: 
 
 def profile_simulate(batch: int = FULL_RECORD_BATCH, top: int = 30, backends: tuple[str, ...] = ("numpy",)) -> str:
     """cProfile text of one ``simulate(record="none")`` call at ``batch`` per backend, by own time."""
-    from ppssa_envs import lifting_task
+    from ppssa_envs.lifting import simulator as lifting_task
 
     orderings, seeds = _batch_inputs(batch)
     parts = []
@@ -267,7 +267,7 @@ def profile_simulate(batch: int = FULL_RECORD_BATCH, top: int = 30, backends: tu
 
 def load_compiled_core() -> dict[str, Any]:
     """Load (compile, or read from numba's cache) the compiled kernel; how long, or why not."""
-    from ppssa_envs import lifting_task
+    from ppssa_envs.lifting import simulator as lifting_task
 
     started = time.perf_counter()
     available = lifting_task.compiled_core_available()

@@ -1,7 +1,16 @@
 """PPSSA environments: the purely parallel subsumption architecture, the three-robot lifting task
 (PettingZoo env ``ppssa/Lifting-v0``, parallel and AEC; many episodes at once as a Gymnasium or SB3
-vector env in :mod:`ppssa_envs.lifting_vector`) and, registered for ``gymnasium.make``, the
+vector env in :mod:`ppssa_envs.lifting.vector`) and, registered for ``gymnasium.make``, the
 architecture-selection meta-environment.
+
+Layout: ``core/`` is task-agnostic (the PPSSA arbitration, orderings, the trace, seeding,
+validation, registries, the :class:`~ppssa_envs.core.task.Task` interface and the
+:class:`~ppssa_envs.core.behavior_task.BehaviorTask` adapter); ``lifting/`` is the paper's task
+(model and batch simulator, compiled kernel, PettingZoo face, vector envs, controller, rendering);
+``synthetic/`` and ``worlds/`` are the other tasks; ``meta/`` is the architecture-selection
+meta-environment. The core imports no task and no task imports another (``tests/test_layers.py``).
+Every id and task name is registered below, in one table per registry, as ``"module:attr"``
+strings imported on first use.
 """
 
 from __future__ import annotations
@@ -9,8 +18,9 @@ from __future__ import annotations
 import gymnasium
 import pettingzoo
 
-from ppssa_envs.lifting_task import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
-from ppssa_envs.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
+from ppssa_envs.core.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
+from ppssa_envs.core.task import TASKS
+from ppssa_envs.lifting.simulator import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
 
 __all__ = [
     "BEHAVIOR_NAMES",
@@ -25,17 +35,30 @@ __all__ = [
 
 __version__ = "0.1.0"
 
-if "ppssa/Lifting-v0" not in pettingzoo.parallel_registry:
-    pettingzoo.register("parallel", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:parallel_env")
-if "ppssa/Lifting-v0" not in pettingzoo.aec_registry:
-    pettingzoo.register("aec", "ppssa/Lifting-v0", entry_point="ppssa_envs.lifting_v0:env")
+#: Gymnasium ids -> (entry point, vector entry point)
+GYMNASIUM_ENVS = {
+    "ppssa/ArchitectureSelection-v0": ("ppssa_envs.meta.architecture_selection:ArchitectureSelectionEnv",
+                                       "ppssa_envs.meta.architecture_selection:ArchitectureSelectionVectorEnv"),
+}
+#: PettingZoo ids -> {API: entry point}
+PETTINGZOO_ENVS = {
+    "ppssa/Lifting-v0": {"parallel": "ppssa_envs.lifting_v0:parallel_env", "aec": "ppssa_envs.lifting_v0:env"},
+}
+#: task names (``task="lifting"``) -> factory; outside packages add theirs through the entry-point
+#: group ``ppssa.tasks`` or :func:`ppssa_envs.core.task.register_task`
+BUILTIN_TASKS = {
+    "lifting": "ppssa_envs.lifting.task:LiftingTask",
+    "synthetic": "ppssa_envs.synthetic.paper_shapes:SyntheticTask",
+    "lunar_lander": "ppssa_envs.worlds.lunar_lander:LunarLanderTask",  # Box2D imported only when built
+}
 
-if "ppssa/ArchitectureSelection-v0" not in gymnasium.registry:
-    gymnasium.register(
-        id="ppssa/ArchitectureSelection-v0",
-        entry_point="ppssa_envs.architecture_selection:ArchitectureSelectionEnv",
-        vector_entry_point="ppssa_envs.architecture_selection:ArchitectureSelectionVectorEnv",
-    )
-
-from ppssa_envs import synthetic as _synthetic  # noqa: E402,F401  (registers task="synthetic")
-from ppssa_envs import lunar_lander as _lunar_lander  # noqa: E402,F401  (registers task="lunar_lander"; Box2D only when built)
+for _id, (_entry, _vector_entry) in GYMNASIUM_ENVS.items():
+    if _id not in gymnasium.registry:
+        gymnasium.register(id=_id, entry_point=_entry, vector_entry_point=_vector_entry)
+_PETTINGZOO_REGISTRIES = {"parallel": pettingzoo.parallel_registry, "aec": pettingzoo.aec_registry}
+for _id, _apis in PETTINGZOO_ENVS.items():
+    for _api, _entry in _apis.items():
+        if _id not in _PETTINGZOO_REGISTRIES[_api]:
+            pettingzoo.register(_api, _id, entry_point=_entry)
+for _name, _entry in BUILTIN_TASKS.items():
+    TASKS.register(_name, _entry)

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from ppssa_envs.ppssa import NO_LAYER, activation_patterns, arbitrate, arbitration_tables
+from ppssa_envs.core.ppssa import NO_LAYER, activation_patterns, arbitrate, arbitration_tables
 
 MAX_N = 8
 

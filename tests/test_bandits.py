@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 import ppssa_learners
-from ppssa_learners.loop import episode_seed_table, run_learning
+from ppssa_learners.common.loop import episode_seed_table, run_learning
 from ppssa_envs import decode, encode
-from ppssa_envs.tasks import LiftingTask
-from ppssa_learners.bandits import MAX_ARMS, UCB1, EpsilonGreedy, GaussianThompson, OrderingBandit
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.baselines.bandits import MAX_ARMS, UCB1, EpsilonGreedy, GaussianThompson, OrderingBandit
 
 BANDITS = ["random", "egreedy", "ucb1", "thompson"]
 

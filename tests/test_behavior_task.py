@@ -1,4 +1,4 @@
-"""The generic task over an outside env (:mod:`ppssa_envs.behavior_task`): trace, seeds, horizon,
+"""The generic task over an outside env (:mod:`ppssa_envs.core.behavior_task`): trace, seeds, horizon,
 errors, vectorised behaviours, PettingZoo parallel envs, and the meta-env and learners on it."""
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from pettingzoo.test import parallel_api_test
 
 import ppssa_envs  # noqa: F401  (registers the meta-env)
 import ppssa_learners
-from ppssa_envs.behavior_task import Behavior, BehaviorError, BehaviorTask, as_behavior
-from ppssa_envs.orderings import all_orderings
-from ppssa_envs.ppssa import arbitrate
+from ppssa_envs.core.behavior_task import Behavior, BehaviorError, BehaviorTask, as_behavior
+from ppssa_envs.core.orderings import all_orderings
+from ppssa_envs.core.ppssa import arbitrate
 
 HORIZON = 60
 

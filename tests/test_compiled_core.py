@@ -1,4 +1,4 @@
-"""The compiled batch core (ppssa_envs.lifting_kernel) equals the numpy reference bit for bit."""
+"""The compiled batch core (ppssa_envs.lifting.kernel) equals the numpy reference bit for bit."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import ppssa_envs
-from ppssa_envs import lifting_task as lt
-from ppssa_envs.lifting_task import HAND_DESIGNED, LiftingParams, LiftingTrace, simulate
+from ppssa_envs.lifting import simulator as lt
+from ppssa_envs.lifting.simulator import HAND_DESIGNED, LiftingParams, LiftingTrace, simulate
 
 numba = pytest.importorskip("numba")
-kernel = pytest.importorskip("ppssa_envs.lifting_kernel")
+kernel = pytest.importorskip("ppssa_envs.lifting.kernel")
 
 RECORDS = ("none", "trace", "full")
 PARAMS = {
@@ -210,8 +210,8 @@ def test_bad_backend_is_a_value_error():
 def fresh_loader(monkeypatch):
     """A loader that has not tried yet, and no kernel module imported."""
     monkeypatch.setattr(lt, "_COMPILED_CORE", lt._CompiledCore())
-    monkeypatch.delitem(sys.modules, "ppssa_envs.lifting_kernel")
-    monkeypatch.delattr(ppssa_envs, "lifting_kernel")
+    monkeypatch.delitem(sys.modules, "ppssa_envs.lifting.kernel")
+    monkeypatch.delattr(ppssa_envs.lifting, "kernel")
     return monkeypatch
 
 

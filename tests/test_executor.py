@@ -23,9 +23,10 @@ from benchmarks.common import BenchmarkError
 from benchmarks.compare import learner_seed
 from benchmarks.executor import (ExecutorError, LocalExecutor, RayMissingError, UnitsFailedError,
                                  make_executor, raise_for_failures, resolve_address)
-from ppssa_envs import LiftingParams, lifting_task
-from ppssa_envs.tasks import LiftingTask
-from ppssa_learners.loop import episode_seed_table, run_learning
+from ppssa_envs import LiftingParams
+from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.common.loop import episode_seed_table, run_learning
 
 try:
     import ray

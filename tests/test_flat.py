@@ -16,7 +16,7 @@ from benchmarks import flat  # noqa: E402
 from benchmarks.__main__ import main as cli  # noqa: E402
 from benchmarks.oracle import episode_seeds  # noqa: E402
 from ppssa_envs import HAND_DESIGNED, LiftingParams  # noqa: E402
-from ppssa_envs.lifting_vector import LiftingVectorEnv  # noqa: E402
+from ppssa_envs.lifting.vector import LiftingVectorEnv  # noqa: E402
 
 HORIZON = 30
 ROLLOUT = 3 * 2 * 16  # environment steps of a rollout of 2 copies × 16 steps

@@ -43,5 +43,5 @@ def test_the_layers_are_all_there():
 
 def test_the_reader_sees_lazy_imports(tmp_path):
     module = tmp_path / "m.py"
-    module.write_text("def f():\n    from benchmarks.oracle import Ranking\n    import ppssa_learners.loop\n")
+    module.write_text("def f():\n    from benchmarks.oracle import Ranking\n    import ppssa_learners.common.loop\n")
     assert imported_packages(module) == {"benchmarks", "ppssa_learners"}

@@ -20,20 +20,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ppssa_learners
-from ppssa_learners.loop import run_learning
-from ppssa_envs.architecture_selection import ArchitectureSelectionEnv
-from ppssa_envs.orderings import all_orderings, encode
-from ppssa_envs.ppssa import arbitrate
-from ppssa_envs.tasks import EpisodeBatch, LiftingTask
-from ppssa_learners import registry
-from ppssa_learners.base import Learner
-import ppssa_envs.registry
-from ppssa_envs.registry import Registry
-from ppssa_envs.trace import Trace
-from ppssa_learners.exploration import random_change
-from ppssa_learners.updates import update_values
-from ppssa_learners.first_order import FirstOrderLearner
-from ppssa_learners.zero_order import ZeroOrderLearner
+from ppssa_learners.common.loop import run_learning
+from ppssa_envs.meta.architecture_selection import ArchitectureSelectionEnv
+from ppssa_envs.core.orderings import all_orderings, encode
+from ppssa_envs.core.ppssa import arbitrate
+from ppssa_envs.core.task import EpisodeBatch
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.common import registry
+from ppssa_learners.common.base import Learner
+import ppssa_envs.core.registry
+from ppssa_envs.core.registry import Registry
+from ppssa_envs.core.trace import Trace
+from ppssa_learners.decomposition.exploration import random_change
+from ppssa_learners.decomposition.updates import update_values
+from ppssa_learners.decomposition.first_order import FirstOrderLearner
+from ppssa_learners.decomposition.zero_order import ZeroOrderLearner
 
 
 # =========================================================================== helpers
@@ -165,7 +166,7 @@ def fresh_learner_registry(monkeypatch, entry_points):
         calls.append(kwargs)
         return [ep for ep in entry_points if ep.group == kwargs.get("group")]
 
-    monkeypatch.setattr(ppssa_envs.registry, "entry_points", fake_entry_points)
+    monkeypatch.setattr(ppssa_envs.core.registry, "entry_points", fake_entry_points)
     return calls
 
 
@@ -522,7 +523,7 @@ def test_random_change_with_fewer_layers():
 
 # =========================================================================== convergence
 class ToyTask:
-    """A deterministic 3-behaviour, 2-robot task (implements ``ppssa_envs.tasks.Task``).
+    """A deterministic 3-behaviour, 2-robot task (implements ``ppssa_envs.core.task.Task``).
 
     Every episode has the same 10 steps: 6 with every behaviour active, 3 with B0 and B1, 1 with
     B0 alone (robot 1 sees the same steps in another order). The reward of a record depends only

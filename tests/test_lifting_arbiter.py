@@ -1,4 +1,4 @@
-"""The learned-arbiter lifting env (``ppssa_envs.lifting_arbiter``): spaces, the PPSSA as a special
+"""The learned-arbiter lifting env (``ppssa_envs.lifting.arbiter``): spaces, the PPSSA as a special
 case bit for bit, the masking of inactive choices, seeding, the SB3 face and a short PPO run."""
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from gymnasium import spaces
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ppssa_envs import lifting_task as lt
-from ppssa_envs.lifting_arbiter import (ARBITER_INFO_DTYPES, ARBITER_INFO_KEYS, N_ARBITER_OBS, LiftingArbiterVectorEnv,
+from ppssa_envs.lifting import simulator as lt
+from ppssa_envs.lifting.arbiter import (ARBITER_INFO_DTYPES, ARBITER_INFO_KEYS, N_ARBITER_OBS, LiftingArbiterVectorEnv,
                                         sb3_arbiter_vec_env)
-from ppssa_envs.lifting_v0 import N_OBS
-from ppssa_envs.lifting_vector import LiftingVectorEnv
+from ppssa_envs.lifting.lifting import N_OBS
+from ppssa_envs.lifting.vector import LiftingVectorEnv
 
 SEEDS = [0, 7, 11, 123456789, 5, 99]
 
@@ -184,7 +184,7 @@ def test_bad_fallback(fallback, match):
 
 
 def test_importing_the_arbiter_env_needs_neither_sb3_nor_torch():
-    code = ("import sys, ppssa_envs.lifting_arbiter as la; la.LiftingArbiterVectorEnv(2).reset(seed=0); "
+    code = ("import sys, ppssa_envs.lifting.arbiter as la; la.LiftingArbiterVectorEnv(2).reset(seed=0); "
             "print('stable_baselines3' in sys.modules, 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]

@@ -9,11 +9,11 @@ from gymnasium import spaces
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import ppssa_envs  # noqa: F401  (registers ppssa/Lifting-v0)
-from ppssa_envs import lifting_task as lt
-from ppssa_envs.controller import PPSSAController, run_episode
-from ppssa_envs.lifting_task import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
-from ppssa_envs.lifting_v0 import AGENTS, LiftingParallelEnv, height_limit, parallel_env
-from ppssa_envs.ppssa import arbitrate
+from ppssa_envs.lifting import simulator as lt
+from ppssa_envs.lifting.controller import PPSSAController, run_episode
+from ppssa_envs.lifting.simulator import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
+from ppssa_envs.lifting.lifting import AGENTS, LiftingParallelEnv, height_limit, parallel_env
+from ppssa_envs.core.ppssa import arbitrate
 
 ENV_ID = "ppssa/Lifting-v0"
 PUSH_ON_TOP = (0, 1, 2, 3, 4)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from ppssa_envs import lifting_task as lt
-from ppssa_envs.lifting_task import (
+from ppssa_envs.lifting import simulator as lt
+from ppssa_envs.lifting.simulator import (
     BEHAVIOR_NAMES,
     HAND_DESIGNED,
     EpisodeConfig,
@@ -24,7 +24,7 @@ from ppssa_envs.lifting_task import (
     step_reward,
     tilt_degrees,
 )
-from ppssa_envs.ppssa import NO_LAYER, arbitrate
+from ppssa_envs.core.ppssa import NO_LAYER, arbitrate
 
 P = LiftingParams()
 # simulate's backends: the numpy reference and, where numba is installed, the compiled kernel

@@ -1,4 +1,4 @@
-"""The vectorised lifting env (``ppssa_envs.lifting_vector``) as a Gymnasium ``VectorEnv``: every
+"""The vectorised lifting env (``ppssa_envs.lifting.vector``) as a Gymnasium ``VectorEnv``: every
 copy equals the PettingZoo env bit for bit, autoreset, seeding, infos, wrappers, bad input."""
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from ppssa_envs import lifting_task as lt
-from ppssa_envs import lifting_v0
-from ppssa_envs.controller import PPSSAController
-from ppssa_envs.lifting_v0 import AGENTS, INFO_KEYS
-from ppssa_envs.lifting_vector import INFO_DTYPES, LiftingVectorEnv
+from ppssa_envs.lifting import simulator as lt
+from ppssa_envs.lifting import lifting as lifting_v0
+from ppssa_envs.lifting.controller import PPSSAController
+from ppssa_envs.lifting.lifting import AGENTS, INFO_KEYS
+from ppssa_envs.lifting.vector import INFO_DTYPES, LiftingVectorEnv
 
 
 def mixed_actions(rng, num_copies, gentle_from=2):
@@ -214,7 +214,7 @@ def test_bad_construction_reset_and_step_order():
     for bad in (0, 1.5, True, "2"):
         with pytest.raises(ValueError, match="num_copies must be an integer >= 1"):
             LiftingVectorEnv(bad)
-    with pytest.raises(TypeError, match="params must be a ppssa_envs.lifting_task.LiftingParams"):
+    with pytest.raises(TypeError, match="params must be a ppssa_envs.lifting.simulator.LiftingParams"):
         LiftingVectorEnv(2, params={"horizon": 3})
     with pytest.raises(TypeError, match="bogus"):
         LiftingVectorEnv(2, bogus=1)
@@ -234,7 +234,7 @@ def test_bad_construction_reset_and_step_order():
 
 
 def test_importing_the_vector_env_needs_neither_sb3_nor_torch():
-    code = ("import sys, ppssa_envs.lifting_vector as lv; lv.LiftingVectorEnv(2).reset(seed=0); "
+    code = ("import sys, ppssa_envs.lifting.vector as lv; lv.LiftingVectorEnv(2).reset(seed=0); "
             "print('stable_baselines3' in sys.modules, 'torch' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import ppssa_learners
-from ppssa_envs import lifting_task as lt
-from ppssa_envs.tasks import LiftingTask
+from ppssa_envs.lifting import simulator as lt
+from ppssa_envs.lifting.task import LiftingTask
 
 
 def tiny_trace(lost):

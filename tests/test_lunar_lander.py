@@ -15,8 +15,8 @@ pytest.importorskip("Box2D")
 import ppssa_envs  # noqa: E402,F401  (registers the meta-env and the task)
 import ppssa_learners  # noqa: E402
 from benchmarks.__main__ import main as cli  # noqa: E402
-from ppssa_envs import lunar_lander as ll  # noqa: E402
-from ppssa_envs.tasks import TASKS, make_task  # noqa: E402
+from ppssa_envs.worlds import lunar_lander as ll  # noqa: E402
+from ppssa_envs.core.task import TASKS, make_task  # noqa: E402
 
 SEEDS = np.arange(6)
 

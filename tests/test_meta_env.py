@@ -14,11 +14,11 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 import ppssa_envs
-from ppssa_envs import lifting_task
-from ppssa_envs.architecture_selection import ArchitectureSelectionEnv, ArchitectureSelectionVectorEnv
-from ppssa_envs.lifting_task import HAND_DESIGNED, LiftingParams, N_BEHAVIORS, N_ROBOTS
-from ppssa_envs.orderings import all_orderings, decode, encode
-from ppssa_envs.trace import Trace
+from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.meta.architecture_selection import ArchitectureSelectionEnv, ArchitectureSelectionVectorEnv
+from ppssa_envs.lifting.simulator import HAND_DESIGNED, LiftingParams, N_BEHAVIORS, N_ROBOTS
+from ppssa_envs.core.orderings import all_orderings, decode, encode
+from ppssa_envs.core.trace import Trace
 
 ENV_ID = "ppssa/ArchitectureSelection-v0"
 HORIZON = 60  # short episodes keep the suite fast; every check below holds for any horizon

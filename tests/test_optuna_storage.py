@@ -13,7 +13,7 @@ import pytest
 optuna = pytest.importorskip("optuna")
 
 import ppssa_learners  # noqa: E402
-from ppssa_learners.optuna_search import OptunaLearner, make_storage  # noqa: E402
+from ppssa_learners.baselines.optuna_search import OptunaLearner, make_storage  # noqa: E402
 
 N = 5
 

@@ -30,9 +30,9 @@ from benchmarks.oracle import (
     exhaustive_ranking,
     top_equivalence_class,
 )
-from ppssa_envs.registry import Registry
+from ppssa_envs.core.registry import Registry
 from ppssa_envs import HAND_DESIGNED, LiftingParams, all_orderings, encode
-from ppssa_envs import lifting_task
+from ppssa_envs.lifting import simulator as lifting_task
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = LiftingParams(horizon=30)
@@ -290,7 +290,7 @@ def test_unwritable_out_from_the_command_line(tmp_path):
 
 # --------------------------------------------------------------------------- any registered task
 def _cartpole_task(horizon: int = 25):
-    from ppssa_envs.behavior_task import Behavior, BehaviorTask
+    from ppssa_envs.core.behavior_task import Behavior, BehaviorTask
 
     fall = lambda s: s[:, 2] + 0.5 * s[:, 3]  # noqa: E731
     return BehaviorTask("CartPole-v1", [
@@ -346,7 +346,7 @@ def test_lifting_by_name_is_the_lifting_ranking(ranking):
 
 
 def test_rank_cli_on_a_registered_task(tmp_path, monkeypatch, capsys):
-    from ppssa_envs import tasks
+    from ppssa_envs.core import task as tasks
 
     fresh = Registry("task")  # a copy of the task registry, with one more task for this test
     for name, factory in tasks.TASKS.items():

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ppssa_envs.lifting_task import BEHAVIOR_NAMES
-from ppssa_envs.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
+from ppssa_envs.lifting.simulator import BEHAVIOR_NAMES
+from ppssa_envs.core.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
 
 
 @st.composite

@@ -26,10 +26,10 @@ from pettingzoo.test import (
 )
 
 import ppssa_envs  # noqa: F401  (registers ppssa/Lifting-v0)
-from ppssa_envs import lifting_task as lt
-from ppssa_envs import lifting_v0
-from ppssa_envs.controller import PPSSAController
-from ppssa_envs.lifting_v0 import AGENTS, INFO_KEYS
+from ppssa_envs.lifting import simulator as lt
+from ppssa_envs.lifting import lifting as lifting_v0
+from ppssa_envs.lifting.controller import PPSSAController
+from ppssa_envs.lifting.lifting import AGENTS, INFO_KEYS
 
 INFO_TYPES = {"episode_seed": int, "step": int, "tilt": float, "failed": bool, "success": bool,
               "step_reward": float, "lost_steps": int, "lost_reward": float}
@@ -271,7 +271,7 @@ def test_bad_reset_seed_and_options(seed):
 
 
 def test_bad_params_and_largest_episode_seed():
-    with pytest.raises(TypeError, match="params must be a ppssa_envs.lifting_task.LiftingParams.*dict"):
+    with pytest.raises(TypeError, match="params must be a ppssa_envs.lifting.simulator.LiftingParams.*dict"):
         lifting_v0.parallel_env(params={"horizon": 5})
     env = lifting_v0.parallel_env()
     _, infos = env.reset(options={"episode_seed": 2**64 - 1})

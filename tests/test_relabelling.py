@@ -1,7 +1,7 @@
 """Results do not depend on how the behaviours are numbered (``docs/design.md`` §5).
 
 A learner runs on the task as numbered and on the same task with its behaviours relabelled
-(:class:`~ppssa_envs.tasks.RelabelledTask`); its greedy orderings, mapped back to the original
+(:class:`~ppssa_envs.core.task.RelabelledTask`); its greedy orderings, mapped back to the original
 numbering, must have the same distribution of true values. The same check must detect the bias
 of breaking ties by ordering index (``ties="lowest"``), so it has the power to fail.
 """
@@ -13,9 +13,10 @@ import pytest
 
 import ppssa_learners
 from ppssa_envs import all_orderings, encode
-from ppssa_envs.synthetic import SyntheticTask
-from ppssa_envs.tasks import LiftingTask, RelabelledTask
-from ppssa_learners.loop import episode_seed_table, run_learning
+from ppssa_envs.synthetic.paper_shapes import SyntheticTask
+from ppssa_envs.core.task import RelabelledTask
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.common.loop import episode_seed_table, run_learning
 
 RUNS = 60
 REVERSED = np.array([4, 3, 2, 1, 0])

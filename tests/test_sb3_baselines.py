@@ -12,10 +12,10 @@ import gymnasium as gym  # noqa: E402
 
 import ppssa_envs  # noqa: E402,F401
 from benchmarks.compare import CompareConfig, run_compare  # noqa: E402
-from ppssa_learners.loop import episode_seed_table, run_learning  # noqa: E402
+from ppssa_learners.common.loop import episode_seed_table, run_learning  # noqa: E402
 from ppssa_envs import LiftingParams  # noqa: E402
-from ppssa_envs.tasks import LiftingTask  # noqa: E402
-from ppssa_learners.sb3_baselines import (ALGORITHMS, BUDGET_DEPENDENT, HYPERPARAMETERS, SB3Learner,  # noqa: E402
+from ppssa_envs.lifting.task import LiftingTask  # noqa: E402
+from ppssa_learners.baselines.sb3_baselines import (ALGORITHMS, BUDGET_DEPENDENT, HYPERPARAMETERS, SB3Learner,  # noqa: E402
                                           run_on_meta_env)
 
 HORIZON = 30

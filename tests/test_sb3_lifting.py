@@ -17,9 +17,9 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor, VecNormalize  # noqa: E402
 
-from ppssa_envs import lifting_v0  # noqa: E402
-from ppssa_envs.lifting_v0 import AGENTS, INFO_KEYS  # noqa: E402
-from ppssa_envs.lifting_vector import LiftingSB3VecEnv, sb3_vec_env  # noqa: E402
+from ppssa_envs.lifting import lifting as lifting_v0  # noqa: E402
+from ppssa_envs.lifting.lifting import AGENTS, INFO_KEYS  # noqa: E402
+from ppssa_envs.lifting.vector import LiftingSB3VecEnv, sb3_vec_env  # noqa: E402
 
 SB3_INFO_KEYS = set(INFO_KEYS) | {"TimeLimit.truncated"}
 
@@ -138,7 +138,7 @@ def test_ppo_trains_on_the_vector_env_with_a_seed_and_is_reproducible():
 
 def test_the_sb3_class_is_imported_on_demand_with_a_clear_error_without_sb3():
     code = ("import sys; sys.modules['stable_baselines3'] = None\n"
-            "import ppssa_envs.lifting_vector as lv\n"
+            "import ppssa_envs.lifting.vector as lv\n"
             "lv.LiftingVectorEnv(1).reset(seed=0)\n"
             "try:\n    lv.sb3_vec_env(1)\nexcept ImportError as e:\n    print(e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

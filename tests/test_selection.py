@@ -11,12 +11,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import ppssa_learners
-from ppssa_envs.orderings import all_orderings
-from ppssa_envs.ppssa import arbitrate
-from ppssa_envs.subset_dp import subset_dp
-from ppssa_learners import scores
-from ppssa_learners.objectives import make_objective
-from ppssa_learners.search import ENUMERATION_LIMIT, neighbours, resolve_search, select
+from ppssa_envs.core.orderings import all_orderings
+from ppssa_envs.core.ppssa import arbitrate
+from ppssa_envs.core.subset_dp import subset_dp
+from ppssa_learners.common import scores
+from ppssa_learners.common.objectives import make_objective
+from ppssa_learners.common.search import ENUMERATION_LIMIT, neighbours, resolve_search, select
 
 RULES = [("zo", "pooled"), ("zo", "conditional"), ("fo", "pooled"), ("fo", "conditional"), ("fo", "weighted")]
 

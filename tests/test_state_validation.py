@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import ppssa_learners
-from ppssa_envs.tasks import LiftingTask
-from ppssa_learners.loop import episode_seed_table, run_learning
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.common.loop import episode_seed_table, run_learning
 
 
 @pytest.fixture(scope="module")

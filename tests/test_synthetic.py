@@ -10,11 +10,11 @@ import pytest
 
 import ppssa_envs  # noqa: F401  (registers the meta-env and task="synthetic")
 import ppssa_learners
-from ppssa_learners.loop import episode_seed_table, run_learning
-from ppssa_envs.orderings import all_orderings
-from ppssa_envs.ppssa import arbitrate
-from ppssa_envs.synthetic import SyntheticTask
-from ppssa_envs.tasks import TASKS, make_task
+from ppssa_learners.common.loop import episode_seed_table, run_learning
+from ppssa_envs.core.orderings import all_orderings
+from ppssa_envs.core.ppssa import arbitrate
+from ppssa_envs.synthetic.paper_shapes import SyntheticTask
+from ppssa_envs.core.task import TASKS, make_task
 
 
 @pytest.mark.parametrize("shape", ["zo", "fo"])

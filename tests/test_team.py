@@ -7,8 +7,8 @@ import pettingzoo
 import pytest
 
 import ppssa_envs  # noqa: F401  (registers the envs)
-from ppssa_envs import lifting_task as lt
-from ppssa_learners.team import PerRobotLearners, run_per_robot_episode
+from ppssa_envs.lifting import simulator as lt
+from ppssa_learners.common.team import PerRobotLearners, run_per_robot_episode
 
 
 def make_env():

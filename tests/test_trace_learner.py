@@ -1,4 +1,4 @@
-"""The trace learner (``ppssa_learners.trace_learner``): decomposed values, the score weights,
+"""The trace learner (``ppssa_learners.trace.learner``): decomposed values, the score weights,
 exact counterfactual returns, the returns guard, ties, relabelling, seeding and save/load."""
 
 from __future__ import annotations
@@ -13,14 +13,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import ppssa_learners
-from ppssa_learners.loop import run_learning
-from ppssa_envs.orderings import all_orderings, encode
-from ppssa_envs.ppssa import arbitrate
-from ppssa_envs.synthetic import SyntheticTask
-from ppssa_envs.tasks import EpisodeBatch, LiftingTask
-from ppssa_learners.scores import fo_weighted_scores, zo_conditional_scores as zo_weighted_scores
-from ppssa_learners.search import neighbours
-from ppssa_learners.trace_learner import TraceLearner, score_weights
+from ppssa_learners.common.loop import run_learning
+from ppssa_envs.core.orderings import all_orderings, encode
+from ppssa_envs.core.ppssa import arbitrate
+from ppssa_envs.synthetic.paper_shapes import SyntheticTask
+from ppssa_envs.core.task import EpisodeBatch
+from ppssa_envs.lifting.task import LiftingTask
+from ppssa_learners.common.scores import fo_weighted_scores, zo_conditional_scores as zo_weighted_scores
+from ppssa_learners.common.search import neighbours
+from ppssa_learners.trace.learner import TraceLearner, score_weights
 
 
 # =========================================================================== helpers
@@ -297,7 +298,7 @@ def test_local_search_finds_the_enumerated_optimum_on_small_tasks(lifting):
 @settings(max_examples=20, deadline=None)
 @given(st.integers(2, 6), st.sampled_from(["conditional", "weighted", "zo"]), st.integers(0, 2**31 - 1))
 def test_direct_scores_equal_the_weights(n, form, seed):
-    from ppssa_learners.trace_learner import direct_scores
+    from ppssa_learners.trace.learner import direct_scores
 
     rng = np.random.default_rng(seed)
     patterns = rng.random((9, n)) < 0.4
@@ -312,7 +313,7 @@ def test_direct_scores_equal_the_weights(n, form, seed):
 @settings(max_examples=30, deadline=None)
 @given(st.integers(1, 9), st.integers(0, 2**31 - 1))
 def test_layers_by_matrix_product_equal_arbitration(n, seed):
-    from ppssa_learners.trace_learner import _layers
+    from ppssa_learners.trace.learner import _layers
 
     rng = np.random.default_rng(seed)
     patterns = rng.random((11, n)) < rng.random()

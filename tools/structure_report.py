@@ -15,7 +15,7 @@ PACKAGES = ("ppssa_envs", "ppssa_learners", "benchmarks")
 def report(root: Path) -> str:
     modules, functions = [], []
     for package in PACKAGES:
-        for path in sorted((root / package).glob("*.py")):
+        for path in sorted((root / package).rglob("*.py")):
             text = path.read_text(encoding="utf-8")
             name = str(path.relative_to(root))
             modules.append((len(text.splitlines()), name))

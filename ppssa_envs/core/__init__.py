@@ -1,0 +1,1 @@
+"""The task-agnostic core: PPSSA arbitration, orderings, the trace, seeding, validation, registries,\nthe :class:`~ppssa_envs.core.task.Task` interface and the :class:`~ppssa_envs.core.behavior_task.BehaviorTask`\nadapter. It imports no task."""

@@ -1,0 +1,1 @@
+"""The paper's three-robot lifting task: the model and batch simulator (``simulator``), its compiled\nkernel, the meta-env task (``task``), the PettingZoo env (``lifting``; public as ``ppssa_envs.lifting_v0``),\nthe Gymnasium vector envs (``vector``, ``arbiter``), the SB3 vector envs (``sb3``), the controller and rendering."""

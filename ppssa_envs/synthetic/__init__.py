@@ -1,0 +1,1 @@
+"""Synthetic PPSSA tasks with exact values (``task="synthetic"``)."""

@@ -1,0 +1,74 @@
+"""What the traces showed of the activation patterns: the input of the selection rules."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ppssa_envs.core.ppssa import activation_patterns
+
+__all__ = ["ActivationStats"]
+
+
+class ActivationStats:
+    """Counts of what the traces showed, for the selection rules.
+
+    * ``layer_counts[i]``: records in which layer ``i`` controlled — the pooled
+      ``P(L_i is cont.)`` is their frequency (it ignores that it depends on ``T``);
+    * ``pattern_counts``: how often each activation pattern over all ``n`` behaviours occurred
+      (every predicate is evaluated on every step, whatever ``T``), from which the weighted rules
+      estimate, for any candidate ``T``, how often each layer would control and which behaviour
+      would be next active.
+    """
+
+    def __init__(self, n_behaviors: int, n_layers: int) -> None:
+        self.n_behaviors, self.n_layers = n_behaviors, n_layers
+        self.layer_counts = np.zeros(n_layers, dtype=np.int64)
+        self.pattern_keys = np.zeros(0, dtype=np.int64)  # sorted pattern integers seen
+        self.pattern_counts = np.zeros(0, dtype=np.int64)
+
+    def add(self, active: np.ndarray, controlling: np.ndarray) -> None:
+        ctrl = controlling[controlling >= 0]
+        self.layer_counts += np.bincount(ctrl, minlength=self.n_layers)
+        keys, counts = np.unique(activation_patterns(active.reshape(-1, self.n_behaviors)), return_counts=True)
+        merged = np.union1d(self.pattern_keys, keys)
+        total = np.zeros(merged.size, dtype=np.int64)
+        total[np.searchsorted(merged, self.pattern_keys)] += self.pattern_counts
+        total[np.searchsorted(merged, keys)] += counts
+        self.pattern_keys, self.pattern_counts = merged, total
+
+    def layer_probabilities(self) -> np.ndarray:
+        """Observed frequency of each layer controlling; uniform before any record."""
+        total = self.layer_counts.sum()
+        if total == 0:
+            return np.full(self.n_layers, 1.0 / self.n_layers)
+        return self.layer_counts / total
+
+    def patterns(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(active (U, n) bool, probability (U,))`` of the patterns seen so far."""
+        bits = ((self.pattern_keys[:, None] >> np.arange(self.n_behaviors)) & 1).astype(bool)
+        total = self.pattern_counts.sum()
+        probs = self.pattern_counts / total if total else self.pattern_counts.astype(float)
+        return bits, probs
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {"layer_counts": self.layer_counts.copy(), "pattern_keys": self.pattern_keys.copy(),
+                "pattern_counts": self.pattern_counts.copy()}
+
+    def load(self, state: dict[str, Any]) -> None:
+        """Adopt ``state`` (from :meth:`state`), validated: counts non-negative, layer counts one
+        per layer, pattern keys sorted, distinct and within the ``2^n`` patterns."""
+        try:
+            layer_counts = np.array(state["layer_counts"], dtype=np.int64)
+            keys = np.array(state["pattern_keys"], dtype=np.int64)
+            counts = np.array(state["pattern_counts"], dtype=np.int64)
+        except (KeyError, TypeError, ValueError, OverflowError) as error:
+            raise ValueError(f"state['stats'] is not activation statistics: {error!r}") from None
+        if layer_counts.shape != (self.n_layers,) or (layer_counts < 0).any():
+            raise ValueError(f"state['stats']['layer_counts'] must be {self.n_layers} counts >= 0, got {layer_counts}")
+        if keys.ndim != 1 or counts.shape != keys.shape or (counts < 0).any():
+            raise ValueError("state['stats'] pattern_keys and pattern_counts must be equal-length, counts >= 0")
+        if keys.size and (keys.min() < 0 or keys.max() >= 2**self.n_behaviors or (np.diff(keys) <= 0).any()):
+            raise ValueError(f"state['stats']['pattern_keys'] must be sorted distinct patterns in [0, 2^{self.n_behaviors})")
+        self.layer_counts, self.pattern_keys, self.pattern_counts = layer_counts, keys, counts

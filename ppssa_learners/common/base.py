@@ -1,0 +1,150 @@
+"""The interface every architecture learner implements."""
+
+from __future__ import annotations
+
+import copy
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ppssa_envs.core.orderings import n_orderings, validate_ordering
+from ppssa_envs.core.validation import check_int, check_number
+
+__all__ = ["Learner"]
+
+
+class Learner(ABC):
+    """An architecture learner: proposes orderings, learns from finished episodes.
+
+    Args:
+        n_behaviors: ``n``, the size of the behaviour repertoire.
+        n_layers: ``m <= n``, the number of layers (default ``n``).
+        seed: seed of the learner's own generator (exploration, tie-breaking).
+
+    A learner is driven episode by episode: ``propose()`` gives the ordering to run next
+    (exploration included), ``learn(ordering, reward, info)`` takes the episode's outcome — the
+    meta-environment's ``info`` with ``"architecture"`` and ``"trace"`` — and ``greedy()`` is
+    the best ordering by current knowledge, without exploration.
+    """
+
+    name: str = "learner"
+    #: whether learn() needs info["trace"] (ZO, FO) or only the episode reward (bandits)
+    uses_trace: bool = False
+
+    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None) -> None:
+        self.n_behaviors = int(n_behaviors)
+        self.n_layers = self.n_behaviors if n_layers is None else n_layers
+        self.n_orderings = n_orderings(self.n_behaviors, self.n_layers)  # validates n, m
+        self.n_layers = int(self.n_layers)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)  # an int, None, or a sequence of them (per-robot streams)
+        self.episodes = 0  # learn() calls so far
+
+    # ------------------------------------------------------------------ interface
+    @abstractmethod
+    def propose(self) -> tuple[int, ...]:
+        """The ordering for the next episode, exploration included."""
+
+    @abstractmethod
+    def greedy(self) -> tuple[int, ...]:
+        """The best ordering by current knowledge, without exploration."""
+
+    @abstractmethod
+    def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
+        """Update from one finished episode run under ``ordering``."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue identically: arrays, counters, the generator's state."""
+        return {"name": self.name, "n_behaviors": self.n_behaviors, "n_layers": self.n_layers,
+                "episodes": self.episodes, "rng": self.rng.bit_generator.state, **self._arrays()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from a :meth:`state_dict`. Everything is validated before anything is
+        assigned: a state that is rejected (``ValueError`` naming the field) leaves the learner
+        exactly as it was."""
+        if not isinstance(state, Mapping):
+            raise ValueError(f"a learner state is a mapping from state_dict(), got {type(state).__name__}")
+        staged = copy.deepcopy(self)  # load into a copy; adopt it only when all of it passed
+        staged._load(state)
+        self.__dict__.update(staged.__dict__)
+
+    def _checked_options(self, state: Mapping[str, Any], keys: tuple[str, ...] = ()) -> dict[str, Any]:
+        """``state["options"]``, validated as ``__init__`` validates them (a learner is built with
+        them and dropped), after checking that ``state`` has ``keys`` and ``"options"``."""
+        missing = [k for k in ("options", *keys) if k not in state]
+        if missing:
+            raise ValueError(f"the learner state lacks {missing}")
+        options = state["options"]
+        if not isinstance(options, dict):
+            raise ValueError(f"state['options'] must be a dict of the learner's options, got {options!r}")
+        try:
+            type(self)(self.n_behaviors, self.n_layers, **options)
+        except TypeError as error:
+            raise ValueError(f"state['options'] is not this learner's: {error}") from None
+        return options
+
+    def _load(self, state: Mapping[str, Any]) -> None:
+        """Validate and apply ``state`` (override: call ``super()._load(state)`` first)."""
+        missing = [k for k in ("name", "n_behaviors", "n_layers", "episodes", "rng", *self._arrays()) if k not in state]
+        if missing:
+            raise ValueError(f"the learner state lacks {missing}")
+        if state["name"] != self.name:
+            raise ValueError(f"state is for learner {state['name']!r}, not {self.name!r}")
+        if (state["n_behaviors"], state["n_layers"]) != (self.n_behaviors, self.n_layers):
+            raise ValueError(
+                f"state is for n={state['n_behaviors']}, m={state['n_layers']}; this learner has "
+                f"n={self.n_behaviors}, m={self.n_layers}"
+            )
+        self.episodes = check_int("state['episodes']", state["episodes"], 0)
+        try:
+            self.rng.bit_generator.state = state["rng"]
+        except (TypeError, ValueError, KeyError) as error:
+            raise ValueError(f"state['rng'] is not a state of this learner's generator: {error}") from None
+        for key, value in self._arrays().items():
+            if isinstance(value, np.ndarray):
+                setattr(self, key, _checked_array(key, state[key], value))
+            else:
+                setattr(self, key, type(value)(state[key]))
+
+    def _arrays(self) -> dict[str, Any]:
+        """The learner's own state, by attribute name (override)."""
+        return {}
+
+
+    # ------------------------------------------------------------------ helpers
+    def check_ordering(self, ordering: Any) -> tuple[int, ...]:
+        return validate_ordering(ordering, self.n_behaviors, self.n_layers)
+
+    def check_episode(self, ordering: Any, reward: Any, info: dict[str, Any] | None) -> tuple[int, ...]:
+        """Validate a learn() call: the ordering, a finite reward, an info that matches."""
+        ordering = self.check_ordering(ordering)
+        check_number("reward", reward)
+        if info is not None and "architecture" in info:
+            architecture = tuple(int(x) for x in info["architecture"])
+            if architecture != ordering:
+                raise ValueError(
+                    f"learn() was given ordering {ordering} but info['architecture'] is {architecture}: "
+                    "the trace belongs to another ordering"
+                )
+        return ordering
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(n_behaviors={self.n_behaviors}, n_layers={self.n_layers}, seed={self.seed})"
+
+
+def _checked_array(key: str, loaded: Any, current: np.ndarray) -> np.ndarray:
+    """``loaded`` as an array shaped and typed like ``current``: finite, and (integer arrays:
+    counts, visits) non-negative; a ``ValueError`` naming ``key`` otherwise."""
+    try:
+        array = np.array(loaded, dtype=current.dtype)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"state[{key!r}] is not an array of {current.dtype}") from None
+    if array.shape != current.shape:
+        raise ValueError(f"state[{key!r}] has shape {array.shape}, expected {current.shape}")
+    if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
+        raise ValueError(f"state[{key!r}] contains NaN or infinite values")
+    if np.issubdtype(array.dtype, np.integer) and (array < 0).any():
+        raise ValueError(f"state[{key!r}] contains negative entries")
+    return array

@@ -1,0 +1,1 @@
+"""The paper's learners: zero-order (``"zo"``) and first-order (``"fo"``) value decompositions."""

@@ -1,0 +1,537 @@
+"""A trace learner of our own: exact counterfactual returns guard a Thompson-sampled decomposition.
+
+``ppssa_learners.make("trace", n_behaviors=5, seed=0)``. It sees what every trace learner sees
+(the meta-environment's episode reward and ``info["trace"]`` for the orderings it chose) and
+nothing else: never the simulator, an oracle or the episode seeds. Three parts, each answering
+one weakness of the paper's learners.
+
+**1. Decomposed values (what to believe).** The first-order table of the paper, ``V_{i0}`` (19)
+and ``V_{i>j}`` (16), kept as *sample means* of the records credited to each entry by (23)/(24)
+(a record is one robot at one step; each step lost after a slip is one more record of the slip
+step's entries, as in the paper's learners). Sample means satisfy (14); (36)'s
+``α = 0.1·0.99^e`` does not (``Σ α`` is finite), which freezes the paper's tables after a few
+hundred episodes. The score of a candidate ``T`` (``form``):
+
+* ``"conditional"`` (default): (22) as printed — the unweighted sum ``V_{T(i)0} + Σ_{q>i}
+  V_{T(i)>T(q)}`` — times ``P(L_i controls | T)``, estimated *for each candidate* from the
+  activation patterns seen so far, arbitrated under ``T``;
+* ``"weighted"``: ``Σ_s p(s) V[T(c_s), T(q_s)]`` over the patterns ``s`` seen (``c_s``, ``q_s``
+  the controlling and next active layers of ``T`` in ``s``);
+* ``"zo"``: (11) with ``P(L_i controls | T)``, on a ZO table ``V[layer, behaviour]`` credited by
+  (13) (then the table is ``(m, n)``).
+
+For fixed pattern statistics every form is linear in the table, ``score(T) = W(T) · V``
+(:func:`score_weights`), so scoring all candidates under a drawn table is one product.
+
+**2. Combinatorial Thompson sampling (what to try).** ``propose()`` draws every table entry from
+a Normal posterior ``N(mean_e, (c·s_e)² / k_e)`` (``c = thompson_scale``, ``k_e`` the number of
+episodes that credited ``e``, ``s_e`` the spread of ``e``'s per-episode means once ``k_e >= 3``
+and the spread of all credited records before; an entry never credited is drawn from
+``N(0, (c·s)²)``), scores every candidate under the drawn table and plays the argmax among the
+orderings not ruled out (part 3): enumeration up to :data:`ENUMERATION_LIMIT` orderings, local
+search beyond. Records of one episode are strongly correlated, so the posterior counts episodes,
+not records. This replaces the paper's random swap: an ordering is tried about as often as it
+could be the best under the current uncertainty, so the entries that decide the argmax are the
+ones that get sampled. With probability ``uniform0 / sqrt(1 + t/100)`` (``t`` episodes so far)
+the proposal is instead a uniformly random ordering not ruled out: every ordering keeps being
+tried (the rate sums to infinity), which part 3 needs.
+
+**3. Exact counterfactual returns (what to trust).** The dynamics are deterministic given the
+episode and the sequence of controlling behaviours, and an ordering is a function from
+activation patterns to the behaviour that controls. So an ordering ``T'`` that picks the same
+behaviour as the played ``T`` in every activation pattern of the episode's trace (every robot,
+every step) would have produced exactly the same episode and the same reward: an exact, free
+sample of ``T'``. Which ``T'`` agree depends on the episode, so pooling such samples naively is
+biased (an ordering that differs from ``T`` only in a rare situation would inherit exactly the
+episodes in which that situation did not arise). The learner pools them without that bias: the
+episodes are grouped by the ordering played, and ``T'`` inherits a group's rewards only when it
+agreed with *every* episode of the group, so the group is an unbiased sample of ``T'`` as well
+(which episodes it holds did not depend on them). Agreement is tested on behaviours, not
+commands (the trace has no commands), so it is conservative: two orderings whose different
+behaviours happen to command the same velocity do not pool. An ordering is **ruled out** when
+the upper bound of its pooled returns lies below the best lower bound of any ordering, bounds
+``mean ± beta(t)·sd/sqrt(count)`` with ``beta(t) = confidence · sqrt(2 ln(1 + t))`` (``sd`` the
+pooled spread, at least ``sd_floor`` times the spread of all episode rewards; an ordering with
+fewer than 2 pooled rewards is never ruled out and never rules out). ``greedy()`` is the best
+*decomposed* score among the orderings not ruled out. A bias of the decomposition (state
+confounded with action, a misspecified form) can reorder good orderings, but it cannot hold the
+learner for ever on an ordering whose own returns are worse: the bounds are recomputed every
+episode, every ordering keeps being sampled, and the width grows only like ``sqrt(ln t)``, so a
+worse greedy ordering is ruled out once its returns and a better ordering's are known well
+enough — consistency, at the speed of the returns (measured below: slow for the lifting task's
+misspecified ``form="weighted"``).
+
+**Measured** on the lifting task by ``python -m benchmarks compare --methods trace,fo,zo,ppo
+--budgets 50,200,1000 --seeds 20``, at
+δz = 0.2 and with ``--delta-z 0.05``: the final greedy ordering is in the top class in 20 of 20
+seeds at budgets 50, 200 and 1000, regret 0.0000 at 1000, at both δz; episodes to 95% *and
+stay*: median 6 (δz = 0.2) and 5.5 (δz = 0.05), the slowest seed 23, against PPO's 100 and 220
+(the best baseline). Ablations, δz = 0.2, 20 seeds: without Thompson sampling (greedy ordering
+plus the uniform probes) 85% in the top class at budget 50 (100% from 200 on); ``form="zo"``
+85% at 50, 90% at 1000; ``form="weighted"`` 0% at every budget (it prefers a tilt-blind
+ordering), regret at 1000 0.095 with the returns and 0.150 without them; without the uniform
+probes (``uniform0=0``) the same top-class shares and a median of 3 episodes to stay, but no
+guarantee of consistency. With the default form the returns never changed the greedy ordering on
+the lifting task (20 runs × 50 episodes): its decomposition is not biased there. Where it is —
+CartPole's rewards are all positive, so (22)'s unweighted sum favours the always-active behaviour
+on top (README, "Your own behaviours") — the returns correct it: seed 0 still had it on top
+after 30 episodes, and had the right ordering after 60 and 100.
+
+**Ties**: scores within 1e-12 of the best (relative) tie; the previous greedy ordering stays when
+it is among them, otherwise one is drawn uniformly by the learner's generator — never by index,
+so results are invariant, in distribution, to a relabelling of the behaviours. Seeded runs are
+reproducible bit for bit; ``state_dict`` holds the generator and every table.
+
+Options (defaults): ``form`` (``"conditional"``), ``thompson_scale`` (1), ``uniform0`` (0.1),
+``confidence`` (1), ``sd_floor`` (0.25), ``search`` (``"auto"``: enumerate up to
+:data:`ENUMERATION_LIMIT` orderings, local search beyond; or ``"enumerate"`` / ``"local"``),
+``guard`` (True; False drops the returns, for ablations). Beyond enumeration the returns are
+kept per stored episode and tested on demand for the local search's choice against the played
+orderings (the played ordering with the best lower bound replaces a choice that is ruled out).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ppssa_envs.core.orderings import all_orderings, encode
+from ppssa_envs.core.ppssa import activation_patterns, arbitrate
+from ppssa_envs.core.trace import Trace
+from ppssa_envs.core.validation import check_number
+from ppssa_learners.common.activation_stats import ActivationStats
+from ppssa_learners.common.base import Learner, _checked_array
+from ppssa_learners.common.registry import register
+from ppssa_learners.common.search import neighbours
+
+__all__ = ["TraceLearner", "FORMS", "ENUMERATION_LIMIT", "SEARCHES"]
+
+FORMS = ("conditional", "weighted", "zo")
+SEARCHES = ("auto", "enumerate", "local")
+#: enumerate every ordering up to this many (7! = 5040); local search beyond (at 8! = 40320 the
+#: per-episode rescoring of every ordering costs seconds, local search milliseconds)
+ENUMERATION_LIMIT = 5040
+#: relative tolerance under which two scores are an exact tie
+TIE_TOLERANCE = 1e-12
+#: episodes over which the uniform share decays by 1/sqrt(2)
+UNIFORM_HALF_LIFE = 100.0
+#: local search (large n) restarts from a random ordering every this many episodes
+RESTART_EVERY = 10
+
+
+def _layers(orderings: np.ndarray, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Controlling / next active layer of each ordering (K, m) in each pattern (U, n): (K, U),
+    as :func:`ppssa_envs.core.ppssa.arbitrate` gives them.
+
+    One matrix product instead of a (K, U, m) gather: layer ``i`` of ``T`` weighs ``2^(m-1-i)``,
+    so the highest set bit of ``Σ_{b active} weight_T(b)`` is the controlling layer and the next
+    bit below it the next active one (exact in float64 for ``m <= 52``).
+    """
+    k, m = orderings.shape
+    if m > 52:
+        active = np.broadcast_to(patterns, (k,) + patterns.shape)
+        return arbitrate(active, orderings)
+    weights = np.zeros((k, patterns.shape[1]))
+    np.put_along_axis(weights, orderings, np.exp2(np.arange(m - 1, -1, -1, dtype=float))[None, :], axis=1)
+    total = weights @ patterns.T.astype(float)  # (K, U)
+    _, exponent = np.frexp(total)  # total = mantissa * 2**exponent, mantissa in [0.5, 1)
+    ctrl = np.where(total > 0, m - exponent, -1)
+    rest = total - np.where(total > 0, np.ldexp(1.0, exponent - 1), 0.0)
+    _, exponent = np.frexp(rest)
+    nxt = np.where(rest > 0, m - exponent, -1)
+    return ctrl, nxt
+
+
+def score_weights(orderings: np.ndarray, patterns: np.ndarray, probs: np.ndarray, n: int,
+                  form: str) -> np.ndarray:
+    """``W`` with ``score(T_k) = W[k] · V.ravel()``: (K, n·(n+1)) for an FO table ``V`` (n, n+1),
+    (K, m·n) for a ZO table (m, n).
+
+    ``"conditional"``: (22) with ``P(L_i controls | T)`` = the probability, over the patterns
+    seen, that layer ``i`` is the highest active layer of ``T``; every lower behaviour ``j``
+    adds ``V_{T(i)>j}`` unweighted, as printed. ``"weighted"``: ``Σ_s p(s) V[T(c_s), T(q_s)]``
+    (column 0 when nobody is next active). ``"zo"``: (11) with ``P(L_i controls | T)``,
+    ``Σ_i P(L_i | T) V[i, T(i)]``.
+    """
+    k, m = orderings.shape
+    width = n + 1
+    w = np.zeros((k, m * n if form == "zo" else n * width))
+    rows = np.arange(k)
+    if patterns.shape[0] == 0:
+        return w
+    ctrl, nxt = _layers(orderings, patterns)  # (K, U)
+    if form in ("conditional", "zo"):
+        layer_p = np.stack([(ctrl == i).astype(float) @ probs for i in range(m)], axis=1)  # (K, m)
+        for i in range(m):
+            if form == "zo":
+                w[rows, i * n + orderings[:, i]] += layer_p[:, i]
+                continue
+            upper = orderings[:, i] * width
+            w[rows, upper] += layer_p[:, i]
+            for q in range(i + 1, m):
+                w[rows, upper + orderings[:, q] + 1] += layer_p[:, i]
+        return w
+    top = np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1)
+    column = np.where(nxt >= 0, np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1) + 1, 0)
+    entry = np.where(ctrl >= 0, top * width + column, -1)  # (K, U)
+    for u in range(patterns.shape[0]):
+        ok = entry[:, u] >= 0
+        w[rows[ok], entry[ok, u]] += probs[u]
+    return w
+
+
+def direct_scores(orderings: np.ndarray, patterns: np.ndarray, probs: np.ndarray, table: np.ndarray,
+                  form: str) -> np.ndarray:
+    """``score_weights(...) @ table.ravel()`` without building ``W``: for a batch of orderings
+    (local search), ``O(K·U·n)``."""
+    k, m = orderings.shape
+    if patterns.shape[0] == 0:
+        return np.zeros(k)
+    ctrl, nxt = _layers(orderings, patterns)  # (K, U)
+    if form in ("conditional", "zo"):
+        flat = (np.arange(k)[:, None] * m + ctrl)[ctrl >= 0]
+        weights = np.broadcast_to(probs, ctrl.shape)[ctrl >= 0]
+        layer_p = np.bincount(flat, weights=weights, minlength=k * m).reshape(k, m)
+        if form == "zo":
+            return (table[np.arange(m), orderings] * layer_p).sum(axis=1)
+        pair = table[orderings[:, :, None], orderings[:, None, :] + 1]  # (K, m, m): V[T(i), T(q)]
+        per_layer = table[orderings, 0] + np.triu(pair, k=1).sum(axis=2)
+        return (per_layer * layer_p).sum(axis=1)
+    top = np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1)
+    column = np.where(nxt >= 0, np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1) + 1, 0)
+    return np.where(ctrl >= 0, table[top, column], 0.0) @ probs
+
+
+@register("trace", group="trace",
+          description="this project's trace learner: Thompson sampling over the FO table, guarded by exact counterfactual returns")
+class TraceLearner(Learner):
+    """Thompson sampling over the decomposed (FO) values, guarded by exact counterfactual
+    returns. The algorithm, its options and its rules: the module docstring."""
+
+    name = "trace"
+    uses_trace = True
+
+    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
+                 form: str = "conditional", thompson_scale: float = 1.0, uniform0: float = 0.1,
+                 confidence: float = 1.0, sd_floor: float = 0.25, search: str = "auto", guard: bool = True) -> None:
+        super().__init__(n_behaviors, n_layers, seed)
+        if form not in FORMS:
+            raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+        if search not in SEARCHES:
+            raise ValueError(f"search must be one of {SEARCHES}, got {search!r}")
+        if not isinstance(guard, (bool, np.bool_)):
+            raise TypeError(f"guard must be a bool, got {guard!r}")
+        self.form, self.search, self.guard = form, search, bool(guard)
+        self.thompson_scale = check_number("thompson_scale", thompson_scale, 0)
+        self.uniform0 = check_number("uniform0", uniform0, 0, 1)
+        self.confidence = check_number("confidence", confidence, 0, low_open=True)
+        self.sd_floor = check_number("sd_floor", sd_floor, 0, 1)
+        n = self.n_behaviors
+        self.enumerate = search == "enumerate" or (search == "auto" and self.n_orderings <= ENUMERATION_LIMIT)
+        # decomposed values: per entry, records' sum / count and per-episode means' sum / sum of squares / count
+        shape = (self.n_layers, n) if form == "zo" else (n, n + 1)
+        self.record_sum, self.record_count = np.zeros(shape), np.zeros(shape, dtype=np.int64)
+        self.episode_mean_sum, self.episode_mean_sq = np.zeros(shape), np.zeros(shape)
+        self.episode_count = np.zeros(shape, dtype=np.int64)
+        self.reward_moments = np.zeros(3)  # count, sum, sum of squares of every credited record
+        self.stats = ActivationStats(n, self.n_layers)
+        # returns: one group per played ordering
+        self.group_keys: list[tuple[int, ...]] = []
+        self.group_moments = np.zeros((0, 3))  # count, sum, sum of squares of the group's rewards
+        self.episode_moments = np.zeros(3)  # of every episode reward
+        if self.enumerate:
+            self.candidates = all_orderings(n, self.n_layers)
+            self.group_agrees = np.zeros((0, self.candidates.shape[0]), dtype=bool)  # agreed with every episode
+        else:
+            self.candidates = None
+            # every stored episode's distinct patterns, the behaviour that controlled in each, its group
+            self.seen_patterns = np.zeros((0, n), dtype=bool)
+            self.seen_behaviours = np.zeros(0, dtype=np.int64)
+            self.seen_groups = np.zeros(0, dtype=np.int64)
+        self._greedy: tuple[int, ...] | None = None
+        self._greedy_valid = False
+        self._weights: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ values
+    def values(self) -> np.ndarray:
+        """The decomposed table: sample means, 0 where nothing was credited yet."""
+        return np.divide(self.record_sum, self.record_count, out=np.zeros_like(self.record_sum),
+                         where=self.record_count > 0)
+
+    def _pooled_sd(self) -> float:
+        count, total, squares = self.reward_moments
+        if count < 2:
+            return 1.0
+        return float(math.sqrt(max(squares / count - (total / count) ** 2, 0.0)) or 1.0)
+
+    def _posterior_sample(self) -> np.ndarray:
+        """One draw of the whole table from its per-entry Normal posterior (part 2)."""
+        pooled = self._pooled_sd()
+        k = self.episode_count
+        safe = np.maximum(k, 1)
+        mean_of_means = self.episode_mean_sum / safe
+        var = np.maximum(self.episode_mean_sq / safe - mean_of_means**2, 0.0) * k / np.maximum(k - 1, 1)
+        spread = np.where(k >= 3, np.sqrt(var), pooled)
+        scale = self.thompson_scale * np.where(k > 0, spread / np.sqrt(safe), pooled)
+        return self.values() + scale * self.rng.standard_normal(scale.shape)
+
+    def _weights_all(self) -> np.ndarray:
+        if self._weights is None:
+            patterns, probs = self.stats.patterns()
+            self._weights = score_weights(self.candidates, patterns, probs, self.n_behaviors, self.form)
+        return self._weights
+
+    def scores(self, orderings: np.ndarray | None = None, table: np.ndarray | None = None) -> np.ndarray:
+        """Decomposed score of each ordering (all of them by default) under ``table``
+        (default: the sample means)."""
+        table = self.values() if table is None else table
+        if orderings is None:
+            if self.candidates is None:
+                raise ValueError(f"n={self.n_behaviors}, m={self.n_layers} has {self.n_orderings} orderings: "
+                                 "pass the orderings to score")
+            return self._weights_all() @ table.ravel()
+        orderings = np.atleast_2d(np.asarray(orderings, dtype=np.int64))
+        patterns, probs = self.stats.patterns()
+        return direct_scores(orderings, patterns, probs, table, self.form)
+
+    # ------------------------------------------------------------------ returns (part 3)
+    def _beta(self) -> float:
+        """Width of the return bounds in standard errors: ``confidence · sqrt(2 ln(1 + t))``."""
+        return self.confidence * math.sqrt(2.0 * math.log(1.0 + self.episodes))
+
+    def _bounds(self, moments: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mean, lower, upper) of pooled returns; rows with fewer than 2 rewards: (-inf, +inf)."""
+        count, total, squares = moments[..., 0], moments[..., 1], moments[..., 2]
+        safe = np.maximum(count, 1)
+        mean = total / safe
+        var = np.maximum(squares / safe - mean**2, 0.0) * count / np.maximum(count - 1, 1)
+        overall = self.episode_moments
+        base = math.sqrt(max(overall[2] / max(overall[0], 1) - (overall[1] / max(overall[0], 1)) ** 2, 0.0))
+        sd = np.maximum(np.sqrt(var), self.sd_floor * base)
+        half = self._beta() * sd / np.sqrt(safe)
+        known = count >= 2
+        return mean, np.where(known, mean - half, -np.inf), np.where(known, mean + half, np.inf)
+
+    def pooled_returns(self, orderings: np.ndarray | None = None) -> np.ndarray:
+        """(K, 3) count, sum and sum of squares of the exact returns each ordering inherits."""
+        if orderings is None:
+            return self.group_agrees.T.astype(float) @ self.group_moments
+        orderings = np.atleast_2d(np.asarray(orderings, dtype=np.int64))
+        groups = len(self.group_keys)
+        ctrl, _ = _layers(orderings, self.seen_patterns)  # one product over every stored pattern
+        chosen = np.where(ctrl >= 0, np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1), -1)
+        mismatch = chosen != self.seen_behaviours  # (K, P)
+        cell = np.arange(orderings.shape[0])[:, None] * groups + self.seen_groups
+        disagreements = np.bincount(cell[mismatch], minlength=orderings.shape[0] * groups)
+        agree = disagreements.reshape(orderings.shape[0], groups) == 0  # (K, G)
+        return agree.astype(float) @ self.group_moments
+
+    def ruled_out(self) -> np.ndarray:
+        """Which candidate orderings the returns rule out (enumerated candidates only)."""
+        if not self.guard or not self.group_keys:
+            return np.zeros(self.candidates.shape[0], dtype=bool)
+        _, low, high = self._bounds(self.pooled_returns())
+        return high < low.max()
+
+    # ------------------------------------------------------------------ selection
+    def _pick(self, scores: np.ndarray, allowed: np.ndarray, keep: int | None) -> int:
+        """Index of the best allowed score; exact ties: ``keep`` if tied, else uniform."""
+        masked = np.where(allowed, scores, -np.inf)
+        top = masked.max()
+        if np.isfinite(top):
+            tied = np.flatnonzero(masked >= top - TIE_TOLERANCE * max(1.0, abs(top)))
+        else:  # +inf (bounds of orderings without returns): those tie
+            tied = np.flatnonzero(masked == top)
+        if keep is not None and keep in tied:
+            return int(keep)
+        return int(tied[self.rng.integers(tied.size)]) if tied.size > 1 else int(tied[0])
+
+    def _local_search(self, table: np.ndarray, start: tuple[int, ...] | None) -> tuple[int, ...]:
+        """Best-improvement local search (swaps, moves, replacements) from ``start``; also from a
+        random ordering without a start and every :data:`RESTART_EVERY`-th episode; ties between
+        neighbours broken uniformly."""
+        starts = [] if start is None else [np.asarray(start)]
+        if start is None or self.episodes % RESTART_EVERY == 0:
+            starts.append(self.rng.permutation(self.n_behaviors)[: self.n_layers])
+        best, best_value = None, -np.inf
+        for current in starts:
+            value = float(self.scores(current[None], table)[0])
+            while True:
+                moved, _, _ = neighbours(current, self.n_behaviors)
+                values = self.scores(moved, table)
+                if values.max() <= value + TIE_TOLERANCE * max(1.0, abs(value)):
+                    break
+                current = moved[self._pick(values, np.ones(values.size, dtype=bool), None)]
+                value = float(values.max())
+            if value > best_value:
+                best, best_value = current, value
+        return tuple(int(b) for b in best)
+
+    def greedy(self) -> tuple[int, ...]:
+        if self._greedy_valid:
+            return self._greedy
+        if self.candidates is not None:
+            keep = None if self._greedy is None else encode(self._greedy, self.n_behaviors)
+            index = self._pick(self.scores(), ~self.ruled_out(), keep)
+            self._greedy = tuple(int(b) for b in self.candidates[index])
+        else:
+            candidate = self._local_search(self.values(), self._greedy)
+            self._greedy = self._confirm(candidate)
+        self._greedy_valid = True
+        return self._greedy
+
+    def _confirm(self, candidate: tuple[int, ...]) -> tuple[int, ...]:
+        """Large n: keep the decomposition's choice unless its returns are ruled out against the
+        played orderings; then the played ordering with the best lower bound."""
+        if not self.guard or not self.group_keys:
+            return candidate
+        played = np.array(self.group_keys)
+        _, low, _ = self._bounds(self.pooled_returns(played))
+        _, _, high = self._bounds(self.pooled_returns(np.array([candidate])))
+        if high[0] >= low.max():
+            return candidate
+        return tuple(int(b) for b in played[self._pick(low, np.ones(low.size, dtype=bool), None)])
+
+    def uniform_rate(self) -> float:
+        return self.uniform0 / math.sqrt(1.0 + self.episodes / UNIFORM_HALF_LIFE)
+
+    def propose(self) -> tuple[int, ...]:
+        greedy = self.greedy()
+        uniform = self.rng.random() < self.uniform_rate()
+        if self.candidates is not None:
+            allowed = ~self.ruled_out()
+            if uniform:
+                choices = np.flatnonzero(allowed)
+                return tuple(int(b) for b in self.candidates[choices[self.rng.integers(choices.size)]])
+            if self.thompson_scale == 0:
+                return greedy
+            index = self._pick(self._weights_all() @ self._posterior_sample().ravel(), allowed, None)
+            return tuple(int(b) for b in self.candidates[index])
+        if uniform:
+            return tuple(int(b) for b in self.rng.permutation(self.n_behaviors)[: self.n_layers])
+        if self.thompson_scale == 0:
+            return greedy
+        return self._local_search(self._posterior_sample(), greedy)
+
+    # ------------------------------------------------------------------ learning
+    def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
+        ordering = self.check_episode(ordering, reward, info)
+        if info is None or "trace" not in info:
+            raise ValueError("the trace learner needs info['trace'] (run the meta-env with the trace recorded)")
+        trace = Trace.from_mapping(ordering, info["trace"])
+        if trace.n_behaviors != self.n_behaviors:
+            raise ValueError(f"the trace has {trace.n_behaviors} behaviours, this learner {self.n_behaviors}")
+        order = np.asarray(ordering)
+        ctrl, nxt, active = trace.controlling, trace.next_active, trace.active
+        upper = order[np.maximum(ctrl, 0)]
+        if self.form == "zo":  # (13): layer i controls with behaviour T(i)
+            step_entries = np.where(ctrl >= 0, np.maximum(ctrl, 0) * self.n_behaviors + upper, -1)
+        else:
+            column = np.where(nxt >= 0, order[np.maximum(nxt, 0)] + 1, 0)  # (24), or (23) when none
+            step_entries = np.where(ctrl >= 0, upper * (self.n_behaviors + 1) + column, -1)  # (steps, robots)
+        entries, rewards = step_entries.ravel(), trace.reward.ravel()
+        lost = trace.lost_reward
+        if lost.size:  # each lost step: one record per robot of the slip step's entries
+            entries = np.concatenate([entries, np.tile(step_entries[-1], lost.size)])
+            rewards = np.concatenate([rewards, np.repeat(lost, step_entries.shape[1])])
+            active = np.concatenate([active, np.repeat(active[-1:], lost.size, axis=0)])
+            ctrl = np.concatenate([ctrl, np.repeat(ctrl[-1:], lost.size, axis=0)])
+        ok = entries >= 0
+        entries, rewards = entries[ok], rewards[ok]
+        shape = self.record_sum.shape
+        cells = self.record_sum.size
+        sums = np.bincount(entries, weights=rewards, minlength=cells)
+        counts = np.bincount(entries, minlength=cells)
+        self.record_sum += sums.reshape(shape)
+        self.record_count += counts.reshape(shape)
+        seen = counts > 0
+        means = np.zeros(cells)
+        means[seen] = sums[seen] / counts[seen]
+        self.episode_mean_sum += means.reshape(shape)
+        self.episode_mean_sq += (means**2).reshape(shape)
+        self.episode_count += seen.reshape(shape)
+        self.reward_moments += [rewards.size, rewards.sum(), (rewards**2).sum()]
+        self.stats.add(active, ctrl)
+        self._weights = None
+        self._add_return(ordering, float(reward), trace)
+        self.episodes += 1
+        self._greedy_valid = False
+
+    def _add_return(self, ordering: tuple[int, ...], reward: float, trace: dict[str, np.ndarray]) -> None:
+        """Group the episode under its ordering; note which orderings agree with it (part 3)."""
+        self.episode_moments += [1.0, reward, reward * reward]
+        flat_active = trace.active.reshape(-1, self.n_behaviors)
+        flat_ctrl = trace.controlling.reshape(-1)
+        keys, first = np.unique(activation_patterns(flat_active), return_index=True)
+        patterns = flat_active[first]
+        layer = flat_ctrl[first]
+        behaviours = np.where(layer >= 0, np.asarray(ordering)[np.maximum(layer, 0)], -1)
+        if ordering in self.group_keys:
+            g = self.group_keys.index(ordering)
+        else:
+            g = len(self.group_keys)
+            self.group_keys.append(ordering)
+            self.group_moments = np.vstack([self.group_moments, np.zeros(3)])
+            if self.candidates is not None:
+                self.group_agrees = np.vstack([self.group_agrees, np.ones(self.candidates.shape[0], dtype=bool)])
+        self.group_moments[g] += [1.0, reward, reward * reward]
+        if self.candidates is not None:
+            ctrl, _ = _layers(self.candidates, patterns)
+            chosen = np.take_along_axis(self.candidates, np.maximum(ctrl, 0), axis=1)
+            self.group_agrees[g] &= (np.where(ctrl >= 0, chosen, -1) == behaviours).all(axis=1)
+        else:
+            self.seen_patterns = np.concatenate([self.seen_patterns, patterns])
+            self.seen_behaviours = np.concatenate([self.seen_behaviours, behaviours])
+            self.seen_groups = np.concatenate([self.seen_groups, np.full(len(behaviours), g)])
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict[str, Any]:
+        state = super().state_dict()
+        state.update({
+            "options": {"form": self.form, "thompson_scale": self.thompson_scale, "uniform0": self.uniform0,
+                        "confidence": self.confidence, "sd_floor": self.sd_floor, "search": self.search,
+                        "guard": self.guard},
+            "record_sum": self.record_sum.copy(), "record_count": self.record_count.copy(),
+            "episode_mean_sum": self.episode_mean_sum.copy(), "episode_mean_sq": self.episode_mean_sq.copy(),
+            "episode_count": self.episode_count.copy(), "reward_moments": self.reward_moments.copy(),
+            "episode_moments": self.episode_moments.copy(), "stats": self.stats.state(),
+            "group_keys": [list(k) for k in self.group_keys], "group_moments": self.group_moments.copy(),
+            "greedy": None if self._greedy is None else list(self._greedy),
+            "greedy_valid": self._greedy_valid,
+        })
+        if self.candidates is not None:
+            state["group_agrees"] = self.group_agrees.copy()
+        else:
+            state.update(seen_patterns=self.seen_patterns.copy(), seen_behaviours=self.seen_behaviours.copy(),
+                         seen_groups=self.seen_groups.copy())
+        return state
+
+    def _load(self, state) -> None:
+        options = self._checked_options(state, (
+            "record_sum", "record_count", "episode_mean_sum", "episode_mean_sq", "episode_count", "reward_moments",
+            "episode_moments", "stats", "group_keys", "group_moments", "greedy", "greedy_valid"))
+        super()._load(state)
+        if bool(self.candidates is not None) != bool(options["search"] == "enumerate" or (
+                options["search"] == "auto" and self.n_orderings <= ENUMERATION_LIMIT)):
+            raise ValueError("state was saved with another search mode")
+        self.form, self.thompson_scale, self.uniform0 = options["form"], options["thompson_scale"], options["uniform0"]
+        self.confidence, self.sd_floor = options["confidence"], options["sd_floor"]
+        self.search, self.guard = options["search"], options["guard"]
+        for key in ("record_sum", "episode_mean_sum", "episode_mean_sq", "reward_moments", "episode_moments",
+                    "record_count", "episode_count"):
+            setattr(self, key, _checked_array(key, state[key], getattr(self, key)))
+        self.stats.load(state["stats"])
+        self.group_keys = [tuple(int(b) for b in k) for k in state["group_keys"]]
+        self.group_moments = np.array(state["group_moments"], dtype=float).reshape(-1, 3)
+        if self.candidates is not None:
+            self.group_agrees = np.array(state["group_agrees"], dtype=bool).reshape(len(self.group_keys), -1)
+        else:
+            self.seen_patterns = np.array(state["seen_patterns"], dtype=bool).reshape(-1, self.n_behaviors)
+            self.seen_behaviours = np.array(state["seen_behaviours"], dtype=np.int64)
+            self.seen_groups = np.array(state["seen_groups"], dtype=np.int64)
+        self._greedy = None if state["greedy"] is None else tuple(int(b) for b in state["greedy"])
+        # a greedy ordering computed before saving stays: recomputing it could draw a tie again
+        self._greedy_valid = bool(state["greedy_valid"]) and self._greedy is not None
+        self._weights = None
