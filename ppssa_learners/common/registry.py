@@ -23,9 +23,10 @@ __all__ = ["LearnerSpec", "LEARNERS", "GROUPS", "EXTRA_INSTALL", "register", "ma
 
 ENTRY_POINT_GROUP = "ppssa.learners"
 #: ``"paper"``: the paper's ZO/FO; ``"trace"``: this project's own trace learners; ``"bandit"``:
-#: plain bandits over the orderings; ``"sb3"`` / ``"optuna"``: library baselines; ``"outside"``:
-#: registered by another package.
-GROUPS = ("paper", "trace", "bandit", "sb3", "optuna", "outside")
+#: plain bandits over the orderings; ``"semi-bandit"``: combinatorial semi-bandits from the literature
+#: that read the same trace; ``"sb3"`` / ``"optuna"``: library baselines; ``"outside"``: registered
+#: by another package.
+GROUPS = ("paper", "trace", "bandit", "semi-bandit", "sb3", "optuna", "outside")
 #: how to install each optional extra a learner may need
 EXTRA_INSTALL = {"sb3": "pip install torch==2.13.0 (the CPU build) then pip install -e .[sb3]",
                  "optuna": "pip install -e .[optuna]"}
