@@ -49,6 +49,8 @@ PETTINGZOO_ENVS = {
 BUILTIN_TASKS = {
     "lifting": "ppssa_envs.lifting.task:LiftingTask",
     "synthetic": "ppssa_envs.synthetic.paper_shapes:SyntheticTask",
+    "synthetic-higher-order": "ppssa_envs.synthetic.higher_order:HigherOrderTask",
+    "synthetic-state-feedback": "ppssa_envs.synthetic.state_feedback:StateFeedbackTask",
     "lunar_lander": "ppssa_envs.worlds.lunar_lander:LunarLanderTask",  # Box2D imported only when built
 }
 
