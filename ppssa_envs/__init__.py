@@ -52,6 +52,9 @@ BUILTIN_TASKS = {
     "synthetic-higher-order": "ppssa_envs.synthetic.higher_order:HigherOrderTask",
     "synthetic-state-feedback": "ppssa_envs.synthetic.state_feedback:StateFeedbackTask",
     "lunar_lander": "ppssa_envs.worlds.lunar_lander:LunarLanderTask",  # Box2D imported only when built
+    "cartpole": "ppssa_envs.worlds.cartpole:CartPoleTask",
+    "mountaincar": "ppssa_envs.worlds.mountain_car:MountainCarTask",
+    "simple-spread": "ppssa_envs.worlds.simple_spread:SimpleSpreadTask",  # mpe2 imported only when built
 }
 
 for _id, (_entry, _vector_entry) in GYMNASIUM_ENVS.items():
