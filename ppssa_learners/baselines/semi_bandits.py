@@ -1,5 +1,5 @@
 """Combinatorial semi-bandits from the literature that read the same trace as ZO and FO
-(``docs/baselines.md``, "Semi-bandits").
+(``docs/semi_bandits.md``).
 
 The trace learners (``zo``, ``fo``, ``trace``) see every step: which layer controlled, which was
 next active, every behaviour's activation, and the step's reward. The fair yardstick for them is
