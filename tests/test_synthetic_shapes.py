@@ -3,8 +3,13 @@ and Monte Carlo, the exact optimum by enumeration, the registry, errors; the rew
 
 from __future__ import annotations
 
+import itertools
+import pickle
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import ppssa_envs  # noqa: F401  (registers the tasks)
 from ppssa_envs.core.orderings import all_orderings
@@ -131,7 +136,38 @@ def test_shift_and_scale_wrappers_transform_every_reward_and_value(name):
         assert wrapped.controlling_sequence_reward == task.controlling_sequence_reward
         assert wrapped.horizon == task.horizon and wrapped.n_behaviors == 4
         assert wrapped.config() != task.config()
+    nested = pickle.loads(pickle.dumps(ShiftedTask(ScaledTask(task, 2.0), 1.0)))  # executors pickle tasks
+    assert nested.config()["reward_shift"] == 1.0 and nested.config()["reward_scale_factor"] == 2.0
+    assert not hasattr(ShiftedTask(make_task("cartpole", horizon=5), 1.0), "best")  # only what the inner has
     with pytest.raises(ValueError, match="scale"):
         ScaledTask(task, 0.0)
     with pytest.raises(ValueError, match="shift"):
         ShiftedTask(task, float("nan"))
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 6), layers=st.integers(1, 6), idle=st.floats(-2, 2))
+def test_higher_order_closed_form_is_the_pattern_sum_for_any_instance(seed, n, layers, idle):
+    task = HigherOrderTask(n_behaviors=n, instance_seed=seed, idle_reward=idle, p_low=0.0, p_high=1.0)
+    chosen = all_orderings(n, min(layers, n))[::5]
+    np.testing.assert_allclose(task.value(chosen), task.value_by_patterns(chosen), atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_state_feedback_value_is_the_sum_over_every_activation_history(seed):
+    # n = 3 behaviours, 3 steps: all (2^3)^3 = 512 activation histories, each arbitrated
+    task = StateFeedbackTask(n_behaviors=3, instance_seed=seed, horizon=3, idle_reward=0.4)
+    patterns = ((np.arange(8)[:, None] >> np.arange(3)) & 1).astype(bool)
+    for ordering in ([2, 0, 1], [1, 2], [0]):
+        total = 0.0
+        for history in itertools.product(range(8), repeat=3):
+            state, probability, reward = 3, 1.0, 0.0
+            for index in history:
+                active = patterns[index]
+                p = task.activation_table[state]
+                probability *= np.prod(np.where(active, p, 1 - p))
+                on = [b for b in ordering if active[b]]
+                reward += task.means[on[0]] if on else task.idle_reward
+                state = on[0] if on else 3
+            total += probability * reward / 3
+        assert task.value(ordering)[0] == pytest.approx(total, abs=1e-12)
