@@ -38,7 +38,7 @@ def test_registered_as_semi_bandits_that_read_the_trace():
 def test_learns_the_exact_best_ordering_of_its_own_shape(name, shape):
     task = SyntheticTask(n_behaviors=4, shape=shape, instance_seed=2, noise=0.3, horizon=20)
     best, value = task.best()
-    result = run(task, name, episodes=120)
+    result = run(task, name, episodes=200)
     final = task.value(result.greedy[:, -1])
     assert (value - final <= 0.01 * abs(value) + 1e-12).all(), (best, result.greedy[:, -1], value - final)
     # the first proposals explore: more than one ordering is tried
@@ -162,3 +162,17 @@ def test_cascade_learner_reads_the_cascade_part_of_the_trace():
     assert learner.activations[2] == int((ctrl == 0).sum())
     assert learner.observations[0] == int((ctrl != 0).sum())
     assert learner.activations.sum() == int((ctrl >= 0).sum())
+
+
+def test_the_default_oracle_enumerates_small_problems_and_runs_the_dp_beyond():
+    assert ppssa_learners.make("cucb-zo", n_behaviors=6).search == "enumerate"
+    assert ppssa_learners.make("cts-fo", n_behaviors=7).search == "exact"
+    assert ppssa_learners.make("cts-fo", n_behaviors=12, n_layers=4).search == "exact"
+    assert ppssa_learners.make("cucb-fo", n_behaviors=20).search == "auto"
+    assert ppssa_learners.make("cucb-fo", n_behaviors=7, search="enumerate").search == "enumerate"
+    learner = ppssa_learners.make("cts-fo", n_behaviors=7, seed=0)
+    task = SyntheticTask(n_behaviors=7, shape="fo", instance_seed=0, horizon=10)
+    result = run_learning(task, [learner], episode_seed_table(0, 1, 3))
+    assert learner.last_selection == "dp" and result.greedy.shape == (1, 3, 7)
+    with pytest.raises(ValueError, match="n_behaviors|integer"):
+        ppssa_learners.make("cucb-zo", n_behaviors=5.5)

@@ -20,8 +20,9 @@ arms, and an *oracle* that finds the best super-arm for given base-arm values. H
   (every behaviour's predicate is recorded on every step whatever ordering ran, so it is
   observed for every ordering at once);
 * the oracle is the project's exact search over orderings
-  (:func:`ppssa_learners.common.search.select`: enumeration up to 8! orderings, the DP over
-  placed sets of :func:`ppssa_envs.core.subset_dp.subset_dp` beyond), as ZO and FO use it.
+  (:func:`ppssa_learners.common.search.select`, as ZO and FO use it): by default enumeration
+  up to 6! orderings, then the DP over placed sets of :func:`ppssa_envs.core.subset_dp.subset_dp`
+  (exact for these rules) up to ``n = 16``, local search beyond.
 
 Learners (``ppssa_learners.make(name, n_behaviors=5, seed=0)``; group ``"semi-bandit"``):
 
@@ -46,8 +47,9 @@ an arbitrary 0). ``greedy()`` is the oracle on ``μ̃``.
 ``μ̃_e``, ``U_e`` and ``θ_e`` (with the same normal draws) maps to ``a · (.) + b``, because
 ``r̄`` and ``σ̂`` do. The ordering's value for cell values ``a V + b`` is ``a · value + b · P(some
 layer of T controls)``; with ``m = n`` layers that probability is the same for every ordering
-(some behaviour is active), so the oracle's argmax, hence every proposal, is unchanged (up to
-rounding in exact near-ties). With ``m < n`` a shift favours orderings whose layers are active
+(some behaviour is active), so the oracle's argmax, hence every proposal, is unchanged: bit for
+bit where the oracle enumerates (``n <= 6``), up to how rounding breaks exact ties where it runs
+the DP. With ``m < n`` a shift favours orderings whose layers are active
 more often, as it changes the task's own ranking only through the idle steps: that is the one
 case where these learners are not shift-invariant. ``σ̂ = 0`` (every record so far equal) uses
 a unit of 1, which changes nothing either: all ``μ̃`` are then equal. Textbook CUCB assumes
@@ -64,15 +66,20 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from ppssa_envs.core.subset_dp import dp_states
 from ppssa_envs.core.trace import Trace
-from ppssa_envs.core.validation import check_choice, check_int, check_number
+from ppssa_envs.core.validation import check_choice, check_int, check_number, is_integer
 from ppssa_learners.common.base import Learner
+from ppssa_learners.common.objectives import DP_MAX_BEHAVIORS, DP_MAX_STATES
 from ppssa_learners.common.registry import register
 from ppssa_learners.decomposition.first_order import FirstOrderLearner
 from ppssa_learners.decomposition.value_learner import LOST_STEPS, TIES, DecompositionLearner
 from ppssa_learners.decomposition.zero_order import ZeroOrderLearner
 
-__all__ = ["SemiBandit", "CUCBZeroOrder", "CUCBFirstOrder", "CTSZeroOrder", "CTSFirstOrder", "CascadeKLUCB"]
+#: the oracle enumerates the orderings up to this many (6! = 720), then uses the exact DP
+ENUMERATED_ORDERINGS = 720
+
+__all__ = ["ENUMERATED_ORDERINGS", "SemiBandit", "CUCBZeroOrder", "CUCBFirstOrder", "CTSZeroOrder", "CTSFirstOrder", "CascadeKLUCB"]
 
 
 class SemiBandit(DecompositionLearner):
@@ -84,7 +91,14 @@ class SemiBandit(DecompositionLearner):
         n_behaviors, n_layers, seed: see :class:`~ppssa_learners.common.base.Learner`.
         ties: ``"random"`` (default) or ``"lowest"``: exact ties of the oracle, as in ZO/FO.
         lost_steps: how steps lost after an early end are credited, as in ZO/FO.
-        search: the oracle's method, as in ZO/FO (``"auto"``: enumeration, then the exact DP).
+        search: the oracle's method, one of ZO/FO's (:data:`~ppssa_learners.common.search.SEARCHES`);
+            default None: enumeration up to :data:`ENUMERATED_ORDERINGS` orderings (``n <= 6``),
+            then ``"exact"`` (the DP over placed sets) where it fits (``n <= 16``), else
+            ``"auto"`` (local search). The oracle runs for every proposal; the DP is exact and
+            10 to 100 times faster than enumerating from ``n = 7`` on, but it breaks exact ties
+            by sums whose rounding changes under a shift of the reward, so that runs on shifted
+            worlds are the same in distribution, not bit for bit (enumeration compares the
+            tied orderings' scores exactly: bit for bit).
     """
 
     uses_trace = True
@@ -92,7 +106,10 @@ class SemiBandit(DecompositionLearner):
     reading = "conditional"
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
-                 ties: str = "random", lost_steps: str = "per_step", search: str = "auto") -> None:
+                 ties: str = "random", lost_steps: str = "per_step", search: str | None = None) -> None:
+        _check_sizes(n_behaviors, n_layers)
+        if search is None:
+            search = _default_search(n_behaviors, n_layers)
         # sample means ("count"), no ε-exploration: the indices / posterior draws explore
         super().__init__(n_behaviors, n_layers, seed, schedule="count", explore=0.0, selection=self.reading,
                          ties=ties, lost_steps=lost_steps, search=search)
@@ -178,7 +195,8 @@ class _CUCB(SemiBandit):
     """
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
-                 c: float = 1.0, ties: str = "random", lost_steps: str = "per_step", search: str = "auto") -> None:
+                 c: float = 1.0, ties: str = "random", lost_steps: str = "per_step",
+                 search: str | None = None) -> None:
         super().__init__(n_behaviors, n_layers, seed, ties=ties, lost_steps=lost_steps, search=search)
         self.c = check_number("c", c, 0.0)
 
@@ -264,6 +282,7 @@ class CascadeKLUCB(Learner):
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  ties: str = "random") -> None:
+        _check_sizes(n_behaviors, n_layers)
         super().__init__(n_behaviors, n_layers, seed)
         self.ties = check_choice("ties", ties, TIES)
         # a fixed random priority breaks exact ties without favouring a behaviour numbering
@@ -340,6 +359,25 @@ class CascadeKLUCB(Learner):
         if (self.activations > self.observations).any():
             raise ValueError("state['activations'] exceeds state['observations'] for some behaviour")
         self.steps = check_int("state['steps']", self.steps, 0)
+
+
+def _check_sizes(n_behaviors: Any, n_layers: Any) -> None:
+    # the base Learner converts with int(), which would take 5.5 behaviours for 5
+    check_int("n_behaviors", n_behaviors, 1)
+    if n_layers is not None:
+        check_int(f"n_layers (m <= n_behaviors = {n_behaviors})", n_layers, 1, n_behaviors)
+
+
+def _default_search(n_behaviors: Any, n_layers: Any) -> str:
+    """The default oracle method for ``n`` behaviours in ``m`` layers (see :class:`SemiBandit`;
+    bad sizes are left to the learner's own checks, which name them)."""
+    m = n_behaviors if n_layers is None else n_layers
+    if not (is_integer(n_behaviors) and is_integer(m) and 1 <= m <= n_behaviors):
+        return "auto"
+    n, m = int(n_behaviors), int(m)
+    if math.perm(n, m) <= ENUMERATED_ORDERINGS:
+        return "enumerate"
+    return "exact" if n <= DP_MAX_BEHAVIORS and dp_states(n, m) <= DP_MAX_STATES else "auto"
 
 
 def _bernoulli_kl(p: np.ndarray, q: np.ndarray) -> np.ndarray:
