@@ -95,7 +95,7 @@ class SemiBandit(DecompositionLearner):
             default None: enumeration up to :data:`ENUMERATED_ORDERINGS` orderings (``n <= 6``),
             then ``"exact"`` (the DP over placed sets) where it fits (``n <= 16``), else
             ``"auto"`` (local search). The oracle runs for every proposal; the DP is exact and
-            10 to 100 times faster than enumerating from ``n = 7`` on, but it breaks exact ties
+            much faster than enumerating from ``n = 7`` on (``docs/semi_bandits.md``), but it breaks exact ties
             by sums whose rounding changes under a shift of the reward, so that runs on shifted
             worlds are the same in distribution, not bit for bit (enumeration compares the
             tied orderings' scores exactly: bit for bit).
