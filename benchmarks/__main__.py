@@ -31,7 +31,7 @@ from ppssa_envs.core.registry import Registry
 #: name -> module path of every command (a registry like the tasks' and the learners': a taken
 #: name is refused)
 COMMANDS: Registry[str] = Registry("command")
-for _name in ("rank", "throughput", "reproduce", "synthetic", "compare", "flat"):
+for _name in ("rank", "throughput", "reproduce", "synthetic", "compare", "flat", "suite"):
     COMMANDS.register(_name, f"benchmarks.{_name}")
 
 PROG = "python -m benchmarks"
