@@ -592,7 +592,10 @@ def run_suite(config: SuiteConfig, on_unit: Callable[[Unit], None] | None = None
                 on_unit(result.unit)
         execution = executor.report()
     raise_for_failures(results, "units (world, method)")
-    records = [json.loads(kept[u.key]) for u in units]  # from the ledger text: identical after a resume
+    # the ledger in the planned order (units finish in any order on Ray), and the results from its
+    # text, so that they are byte-identical after a resume and whichever executor ran the units
+    write_text_atomic(out / LEDGER, json.dumps({"config": identity}) + "\n" + "".join(kept[u.key] for u in units))
+    records = [json.loads(kept[u.key]) for u in units]
     worlds_info = {}
     for name, task in tasks.items():
         w = world(name)

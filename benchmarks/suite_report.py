@@ -211,12 +211,20 @@ def probability_of_improvement(scores_x: np.ndarray, scores_y: np.ndarray) -> fl
 
 def _interval_estimates(library: Any, scores: dict[str, Any], function: Any, reps: int, seed: int):
     """``rliable.library.get_interval_estimates`` (stratified bootstrap over runs, per world),
-    seeded; arch's warning that ``random_state`` will change is rliable's to heed, not the user's."""
+    seeded. rliable 1.2.0 draws its resamples from NumPy's global generator
+    (``StratifiedBootstrap.update_indices`` calls ``np.random.choice``, whatever ``random_state``
+    says), so the global state is seeded for the call and restored after it."""
     import warnings
 
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
-        return library.get_interval_estimates(scores, function, reps=reps, random_state=np.random.RandomState(seed))
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():  # arch's notice that random_state will change: rliable's to heed
+            warnings.filterwarnings("ignore", message="random_state is deprecated", category=FutureWarning)
+            return library.get_interval_estimates(scores, function, reps=reps,
+                                                  random_state=np.random.RandomState(seed))
+    finally:
+        np.random.set_state(saved)
 
 
 def aggregates(records: Sequence[dict[str, Any]], methods: Sequence[str], budgets: Sequence[int],
