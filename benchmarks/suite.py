@@ -576,7 +576,7 @@ def run_suite(config: SuiteConfig, on_unit: Callable[[Unit], None] | None = None
     pending = [u for u in units if u.key not in kept]
     with executor:
         oracles = {name: build_oracle(world(name), task, config.oracle_episodes_of(world(name)),
-                                      world_seed(config.seed, name) % (2 ** 31), config.cache_dir,
+                                      config.seed, config.cache_dir,
                                       config.progress, executor if executor.workers > 1 else None)
                    for name, task in tasks.items()}
         results = []
