@@ -64,7 +64,9 @@ DEFAULT_SEEDS = 20
 #: a world's exact oracle enumerates every ordering up to this many (8!); beyond, task.best()
 ENUMERATE_LIMIT = 40_320
 #: where a missing extra comes from
-EXTRA_INSTALL = {"box2d": "pip install -e .[box2d]", "mpe2": "pip install -e .[mpe2]"}
+EXTRA_INSTALL = {"box2d": "pip install -e .[box2d]", "mpe": "pip install -e .[mpe]"}
+#: common episodes per ordering of an exhaustive ranking when neither the world nor its task says
+DEFAULT_ORACLE_EPISODES = 100
 
 
 # --------------------------------------------------------------------------- the declared worlds
@@ -75,7 +77,8 @@ class World:
     ``task``/``kwargs``: the registered task and its arguments; ``shift``: a constant added to
     every step reward (0: none); ``extra``: the optional extra its task needs; ``max_episodes`` /
     ``max_seeds``: caps where its episodes are expensive; ``oracle_episodes``: common episodes per
-    ordering of its exhaustive ranking (unused where it has exact values); ``quick``: in ``--quick``.
+    ordering of its exhaustive ranking (unused where it has exact values; ``None``: the task's own
+    ``oracle_episodes``, else :data:`DEFAULT_ORACLE_EPISODES`); ``quick``: in ``--quick``.
     """
 
     name: str
@@ -85,7 +88,7 @@ class World:
     extra: str | None = None
     max_episodes: int | None = None
     max_seeds: int | None = None
-    oracle_episodes: int = 500
+    oracle_episodes: int | None = None
     quick: bool = False
 
     def declaration(self) -> dict[str, Any]:
@@ -112,7 +115,7 @@ def _synthetic_caps(n: int) -> dict[str, Any]:
 def _declare() -> tuple[World, ...]:
     worlds: list[World] = []
     for dz in (0.2, 0.05):
-        worlds.append(World(f"lifting-dz{dz:g}", "lifting", {"delta_z": dz}, quick=dz == 0.2))
+        worlds.append(World(f"lifting-dz{dz:g}", "lifting", {"delta_z": dz}, oracle_episodes=500, quick=dz == 0.2))
     for shape in ("zo", "fo"):
         for n in SYNTHETIC_SIZES:
             for noise in SYNTHETIC_NOISES:
@@ -131,12 +134,13 @@ def _declare() -> tuple[World, ...]:
         base = by_name[name]
         worlds.append(World(f"{name}+shift{SHIFT:g}", base.task, base.kwargs, SHIFT, base.extra,
                             base.max_episodes, base.max_seeds, base.oracle_episodes))
-    # Gymnasium / PettingZoo worlds: seconds per episode batch, so fewer episodes and seeds
+    # Gymnasium / PettingZoo worlds: about 0.1 s per LunarLander episode here, so fewer episodes and
+    # seeds; their rankings use each task's own oracle_episodes (LunarLander: 100)
     worlds += [
         World("lunar_lander", "lunar_lander", {}, extra="box2d", max_episodes=200, max_seeds=5, oracle_episodes=100),
-        World("cartpole", "cartpole", {}, max_episodes=200, max_seeds=10, oracle_episodes=100),
-        World("mountaincar", "mountaincar", {}, max_episodes=200, max_seeds=10, oracle_episodes=100),
-        World("simple-spread", "simple-spread", {}, extra="mpe2", max_episodes=200, max_seeds=5, oracle_episodes=50),
+        World("cartpole", "cartpole", {}, max_episodes=200, max_seeds=10),
+        World("mountaincar", "mountaincar", {}, max_episodes=200, max_seeds=10),
+        World("simple-spread", "simple-spread", {}, extra="mpe", max_episodes=200, max_seeds=5),
     ]
     return tuple(worlds)
 
@@ -231,31 +235,17 @@ class Oracle:
 
 
 def exact_value_function(task: Any) -> Callable[[np.ndarray], np.ndarray] | None:
-    """``task.exact_values``, else the synthetic task's closed form ``task.value``, else None.
-
-    A shifted task (``task.task``, ``task.shift``) without exact values of its own has its base
-    task's plus the shift: ``V_T`` is the mean per-step reward of episodes that run the whole
-    horizon, as every task with exact values does."""
-    function = getattr(task, "exact_values", None)
-    if callable(function):
-        return function
+    """``task.value`` (the exact ``V_T`` of any batch of orderings) where the task has exact
+    values: it declares ``exact_values``, or it is the paper-shaped synthetic task (whose closed
+    form is ``value``), also inside a reward wrapper (which transforms ``value`` itself); else None."""
     from ppssa_envs.synthetic.paper_shapes import SyntheticTask
 
-    if isinstance(task, SyntheticTask):
-        return task.value
-    base, shift = getattr(task, "task", None), getattr(task, "shift", None)
-    if base is not None and isinstance(shift, (int, float)):
-        inner = exact_value_function(base)
-        if inner is not None:
-            return lambda orderings: np.asarray(inner(orderings), dtype=np.float64) + float(shift)
-    return None
-
-
-def _best_ordering(task: Any) -> tuple[int, ...]:
-    """The exact best ordering (``task.best()``, through a shift wrapper)."""
-    while not hasattr(task, "best") and hasattr(task, "task"):
-        task = task.task
-    return tuple(int(b) for b in task.best()[0])
+    base = task
+    while not isinstance(base, SyntheticTask) and hasattr(base, "shift") and hasattr(base, "task"):
+        base = base.task  # a reward wrapper (ppssa_envs.core.wrappers)
+    exact = callable(getattr(task, "exact_values", None)) or isinstance(base, SyntheticTask)
+    value = getattr(task, "value", None)
+    return value if exact and callable(value) else None
 
 
 def _exact_top(values: np.ndarray, best: float) -> np.ndarray:
@@ -263,9 +253,10 @@ def _exact_top(values: np.ndarray, best: float) -> np.ndarray:
     return values >= best - 1e-9 * max(1.0, abs(best))
 
 
-def build_oracle(w: World, task: Any, oracle_episodes: int, seed: int, cache_dir: str | None,
+def build_oracle(w: World, task: Any, oracle_episodes: int | None, seed: int, cache_dir: str | None,
                  progress: bool, executor: Any = None) -> Oracle:
-    """World ``w``'s oracle (exact values where the task has them, else the exhaustive ranking)."""
+    """World ``w``'s oracle (exact values where the task has them, else the exhaustive ranking on
+    ``oracle_episodes`` common episodes: None for the world's, else the task's own number)."""
     n = task.n_behaviors
     count = n_orderings(n)
     values_of = exact_value_function(task)
@@ -276,7 +267,7 @@ def build_oracle(w: World, task: Any, oracle_episodes: int, seed: int, cache_dir
             return Oracle("exact", float(values[best]), float(values.mean()),
                           tuple(int(b) for b in all_orderings(n)[best]),
                           int(_exact_top(values, float(values[best])).sum()), count, True)
-        best_ordering = _best_ordering(task)
+        best_ordering = tuple(int(b) for b in task.best()[0])
         best_value = float(values_of(np.array([best_ordering]))[0])
         rng = np.random.default_rng(seed)  # a random ordering's mean value, over 4096 random orderings
         samples = np.argsort(rng.random((4096, n)), axis=1)
@@ -284,7 +275,9 @@ def build_oracle(w: World, task: Any, oracle_episodes: int, seed: int, cache_dir
                       count, False)
     from benchmarks.oracle import exhaustive_ranking
 
-    ranking = exhaustive_ranking(n_episodes=oracle_episodes, seed=seed, cache_dir=cache_dir, progress=progress,
+    oracle_episodes = (oracle_episodes or w.oracle_episodes or getattr(task, "oracle_episodes", None)
+                       or DEFAULT_ORACLE_EPISODES)
+    ranking = exhaustive_ranking(n_episodes=int(oracle_episodes), seed=seed, cache_dir=cache_dir, progress=progress,
                                  task=task, executor=executor)
     return Oracle("ranking", ranking.best_value, float(ranking.mean.mean()), ranking.best,
                   ranking.top_class_size, count, True, mean=ranking.mean, top=ranking.top_class,
@@ -333,9 +326,6 @@ class SuiteConfig:
 
     def budgets_of(self, w: World) -> tuple[int, ...]:
         return tuple(sorted({min(b, w.max_episodes or b) for b in self.budgets}))
-
-    def oracle_episodes_of(self, w: World) -> int:
-        return self.oracle_episodes or w.oracle_episodes
 
     def identity(self) -> dict[str, Any]:
         """What determines the results: a resumed run must have the same."""
@@ -575,7 +565,7 @@ def run_suite(config: SuiteConfig, on_unit: Callable[[Unit], None] | None = None
                       + "".join(kept[u.key] for u in units if u.key in kept))
     pending = [u for u in units if u.key not in kept]
     with executor:
-        oracles = {name: build_oracle(world(name), task, config.oracle_episodes_of(world(name)),
+        oracles = {name: build_oracle(world(name), task, config.oracle_episodes,
                                       config.seed, config.cache_dir,
                                       config.progress, executor if executor.workers > 1 else None)
                    for name, task in tasks.items()}
