@@ -257,6 +257,8 @@ class Executor:
         if not callable(function):
             raise TypeError(f"function must be callable, got {function!r}")
         weights = [1.0 if weight is None else float(weight(u)) for u in units]
+        if all(w.is_integer() for w in weights):  # counts (episodes, units): the bar shows integers
+            weights = [int(w) for w in weights]
         if any(not w >= 0 for w in weights):
             raise ValueError(f"weight(unit) must be a number >= 0, got {min(weights)!r}")
         return self._stream(function, units, tuple(common), weights, desc, bar_unit)

@@ -318,6 +318,21 @@ class SuiteConfig:
     progress: bool = True
     bootstrap_reps: int = DEFAULT_BOOTSTRAP_REPS
 
+    def __post_init__(self) -> None:
+        self.worlds = tuple(self.worlds)
+        if not self.worlds:
+            raise BenchmarkError(f"no world given; known worlds: {', '.join(WORLD_NAMES)}")
+        for name in self.worlds:
+            world(name)  # names the known ones
+        self.methods = tuple(parse_list(",".join(self.methods), ppssa_learners.available(), "method"))
+        self.budgets = parse_budgets(self.budgets)
+        for name in ("seeds", "bootstrap_reps") + (("oracle_episodes",) if self.oracle_episodes is not None else ()):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise BenchmarkError(f"{name} must be an integer >= 1, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise BenchmarkError(f"seed must be an integer >= 0, got {self.seed!r}")
+
     def world_list(self) -> list[World]:
         return [world(name) for name in self.worlds]
 

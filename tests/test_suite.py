@@ -229,3 +229,38 @@ def test_declared_worlds():
         assert task in {w.task for w in suite.WORLDS}
     shifted = [w for w in suite.WORLDS if w.shift]
     assert shifted and all(w.name.endswith(f"+shift{suite.SHIFT:g}") for w in shifted)
+
+
+def test_bad_configuration_values_are_refused(tmp_path):
+    for changes, message in (({"seeds": 0}, "seeds must be an integer >= 1"), ({"seeds": True}, "seeds must be"),
+                             ({"bootstrap_reps": 2.5}, "bootstrap_reps"), ({"seed": -1}, "seed must be"),
+                             ({"budgets": (0,)}, "budgets must be positive"), ({"worlds": ()}, "no world given"),
+                             ({"methods": ("zo", "nope")}, "unknown method")):
+        with pytest.raises(BenchmarkError, match=message):
+            small(tmp_path, "bad", **changes)
+
+
+def test_the_progress_bar_counts_integers(monkeypatch):
+    import tqdm.auto
+
+    from benchmarks.executor import LocalExecutor
+
+    seen = []
+
+    class Bar:
+        def __init__(self, total, **_):
+            seen.append(total)
+
+        def update(self, n):
+            seen.append(n)
+
+        def set_postfix_str(self, _):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(tqdm.auto, "tqdm", Bar)
+    results = list(LocalExecutor(progress=False).run(abs, [-2, 3], weight=lambda u: 10 * abs(u)))
+    assert [r.value for r in results] == [2, 3]
+    assert seen == [50, 20, 30] and all(type(x) is int for x in seen)
