@@ -80,7 +80,7 @@ from benchmarks.oracle import Ranking, exhaustive_ranking
 from benchmarks.stats import mean_and_ci
 from ppssa_envs import LiftingParams, all_orderings
 from ppssa_envs.lifting import simulator as lifting_task
-from ppssa_envs.core.task import TASKS, make_task
+from ppssa_envs.core.task import TASKS, make_task, unknown_task_message
 from ppssa_envs.lifting.task import LiftingTask
 from ppssa_learners.common.loop import episode_seed_table, run_learning
 from ppssa_learners.common.registry import EXTRA_INSTALL
@@ -148,7 +148,7 @@ class CompareConfig:
             raise BenchmarkError(f"lifting parameters apply to the lifting task, not to {self.task!r}; "
                                  "use --task-arg NAME=VALUE")
         if self.task not in TASKS:
-            raise BenchmarkError(f"unknown task {self.task!r}; known tasks: {', '.join(TASKS.names())}")
+            raise BenchmarkError(unknown_task_message(self.task))
 
     def make_task(self):
         """The task the comparison runs (built once per call)."""

@@ -365,7 +365,7 @@ def main(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- other tasks
 def build_task(args: argparse.Namespace) -> Any:
     """The task named by ``--task`` with its ``--task-arg`` (and ``--horizon``) keyword arguments."""
-    from ppssa_envs.core.task import TASKS, make_task
+    from ppssa_envs.core.task import TASKS, make_task, unknown_task_message
 
     lifting_only = [flag for flag, value in (("--delta-z", args.delta_z), ("--hurry-up-literal", args.hurry_up_literal),
                                              ("--param", args.param)) if value]
@@ -373,7 +373,7 @@ def build_task(args: argparse.Namespace) -> Any:
         raise BenchmarkError(f"{', '.join(lifting_only)} set lifting parameters; for task {args.task!r} use "
                              "--task-arg NAME=VALUE")
     if args.task not in TASKS:
-        raise BenchmarkError(f"unknown task {args.task!r}; known tasks: {sorted(TASKS)}")
+        raise BenchmarkError(unknown_task_message(args.task))
     kwargs = dict(args.task_arg)
     if args.horizon is not None:
         kwargs["horizon"] = args.horizon

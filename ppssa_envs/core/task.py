@@ -5,11 +5,31 @@ seed ``seeds[b]``, and returns an :class:`EpisodeBatch`: the per-step trace
 (:class:`~ppssa_envs.core.trace.Trace`, ``docs/design.md`` §2) plus per-episode results.
 :data:`TASKS` (a :class:`~ppssa_envs.core.registry.Registry`) maps names (``task="lifting"``) to
 factories; outside code adds one with :func:`register_task`, which refuses a taken name.
+
+A task can also be named where it lives, with no registration and no package, in every place
+that takes a task name (:func:`make_task`, ``task=`` of the meta-env, ``--task`` of every
+command) — Gymnasium's ``"module:attr"`` entry-point convention:
+
+* ``"path/to/mytasks.py:make_task"``: the file is imported from its path (it need not be on
+  ``sys.path`` nor in a package; a relative path is read from the current directory);
+* ``"mypackage.tasks:make_task"``: an importable module.
+
+``attr`` is called with the task's keyword arguments and returns a task (a
+:class:`~ppssa_envs.core.behavior_task.BehaviorTask`, say). An installed package can instead
+name its tasks in the entry-point group ``ppssa.tasks`` (``docs/tasks.md``)::
+
+    [project.entry-points."ppssa.tasks"]
+    mountaincar = "mytasks:make_task"
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib
+import importlib.util
+import sys
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Protocol
 
 import numpy as np
@@ -17,7 +37,8 @@ import numpy as np
 from ppssa_envs.core.registry import Registry
 from ppssa_envs.core.trace import Trace
 
-__all__ = ["EpisodeBatch", "Task", "RelabelledTask", "TASKS", "make_task", "register_task"]
+__all__ = ["EpisodeBatch", "Task", "RelabelledTask", "TASKS", "TASK_ENTRY_POINT_GROUP", "is_task_reference",
+           "load_task_reference", "make_task", "register_task", "unknown_task_message"]
 
 
 @dataclass
@@ -127,9 +148,33 @@ class RelabelledTask:
         return {**self.task.config(), "relabelling": self.permutation.tolist()}
 
 
+#: the entry-point group through which installed packages add tasks (``docs/tasks.md``)
+TASK_ENTRY_POINT_GROUP = "ppssa.tasks"
+#: how to name a task of one's own, for every "unknown task" message
+HOW_TO_ADD_A_TASK = ("name your own task as FILE.py:FACTORY (a plain Python file) or package.module:FACTORY, "
+                     f"or install a package that lists it in the entry-point group {TASK_ENTRY_POINT_GROUP!r} "
+                     "(docs/tasks.md)")
+
+
+class _TaskRegistry(Registry):
+    """The task registry: registered names, plus ``"FILE.py:attr"`` / ``"module:attr"``
+    references (loaded by :func:`load_task_reference`, not registered)."""
+
+    def __contains__(self, name: object) -> bool:
+        return super().__contains__(name) or is_task_reference(name)
+
+    def get(self, name: str) -> Callable[..., Task]:
+        if not super().__contains__(name):
+            if is_task_reference(name):
+                return load_task_reference(name)
+            raise ValueError(unknown_task_message(name))
+        return super().get(name)
+
+
 #: task name -> factory (``task="lifting"``); outside packages may add theirs through the
 #: entry-point group ``ppssa.tasks``
-TASKS: Registry[Callable[..., Task]] = Registry("task", entry_point_group="ppssa.tasks")
+TASKS: Registry[Callable[..., Task]] = _TaskRegistry("task", entry_point_group=TASK_ENTRY_POINT_GROUP)
+_LOADED_FILES: dict[Path, Any] = {}  # a task file is imported once per process
 
 
 def register_task(name: str, factory: Callable[..., Task]) -> None:
@@ -137,8 +182,71 @@ def register_task(name: str, factory: Callable[..., Task]) -> None:
     TASKS.register(name, factory)
 
 
+def unknown_task_message(name: object) -> str:
+    """The one-line error for a task name that is neither registered nor a reference."""
+    return f"unknown task {name!r}; known tasks: {', '.join(sorted(TASKS.names())) or 'none'}; {HOW_TO_ADD_A_TASK}"
+
+
+def is_task_reference(name: object) -> bool:
+    """Whether ``name`` has the form ``"FILE.py:attr"`` or ``"module.path:attr"``."""
+    if not isinstance(name, str) or name.count(":") < 1:
+        return False
+    where, _, attr = name.rpartition(":")
+    return bool(where) and attr.isidentifier()
+
+
+def load_task_reference(reference: str) -> Callable[..., Task]:
+    """The factory named by ``"FILE.py:attr"`` (the file imported from its path, once per
+    process) or ``"module.path:attr"`` (imported as usual).
+
+    Raises ``ImportError`` naming the reference when the file or module cannot be imported or
+    has no ``attr``, ``ValueError`` when ``attr`` is not callable.
+    """
+    if not is_task_reference(reference):
+        raise ValueError(f"a task reference has the form FILE.py:FACTORY or package.module:FACTORY, got {reference!r}")
+    where, _, attr = reference.rpartition(":")
+    if where.endswith(".py"):
+        module = _import_file(Path(where), reference)
+    else:
+        try:
+            module = importlib.import_module(where)
+        except ImportError as error:
+            raise ImportError(f"task {reference!r}: cannot import module {where!r} ({error})") from error
+    try:
+        factory = getattr(module, attr)
+    except AttributeError:
+        raise ImportError(f"task {reference!r}: {where} defines no {attr!r}") from None
+    if not callable(factory):
+        raise ValueError(f"task {reference!r}: {attr} must be a callable that returns a task, "
+                         f"got {type(factory).__name__}")
+    return factory
+
+
+def _import_file(path: Path, reference: str) -> Any:
+    path = path.expanduser().resolve()
+    if path in _LOADED_FILES:
+        return _LOADED_FILES[path]
+    if not path.is_file():
+        raise ImportError(f"task {reference!r}: no file {str(path)!r}")
+    # a private module name per file (the stem alone could shadow an installed module)
+    name = f"_ppssa_task_file_{path.stem}_{hashlib.sha1(str(path).encode()).hexdigest()[:10]}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses and pickling look their module up there
+    try:
+        spec.loader.exec_module(module)
+    except Exception as error:
+        del sys.modules[name]
+        raise ImportError(f"task {reference!r}: importing {str(path)!r} failed: "
+                          f"{type(error).__name__}: {error}") from error
+    _LOADED_FILES[path] = module
+    return module
+
+
 def make_task(name: str, **kwargs: Any) -> Task:
-    """The task registered as ``name``, made with ``kwargs``; unknown names list the known ones."""
+    """The task registered as ``name`` (or named by a ``"FILE.py:attr"`` / ``"module:attr"``
+    reference), made with ``kwargs``; unknown names list the known ones and how to add one."""
     if not isinstance(name, str):
-        raise ValueError(f"task must be a registered task name or a Task object, got {name!r}")
+        raise ValueError(f"task must be a registered task name, a FILE.py:FACTORY or module:FACTORY reference, "
+                         f"or a Task object, got {name!r}")
     return TASKS.get(name)(**kwargs)
