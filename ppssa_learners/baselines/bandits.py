@@ -317,3 +317,7 @@ class RandomOrderingSearch(Learner):
         if reward > self.best_reward:
             self.best, self.best_reward = ordering, float(reward)
         self.episodes += 1
+
+    def _arrays(self) -> dict[str, Any]:
+        # the greedy ordering is part of the state (state_dict() lacked it: a loaded learner forgot it)
+        return {"best": self.best, "best_reward": self.best_reward}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,9 @@ class Learner(ABC):
     A learner is driven episode by episode: ``propose()`` gives the ordering to run next
     (exploration included), ``learn(ordering, reward, info)`` takes the episode's outcome — the
     meta-environment's ``info`` with ``"architecture"`` and ``"trace"`` — and ``greedy()`` is
-    the best ordering by current knowledge, without exploration.
+    the best ordering by current knowledge, without exploration. ``state_dict()`` /
+    ``load_state_dict()`` hold everything needed to continue identically; ``save(path)`` /
+    ``load(path)`` put it in a portable file (:mod:`ppssa_learners.common.state_file`).
     """
 
     name: str = "learner"
@@ -69,6 +72,36 @@ class Learner(ABC):
         staged = copy.deepcopy(self)  # load into a copy; adopt it only when all of it passed
         staged._load(state)
         self.__dict__.update(staged.__dict__)
+
+    def save(self, path: str | Path) -> Path:
+        """Write :meth:`state_dict` to ``path`` in the portable state-file format (``.npz`` with a
+        JSON header, no pickle: :mod:`ppssa_learners.common.state_file`); returns the path written
+        (``.npz`` appended when missing). A learner whose state cannot be written that way (the SB3
+        learners, Optuna's pickled study) refuses with one line saying why."""
+        from ppssa_learners.common.state_file import write_state
+
+        try:
+            state = self.state_dict()
+        except NotImplementedError as error:
+            raise ValueError(f"learner {self.name!r} cannot be saved: {error}") from None
+        try:
+            return write_state(path, self.name, state)
+        except ValueError as error:
+            raise ValueError(f"learner {self.name!r} cannot be saved to a portable state file: {error}") from None
+
+    def load(self, path: str | Path) -> None:
+        """Continue from a file written by :meth:`save` (through :meth:`load_state_dict`: a
+        file that is not a state file, of another learner, or with bad contents is refused with a
+        one-line ``ValueError`` and leaves the learner as it was)."""
+        from ppssa_learners.common.state_file import read_state
+
+        state = read_state(path, self.name)
+        try:
+            self.load_state_dict(state)
+        except NotImplementedError as error:
+            raise ValueError(f"learner {self.name!r} cannot be loaded: {error}") from None
+        except ValueError as error:
+            raise ValueError(f"{str(path)!r}: {error}") from None
 
     def _checked_options(self, state: Mapping[str, Any], keys: tuple[str, ...] = ()) -> dict[str, Any]:
         """``state["options"]``, validated as ``__init__`` validates them (a learner is built with
