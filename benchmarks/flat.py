@@ -81,9 +81,9 @@ from benchmarks.executor import add_executor_arguments, executor_from_args, rais
 from benchmarks.oracle import Ranking, episode_seeds, exhaustive_ranking, mean_and_ci, paired_difference
 from ppssa_envs import HAND_DESIGNED, LiftingParams, encode
 from ppssa_envs.lifting import simulator as lifting_task
-from ppssa_envs.lifting.arbiter import N_ARBITER_OBS, ArbiterBatch
-from ppssa_envs.lifting.lifting import N_OBS
-from ppssa_envs.lifting.vector import N_ROBOTS, LiftingBatch
+from ppssa_envs.lifting.training import evaluate as _evaluate
+from ppssa_envs.lifting.training import flat_command, model_chooser, observation_scale, ordering_chooser, sb3_training_env
+from ppssa_envs.lifting.vector import N_ROBOTS
 
 HELP = "flat baselines (PPO end to end, PPO learned arbiters) against the fixed orderings and ZO/FO"
 
@@ -164,120 +164,19 @@ def _require_sb3():
 
 
 # --------------------------------------------------------------------------- what the policy sees
-def observation_scale(params: LiftingParams, n_obs: int) -> np.ndarray:
-    """Divisors of the policy's observation columns: ``z / z_goal``, ``v / v_max``, ``τ / τ0``, the rest 1."""
-    scale = np.ones(n_obs, dtype=np.float32)
-    scale[:3] = (params.z_goal, params.v_max, params.tau0)
-    return scale
-
-
-def flat_command(action: np.ndarray, params: LiftingParams) -> np.ndarray:
-    """The flat policy's action in ``[-1, 1]`` (clipped) as a commanded velocity in ``[0, v_unloaded]``."""
-    return (np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0) + 1.0) * (0.5 * params.v_unloaded)
-
-
 def make_training_env(method: str, params: LiftingParams, fallback: Sequence[int], num_copies: int = NUM_COPIES):
-    """The SB3 vector env a method trains on: the library env behind the fixed observation scaling
-    (and, for ``flat``, the action mapping of :func:`flat_command`), its rewards scaled for PPO by
-    ``VecNormalize(norm_obs=False, norm_reward=True)``."""
+    """The SB3 vector env a method trains on: :func:`ppssa_envs.lifting.training.sb3_training_env`
+    (the fixed observation scaling, for ``flat`` the action mapping of :func:`flat_command`, the
+    rewards scaled for PPO by ``VecNormalize``)."""
     _require_sb3()
-    from gymnasium import spaces
-    from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
-
-    if method == "flat":
-        from ppssa_envs.lifting.vector import sb3_vec_env
-
-        venv = sb3_vec_env(num_copies, params)
-        action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-    else:
-        from ppssa_envs.lifting.arbiter import sb3_arbiter_vec_env
-
-        venv = sb3_arbiter_vec_env(num_copies, params, fallback)
-        action_space = venv.action_space
-    n_obs = venv.observation_space.shape[0]
-    scale = observation_scale(params, n_obs)
-    low, high = venv.observation_space.low / scale, venv.observation_space.high / scale
-
-    class PolicyView(VecEnvWrapper):
-        """Scaled observations; for ``flat``, actions in ``[-1, 1]`` mapped onto ``[0, v_unloaded]``."""
-
-        def __init__(self) -> None:
-            super().__init__(venv, observation_space=spaces.Box(low, high, dtype=np.float32),
-                             action_space=action_space)
-
-        def reset(self) -> np.ndarray:
-            return self.venv.reset() / scale
-
-        def step_async(self, actions: np.ndarray) -> None:
-            if method == "flat":
-                actions = flat_command(actions, params).reshape(-1, 1)
-            self.venv.step_async(actions)
-
-        def step_wait(self):
-            observations, rewards, dones, infos = self.venv.step_wait()
-            for info in infos:
-                if "terminal_observation" in info:
-                    info["terminal_observation"] = info["terminal_observation"] / scale
-            return observations / scale, rewards, dones, infos
-
-    # The slip step carries the whole lost rest of the horizon (down to about -230 per robot):
-    # without scaling the rewards by a running estimate of the return's spread, PPO's critic chases
-    # those spikes (measured: the push_more-fallback arbiter stalled near -0.07 per step at 1000
-    # episodes without it). Training only; evaluation reads the environment's own rewards.
-    return VecNormalize(PolicyView(), norm_obs=False, norm_reward=True, gamma=0.99)
+    return sb3_training_env("flat" if method == "flat" else "arbiter", num_copies, params, fallback)
 
 
 # --------------------------------------------------------------------------- evaluation
 def evaluate(method: str, choose: Callable[[np.ndarray], np.ndarray], seeds: np.ndarray, params: LiftingParams,
              fallback: Sequence[int] = HAND_DESIGNED) -> dict[str, np.ndarray]:
-    """Play one episode per seed with ``choose`` (scaled observations ``(3N, d)`` -> actions) and
-    return per-episode ``reward`` (team mean per-step reward over the horizon, lost steps
-    included), ``success``, ``failed``; for the arbiter also per-robot-step counts ``steps``,
-    ``inactive`` (inactive choices) and ``agree`` (choices of the behaviour the hand-designed
-    PPSSA would have let control)."""
-    n = len(seeds)
-    core = LiftingBatch(n, params) if method == "flat" else ArbiterBatch(n, params, fallback)
-    core.start(np.arange(n), np.asarray(seeds, dtype=np.uint64))
-    scale = observation_scale(params, N_OBS if method == "flat" else N_ARBITER_OBS)
-    total = np.zeros(n)
-    success, failed = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-    counts = {"steps": 0, "inactive": 0, "agree": 0}
-    for _ in range(params.horizon):
-        observations = core.observations().reshape(N_ROBOTS * n, -1)
-        actions = choose(observations / scale)
-        if method == "flat":
-            command = flat_command(actions, params).reshape(n, N_ROBOTS)
-        else:
-            running = (~core.state.failed & (core.state.step < params.horizon))[:, None]
-            hand = _highest_active(observations[:, N_OBS:].reshape(n, N_ROBOTS, -1) > 0.5, HAND_DESIGNED)
-            command = core.commands_from(actions)
-            counts["steps"] += int(running.sum()) * N_ROBOTS
-            counts["inactive"] += int((core.inactive & running).sum())
-            counts["agree"] += int(((core.controlling == hand) & running).sum())
-        result = core.step(command)
-        total += np.where(result["running"], result["reward"].sum(axis=1), 0.0)
-        success |= result["success"]
-        failed |= result["failed"]
-        if not (~core.state.failed & (core.state.step < params.horizon)).any():
-            break
-    return {"reward": total / (N_ROBOTS * params.horizon), "success": success, "failed": failed, **counts}
-
-
-def _highest_active(active: np.ndarray, ordering: Sequence[int]) -> np.ndarray:
-    """Behaviour the PPSSA ``ordering`` lets control for activations ``active`` ``(..., 5)``."""
-    behavior = np.full(active.shape[:-1], ordering[-1], dtype=np.int64)
-    for b in ordering[-2::-1]:
-        behavior = np.where(active[..., b], b, behavior)
-    return behavior
-
-
-def ordering_chooser(ordering: Sequence[int]) -> Callable[[np.ndarray], np.ndarray]:
-    """An arbiter policy that picks what the PPSSA ``ordering`` would (reads the activation columns)."""
-    return lambda observations: _highest_active(observations[:, N_OBS:] > 0.5, ordering)
-
-
-def model_chooser(model) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda observations: model.predict(observations, deterministic=True)[0]
+    """:func:`ppssa_envs.lifting.training.evaluate` of ``method``'s policy kind."""
+    return _evaluate("flat" if method == "flat" else "arbiter", choose, seeds, params, fallback)
 
 
 def _scores(evaluation: dict[str, np.ndarray]) -> dict[str, Any]:

@@ -1,6 +1,7 @@
 """PPSSA environments: the purely parallel subsumption architecture, the three-robot lifting task
-(PettingZoo env ``ppssa/Lifting-v0``, parallel and AEC; many episodes at once as a Gymnasium or SB3
-vector env in :mod:`ppssa_envs.lifting.vector`) and, registered for ``gymnasium.make``, the
+(PettingZoo env ``ppssa/Lifting-v0``, parallel and AEC; the whole team as one Gymnasium env under
+the same id, :mod:`ppssa_envs.lifting.team`; many episodes at once as a Gymnasium or SB3 vector env
+in :mod:`ppssa_envs.lifting.vector`) and, registered for ``gymnasium.make``, the
 architecture-selection meta-environment.
 
 Layout: ``core/`` is task-agnostic (the PPSSA arbitration, orderings, the trace, seeding,
@@ -35,8 +36,11 @@ __all__ = [
 
 __version__ = "0.1.0"
 
-#: Gymnasium ids -> (entry point, vector entry point)
+#: Gymnasium ids -> (entry point, vector entry point or None)
 GYMNASIUM_ENVS = {
+    # the whole team as one env (joint action, concatenated observation, team reward); the same id
+    # in PettingZoo's registry is the per-robot env
+    "ppssa/Lifting-v0": ("ppssa_envs.lifting.team:lifting_team_env", None),
     "ppssa/ArchitectureSelection-v0": ("ppssa_envs.meta.architecture_selection:ArchitectureSelectionEnv",
                                        "ppssa_envs.meta.architecture_selection:ArchitectureSelectionVectorEnv"),
 }
