@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3", reason="the SB3 extra is not installed "
-                    "(pip install torch==2.13.0 (CPU build), then pip install -e .[sb3])")
+                    "(README, Install: the CPU build of torch, then pip install -e .[sb3])")
 
 from benchmarks import flat  # noqa: E402
 from benchmarks.__main__ import main as cli  # noqa: E402

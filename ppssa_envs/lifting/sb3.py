@@ -29,7 +29,7 @@ try:
 except ImportError as error:  # pragma: no cover - exercised only without the extra
     raise ImportError(
         "ppssa_envs.lifting.sb3 (LiftingSB3VecEnv, sb3_vec_env) needs Stable-Baselines3: install torch first "
-        '(pip install torch==2.13.0, the CPU build, see README), then pip install "ppssa[sb3]"'
+        '(pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu, the CPU build, see README), then pip install "ppssa[sb3]"'
     ) from error
 
 from ppssa_envs.lifting import simulator as task
