@@ -113,3 +113,12 @@ def test_trees_of_another_shape_are_refused():
         bt.behaviortree_cpp_xml(("go fast", "b"), (0, 1))
     with pytest.raises(ValueError):
         bt.behaviortree_cpp_xml(("a", "b"), (0, 0))
+
+
+def test_the_docs_show_the_xml_the_code_writes():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "behavior_trees.md").read_text(encoding="utf-8")
+    shown = re.search(r"```xml\n(.*?)```", text, flags=re.S).group(1)
+    assert shown == bt.behaviortree_cpp_xml(("recenter", "catch_left", "catch_right"), (2, 1, 0))

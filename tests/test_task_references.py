@@ -156,3 +156,15 @@ def test_the_entry_point_group_adds_an_installed_task(tmp_path: Path):
                   "--out", str(tmp_path / "rank"), "--no-progress", "--no-cache", cwd=tmp_path, extra_path=site)
     assert ranked.returncode == 0, ranked.stderr
     assert len((tmp_path / "rank" / "rank.csv").read_text().splitlines()) == 7
+
+
+def test_the_docs_example_file_is_a_task(tmp_path: Path):
+    import re
+
+    text = (REPO / "docs" / "tasks.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", text, flags=re.S).group(1)
+    (tmp_path / "mytasks.py").write_text(code, encoding="utf-8")
+    task = make_task(f"{tmp_path / 'mytasks.py'}:make_task", horizon=200)
+    assert task.behavior_names == ("push_right", "push_left", "start")
+    swinging, stuck = task.run(np.array([(0, 1, 2), (2, 0, 1)]), np.array([0, 0]), record="none").episode_reward
+    assert swinging > stuck == -1.0  # pumping reaches the flag; always pushing right never does
