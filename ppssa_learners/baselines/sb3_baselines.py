@@ -49,7 +49,8 @@ observation and budgets of 50-1000 episodes (docs/baselines.md says why each):
   so the target is the reward), ``exploration_fraction=0.3``, ε from 1.0 to 0.05.
 
 SB3 is imported lazily: without it, :func:`require_sb3` raises an ``ImportError`` naming the
-installation (``pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu`` — the CPU build — then ``pip install -e .[sb3]``).
+installation (``pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu`` —
+the CPU build — then ``pip install -e .[sb3]``).
 """
 
 from __future__ import annotations
@@ -77,7 +78,8 @@ __all__ = [
 ]
 
 ALGORITHMS = ("ppo", "a2c", "dqn")
-INSTALL_HINT = ("install the CPU build of PyTorch first, pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu "
+INSTALL_HINT = ("install the CPU build of PyTorch first, "
+                "pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu "
                 "(from PyPI, pip install torch pulls a multi-GB CUDA build), then pip install -e .[sb3]")
 
 _NET = {"net_arch": [32]}

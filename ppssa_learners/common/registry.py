@@ -28,7 +28,8 @@ ENTRY_POINT_GROUP = "ppssa.learners"
 #: by another package.
 GROUPS = ("paper", "trace", "bandit", "semi-bandit", "sb3", "optuna", "outside")
 #: how to install each optional extra a learner may need
-EXTRA_INSTALL = {"sb3": "pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu (the CPU build) then pip install -e .[sb3]",
+EXTRA_INSTALL = {"sb3": "pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu "
+                         "(the CPU build) then pip install -e .[sb3]",
                  "optuna": "pip install -e .[optuna]"}
 
 
