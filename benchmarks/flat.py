@@ -99,8 +99,8 @@ STEPS_PER_EPISODE = 200 * N_ROBOTS  # the default horizon × robots; the run use
 #: scaled by SB3's ``VecNormalize`` (see :func:`make_training_env`)
 PPO_SETTINGS: dict[str, Any] = {"n_steps": 128, "batch_size": 1024, "n_epochs": 10}
 NUM_COPIES = 16  # lifting episodes stepped together: 48 robot rows
-SB3_INSTALL = "pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu"
-               " (the CPU build) then pip install -e .[sb3]"
+SB3_INSTALL = ("pip install torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu"
+               " (the CPU build) then pip install -e .[sb3]")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
