@@ -105,9 +105,9 @@ def test_bad_references_are_refused_with_what_is_wrong(task_file: Path, tmp_path
 
 def test_an_unknown_name_says_how_to_add_a_task():
     with pytest.raises(ValueError) as error:
-        make_task("mountaincar")
+        make_task("my_robot_task")
     message = str(error.value)
-    assert "unknown task 'mountaincar'" in message and "lifting" in message
+    assert "unknown task 'my_robot_task'" in message and "lifting" in message
     assert "FILE.py:FACTORY" in message and "package.module:FACTORY" in message and "'ppssa.tasks'" in message
     assert "\n" not in message
 
@@ -130,9 +130,9 @@ def test_rank_and_compare_run_a_task_from_a_plain_file(task_file: Path, tmp_path
 
 def test_the_cli_says_both_ways_for_an_unknown_task(tmp_path: Path):
     for command in ("rank", "compare"):
-        result = _cli(command, "--task", "mountaincar", "--out", str(tmp_path / command), cwd=tmp_path)
+        result = _cli(command, "--task", "my_robot_task", "--out", str(tmp_path / command), cwd=tmp_path)
         assert result.returncode != 0
-        assert "unknown task 'mountaincar'" in result.stderr and "FILE.py:FACTORY" in result.stderr
+        assert "unknown task 'my_robot_task'" in result.stderr and "FILE.py:FACTORY" in result.stderr
         assert "ppssa.tasks" in result.stderr
 
 
