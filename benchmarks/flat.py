@@ -9,13 +9,13 @@ Policies learned end to end with Stable-Baselines3 PPO, each robot one row of a 
 with one policy shared by the three robots (parameter sharing), compared with the PPSSA's fixed
 orderings on the same episodes:
 
-* **flat** (:func:`ppssa_envs.lifting.vector.sb3_vec_env`): the policy outputs the robot's
+* **flat** (:func:`ppssa_envs.lifting.sb3.sb3_vec_env`): the policy outputs the robot's
   commanded velocity from its observation. Action scale: the policy acts in ``[-1, 1]``, mapped
   affinely onto ``[0, v_unloaded]`` (8 by default) — no robot moves faster than ``v_unloaded``
   whatever it commands, and every command above ``v_max`` (5) draws the same penalty (35), so the
   commands this leaves out change nothing but the observed ``v``; SB3 clips the Gaussian's samples
   to ``[-1, 1]`` before the mapping.
-* **arbiter** (:func:`ppssa_envs.lifting.arbiter.sb3_arbiter_vec_env`): the policy picks, every
+* **arbiter** (:func:`ppssa_envs.lifting.sb3.sb3_arbiter_vec_env`): the policy picks, every
   step, which behaviour controls (``Discrete(5)``), seeing its observation and the 5
   activations; a choice of an inactive behaviour is masked to the ``--arbiter-fallback``
   ordering's highest active behaviour (default the hand-designed one), not penalised, and
@@ -81,6 +81,7 @@ from benchmarks.executor import add_executor_arguments, executor_from_args, rais
 from benchmarks.oracle import Ranking, episode_seeds, exhaustive_ranking, mean_and_ci, paired_difference
 from ppssa_envs import HAND_DESIGNED, LiftingParams, encode
 from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.core.ppssa import controlling_behavior
 from ppssa_envs.lifting.arbiter import N_ARBITER_OBS, ArbiterBatch
 from ppssa_envs.lifting.lifting import N_OBS
 from ppssa_envs.lifting.vector import N_ROBOTS, LiftingBatch
@@ -185,12 +186,12 @@ def make_training_env(method: str, params: LiftingParams, fallback: Sequence[int
     from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
     if method == "flat":
-        from ppssa_envs.lifting.vector import sb3_vec_env
+        from ppssa_envs.lifting.sb3 import sb3_vec_env
 
         venv = sb3_vec_env(num_copies, params)
         action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
     else:
-        from ppssa_envs.lifting.arbiter import sb3_arbiter_vec_env
+        from ppssa_envs.lifting.sb3 import sb3_arbiter_vec_env
 
         venv = sb3_arbiter_vec_env(num_copies, params, fallback)
         action_space = venv.action_space
@@ -249,7 +250,8 @@ def evaluate(method: str, choose: Callable[[np.ndarray], np.ndarray], seeds: np.
             command = flat_command(actions, params).reshape(n, N_ROBOTS)
         else:
             running = (~core.state.failed & (core.state.step < params.horizon))[:, None]
-            hand = _highest_active(observations[:, N_OBS:].reshape(n, N_ROBOTS, -1) > 0.5, HAND_DESIGNED)
+            hand = controlling_behavior(observations[:, N_OBS:].reshape(n, N_ROBOTS, -1) > 0.5, HAND_DESIGNED,
+                                        default=HAND_DESIGNED[-1])
             command = core.commands_from(actions)
             counts["steps"] += int(running.sum()) * N_ROBOTS
             counts["inactive"] += int((core.inactive & running).sum())
@@ -263,17 +265,9 @@ def evaluate(method: str, choose: Callable[[np.ndarray], np.ndarray], seeds: np.
     return {"reward": total / (N_ROBOTS * params.horizon), "success": success, "failed": failed, **counts}
 
 
-def _highest_active(active: np.ndarray, ordering: Sequence[int]) -> np.ndarray:
-    """Behaviour the PPSSA ``ordering`` lets control for activations ``active`` ``(..., 5)``."""
-    behavior = np.full(active.shape[:-1], ordering[-1], dtype=np.int64)
-    for b in ordering[-2::-1]:
-        behavior = np.where(active[..., b], b, behavior)
-    return behavior
-
-
 def ordering_chooser(ordering: Sequence[int]) -> Callable[[np.ndarray], np.ndarray]:
     """An arbiter policy that picks what the PPSSA ``ordering`` would (reads the activation columns)."""
-    return lambda observations: _highest_active(observations[:, N_OBS:] > 0.5, ordering)
+    return lambda observations: controlling_behavior(observations[:, N_OBS:] > 0.5, ordering, default=ordering[-1])
 
 
 def model_chooser(model) -> Callable[[np.ndarray], np.ndarray]:

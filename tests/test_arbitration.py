@@ -186,3 +186,71 @@ def test_arbitration_tables_single_ordering_and_limit():
     assert nxt.tolist() == [[NO_LAYER, NO_LAYER, NO_LAYER, 1]]
     with pytest.raises(ValueError, match="17"):
         arbitration_tables(np.array([0]), 17)
+
+
+# --------------------------------------------------------------------------- the one arbitration's shortcuts
+@settings(max_examples=60, deadline=None)
+@given(size=st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(1, n))),
+       seed=st.integers(0, 2**32 - 1), n_patterns=st.integers(0, 40), enumerate_all=st.booleans())
+def test_arbitrate_patterns_equals_arbitrate_on_every_path(size, seed, n_patterns, enumerate_all):
+    """Every ordering in index order walks the prefix tree, a sample of orderings the matrix
+    product; both give what arbitrate() gives for every ordering in every pattern."""
+    from ppssa_envs.core.orderings import all_orderings
+    from ppssa_envs.core.ppssa import _bit_layers, _enumerated_layers, _is_enumeration, arbitrate_patterns
+
+    n, m = size
+    rng = np.random.default_rng(seed)
+    patterns = rng.random((n_patterns, n)) < 0.4
+    orderings = all_orderings(n, m) if enumerate_all else np.array([rng.permutation(n)[:m] for _ in range(5)])
+    assert _is_enumeration(orderings, n) == (enumerate_all or len(orderings) == len(all_orderings(n, m))
+                                             and np.array_equal(orderings, all_orderings(n, m)))
+    expected = arbitrate(np.broadcast_to(patterns, (orderings.shape[0],) + patterns.shape), orderings)
+    for ctrl, nxt in (arbitrate_patterns(orderings, patterns), _bit_layers(orderings, patterns)):
+        np.testing.assert_array_equal(ctrl, expected[0])
+        np.testing.assert_array_equal(nxt, expected[1])
+    if enumerate_all:
+        ctrl, nxt = _enumerated_layers(n, m, patterns)
+        np.testing.assert_array_equal(ctrl, expected[0])
+        np.testing.assert_array_equal(nxt, expected[1])
+
+
+def test_arbitrate_patterns_beyond_52_layers_is_arbitrate():
+    from ppssa_envs.core.ppssa import arbitrate_patterns
+
+    rng = np.random.default_rng(0)
+    orderings = np.array([rng.permutation(60)[:55] for _ in range(3)])
+    patterns = rng.random((4, 60)) < 0.05
+    expected = arbitrate(np.broadcast_to(patterns, (3,) + patterns.shape), orderings)
+    for got, want in zip(arbitrate_patterns(orderings, patterns), expected):
+        np.testing.assert_array_equal(got, want)
+
+
+@settings(max_examples=200, deadline=None)
+@given(batches(max_batch=4), st.booleans())
+def test_controlling_behavior_is_the_ordering_of_the_controlling_layer(case, with_default):
+    from ppssa_envs.core.ppssa import controlling_behavior
+
+    active, orderings = case
+    ordering = orderings[0]
+    default = int(ordering[-1]) if with_default else None
+    behavior = controlling_behavior(active, ordering, default=default)
+    assert behavior.dtype == np.int64 and behavior.shape == active.shape[:-1]
+    for row, got in zip(active, behavior):
+        layer, _ = reference(row, ordering)
+        assert got == (ordering[layer] if layer != NO_LAYER else (NO_LAYER if default is None else default))
+
+
+def test_controlling_behavior_equals_the_former_loops_of_the_arbiter_and_flat():
+    """What lifting/arbiter.py's fallback loop and benchmarks/flat.py's _highest_active computed:
+    the lowest layer's behaviour, overwritten from the bottom up by every active one."""
+    from ppssa_envs.core.ppssa import controlling_behavior
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n = int(rng.integers(1, 7))
+        ordering = tuple(int(b) for b in rng.permutation(n))
+        active = rng.random((9, 3, n)) < 0.4
+        former = np.full(active.shape[:-1], ordering[-1], dtype=np.int64)
+        for b in ordering[-2::-1]:
+            former = np.where(active[..., b], b, former)
+        np.testing.assert_array_equal(controlling_behavior(active, ordering, default=ordering[-1]), former)

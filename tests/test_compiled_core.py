@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 import ppssa_envs
 from ppssa_envs.lifting import simulator as lt
-from ppssa_envs.lifting.simulator import HAND_DESIGNED, LiftingParams, LiftingTrace, simulate
+from ppssa_envs.lifting.simulator import HAND_DESIGNED, RESULT_FIELDS, LiftingEpisodes, LiftingParams, simulate
 
 numba = pytest.importorskip("numba")
 kernel = pytest.importorskip("ppssa_envs.lifting.kernel")
@@ -39,15 +39,16 @@ def compiled_core():
     assert lt.compiled_core_available(), lt._COMPILED_CORE.error
 
 
-def assert_identical(reference: LiftingTrace, compiled: LiftingTrace) -> None:
-    for field in dataclasses.fields(LiftingTrace):
-        a, b = getattr(reference, field.name), getattr(compiled, field.name)
+def assert_identical(reference: LiftingEpisodes, compiled: LiftingEpisodes) -> None:
+    assert set(RESULT_FIELDS) == {f.name for f in dataclasses.fields(LiftingEpisodes)} - {"outcome"}
+    for name in RESULT_FIELDS:
+        a, b = getattr(reference, name), getattr(compiled, name)
         if a is None or b is None:
-            assert a is None and b is None, field.name
+            assert a is None and b is None, name
             continue
-        assert a.dtype == b.dtype and a.shape == b.shape, (field.name, a.dtype, b.dtype, a.shape, b.shape)
+        assert a.dtype == b.dtype and a.shape == b.shape, (name, a.dtype, b.dtype, a.shape, b.shape)
         # array_equal with NaN == NaN would hide nothing here: no field is ever NaN
-        assert np.array_equal(a, b), f"{field.name}: {int((a != b).sum())} of {a.size} differ"
+        assert np.array_equal(a, b), f"{name}: {int((a != b).sum())} of {a.size} differ"
 
 
 def random_orderings(rng: np.random.Generator, batch: int, layers: int, per_robot: bool) -> np.ndarray:

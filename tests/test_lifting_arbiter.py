@@ -13,8 +13,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ppssa_envs.lifting import simulator as lt
-from ppssa_envs.lifting.arbiter import (ARBITER_INFO_DTYPES, ARBITER_INFO_KEYS, N_ARBITER_OBS, LiftingArbiterVectorEnv,
-                                        sb3_arbiter_vec_env)
+from ppssa_envs.lifting.arbiter import ARBITER_INFO_DTYPES, ARBITER_INFO_KEYS, N_ARBITER_OBS, LiftingArbiterVectorEnv
 from ppssa_envs.lifting.lifting import N_OBS
 from ppssa_envs.lifting.vector import LiftingVectorEnv
 
@@ -193,6 +192,8 @@ def test_importing_the_arbiter_env_needs_neither_sb3_nor_torch():
 # --------------------------------------------------------------------------- Stable-Baselines3
 def test_sb3_face_equals_the_gymnasium_face_with_same_step_autoreset():
     pytest.importorskip("stable_baselines3")
+    from ppssa_envs.lifting.sb3 import sb3_arbiter_vec_env
+
     n, horizon = 4, 20
     sb3 = sb3_arbiter_vec_env(n, horizon=horizon)
     gym_env = LiftingArbiterVectorEnv(n, horizon=horizon)
@@ -226,6 +227,8 @@ def test_short_ppo_run_is_reproducible():
     pytest.importorskip("stable_baselines3")
     import torch
     from stable_baselines3 import PPO
+
+    from ppssa_envs.lifting.sb3 import sb3_arbiter_vec_env
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

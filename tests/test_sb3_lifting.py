@@ -19,7 +19,7 @@ from stable_baselines3.common.vec_env import VecCheckNan, VecEnv, VecMonitor, Ve
 
 from ppssa_envs.lifting import lifting as lifting_v0  # noqa: E402
 from ppssa_envs.lifting.lifting import AGENTS, INFO_KEYS  # noqa: E402
-from ppssa_envs.lifting.vector import LiftingSB3VecEnv, sb3_vec_env  # noqa: E402
+from ppssa_envs.lifting.sb3 import LiftingSB3VecEnv, sb3_vec_env  # noqa: E402
 
 SB3_INFO_KEYS = set(INFO_KEYS) | {"TimeLimit.truncated"}
 
@@ -136,11 +136,11 @@ def test_ppo_trains_on_the_vector_env_with_a_seed_and_is_reproducible():
     assert np.isfinite(mean) and np.isfinite(std)
 
 
-def test_the_sb3_class_is_imported_on_demand_with_a_clear_error_without_sb3():
+def test_the_vector_envs_need_no_sb3_and_the_sb3_module_says_what_to_install():
     code = ("import sys; sys.modules['stable_baselines3'] = None\n"
-            "import ppssa_envs.lifting.vector as lv\n"
-            "lv.LiftingVectorEnv(1).reset(seed=0)\n"
-            "try:\n    lv.sb3_vec_env(1)\nexcept ImportError as e:\n    print(e)\n")
+            "import ppssa_envs.lifting.vector as lv, ppssa_envs.lifting.arbiter as la\n"
+            "lv.LiftingVectorEnv(1).reset(seed=0); la.LiftingArbiterVectorEnv(1).reset(seed=0)\n"
+            "try:\n    import ppssa_envs.lifting.sb3\nexcept ImportError as e:\n    print(e)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert 'pip install "ppssa[sb3]"' in out.stdout and "torch" in out.stdout
 

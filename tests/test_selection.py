@@ -101,18 +101,6 @@ def test_neighbour_scores_equal_full_scores(size, seed, kind):
         assert np.array_equal(row[:low], base[:low]) and not np.array_equal(row, base)
 
 
-@settings(max_examples=40, deadline=None)
-@given(size=st.integers(1, 6).flatmap(lambda n: st.tuples(st.just(n), st.integers(1, n))),
-       seed=st.integers(0, 2**32 - 1), n_patterns=st.integers(0, 40))
-def test_enumerated_layers_equal_arbitrate(size, seed, n_patterns):
-    n, m = size
-    patterns = np.random.default_rng(seed).random((n_patterns, n)) < 0.4
-    orderings = all_orderings(n, m)
-    ctrl, nxt = scores._enumerated_layers(n, m, patterns)
-    ref_ctrl, ref_next = arbitrate(np.broadcast_to(patterns, (orderings.shape[0],) + patterns.shape), orderings)
-    assert np.array_equal(ctrl, ref_ctrl) and np.array_equal(nxt, ref_next)
-
-
 # ---------------------------------------------------------------------- bit-identity for n <= 8
 def _original_weighted(kind, values, patterns, probs, orderings):
     """The selection module's weighted scores as they were before the fast enumeration."""

@@ -21,7 +21,8 @@ from ppssa_envs.core.task import EpisodeBatch
 from ppssa_envs.lifting.task import LiftingTask
 from ppssa_learners.common.scores import fo_weighted_scores, zo_conditional_scores as zo_weighted_scores
 from ppssa_learners.common.search import neighbours
-from ppssa_learners.trace.learner import TraceLearner, score_weights
+from ppssa_learners.common.scores import direct_scores, score_weights
+from ppssa_learners.trace.learner import TraceLearner
 
 
 # =========================================================================== helpers
@@ -77,7 +78,8 @@ def test_registered_and_made_by_name():
 
 
 @pytest.mark.parametrize("option, value, error", [
-    ("form", "pooled", ValueError), ("search", "dp", ValueError), ("guard", 1, TypeError),
+    ("form", "pooled", ValueError), ("selection", "pooled", ValueError), ("selection", "pool", ValueError),
+    ("table", "so", ValueError), ("search", "dp", ValueError), ("guard", 1, TypeError),
     ("thompson_scale", -1.0, ValueError), ("uniform0", 1.5, ValueError), ("confidence", 0.0, ValueError),
     ("sd_floor", float("nan"), ValueError),
 ])
@@ -120,9 +122,35 @@ def test_zo_form_credits_layer_and_behaviour():
     ctrl, nxt = arbitrate(active, np.array(ordering))
     trace = {"active": active, "controlling": ctrl, "next_active": nxt, "reward": np.array([[1.0], [3.0]]),
              "lost_reward": np.zeros(0)}
-    learner = TraceLearner(2, seed=0, form="zo")
+    learner = TraceLearner(2, seed=0, table="zo")
     learner.learn(ordering, 2.0, {"architecture": ordering, "trace": trace})
     np.testing.assert_array_equal(learner.values(), [[0.0, 1.0], [3.0, 0.0]])  # V[layer, behaviour] (13)
+
+
+@pytest.mark.parametrize("form, table, selection", [("conditional", "fo", "conditional"),
+                                                    ("weighted", "fo", "weighted"), ("zo", "zo", "conditional")])
+def test_the_former_form_option_is_a_deprecated_alias(lifting, form, table, selection):
+    with pytest.warns(DeprecationWarning, match=f"table={table!r}, selection={selection!r}"):
+        old = TraceLearner(5, seed=3, form=form)
+    new = TraceLearner(5, seed=3, table=table, selection=selection)
+    assert (old.table, old.selection, old.rule) == (new.table, new.selection, new.rule)
+    drive(old, lifting, range(6))
+    drive(new, lifting, range(6))
+    assert old.greedy() == new.greedy() and np.array_equal(old.values(), new.values())
+
+
+def test_a_state_saved_with_the_former_form_option_loads(lifting):
+    learner = TraceLearner(5, seed=1, table="zo")
+    drive(learner, lifting, range(4))
+    state = learner.state_dict()
+    assert state["options"]["table"] == "zo" and "form" not in state["options"]
+    options = {k: v for k, v in state["options"].items() if k not in ("table", "selection")}
+    old_state = {**state, "options": {**options, "form": "zo"}}
+    restored = TraceLearner(5, seed=9, table="zo")
+    with pytest.warns(DeprecationWarning):
+        restored.load_state_dict(old_state)
+    assert (restored.table, restored.selection, restored.rule) == ("zo", "conditional", "zo_conditional")
+    assert restored.propose() == learner.propose()
 
 
 @settings(max_examples=25, deadline=None)
@@ -133,13 +161,13 @@ def test_score_weights_match_their_definitions(n, seed):
     patterns = rng.random((7, n)) < 0.5
     probs = rng.dirichlet(np.ones(7))
     orderings = all_orderings(n)
-    conditional = score_weights(orderings, patterns, probs, n, "conditional") @ values.ravel()
+    conditional = score_weights(orderings, patterns, probs, n, "fo_conditional") @ values.ravel()
     expected = [brute_conditional(values, patterns, probs, tuple(t)) for t in orderings]
     np.testing.assert_allclose(conditional, expected, atol=1e-12)
-    weighted = score_weights(orderings, patterns, probs, n, "weighted") @ values.ravel()
+    weighted = score_weights(orderings, patterns, probs, n, "fo_weighted") @ values.ravel()
     np.testing.assert_allclose(weighted, fo_weighted_scores(values, patterns, probs, orderings), atol=1e-12)
     zo_values = rng.normal(size=(n, n))
-    zo = score_weights(orderings, patterns, probs, n, "zo") @ zo_values.ravel()
+    zo = score_weights(orderings, patterns, probs, n, "zo_conditional") @ zo_values.ravel()
     np.testing.assert_allclose(zo, zo_weighted_scores(zo_values, patterns, probs, orderings), atol=1e-12)
 
 
@@ -296,33 +324,17 @@ def test_local_search_finds_the_enumerated_optimum_on_small_tasks(lifting):
 
 
 @settings(max_examples=20, deadline=None)
-@given(st.integers(2, 6), st.sampled_from(["conditional", "weighted", "zo"]), st.integers(0, 2**31 - 1))
+@given(st.integers(2, 6), st.sampled_from(["fo_conditional", "fo_weighted", "zo_conditional"]),
+       st.integers(0, 2**31 - 1))
 def test_direct_scores_equal_the_weights(n, form, seed):
-    from ppssa_learners.trace.learner import direct_scores
-
     rng = np.random.default_rng(seed)
     patterns = rng.random((9, n)) < 0.4
     probs = rng.dirichlet(np.ones(9))
     for m in range(1, n + 1):
-        values = rng.normal(size=(m, n) if form == "zo" else (n, n + 1))
+        values = rng.normal(size=(m, n) if form == "zo_conditional" else (n, n + 1))
         orderings = np.array([rng.permutation(n)[:m] for _ in range(5)])
         np.testing.assert_allclose(direct_scores(orderings, patterns, probs, values, form),
                                    score_weights(orderings, patterns, probs, n, form) @ values.ravel(), atol=1e-12)
-
-
-@settings(max_examples=30, deadline=None)
-@given(st.integers(1, 9), st.integers(0, 2**31 - 1))
-def test_layers_by_matrix_product_equal_arbitration(n, seed):
-    from ppssa_learners.trace.learner import _layers
-
-    rng = np.random.default_rng(seed)
-    patterns = rng.random((11, n)) < rng.random()
-    m = int(rng.integers(1, n + 1))
-    orderings = np.array([rng.permutation(n)[:m] for _ in range(6)])
-    ctrl, nxt = _layers(orderings, patterns)
-    expected = arbitrate(np.broadcast_to(patterns, (6,) + patterns.shape), orderings)
-    np.testing.assert_array_equal(ctrl, expected[0])
-    np.testing.assert_array_equal(nxt, expected[1])
 
 
 def test_large_n_pooling_equals_the_enumerated_one(lifting):

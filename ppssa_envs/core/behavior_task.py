@@ -79,7 +79,6 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -87,31 +86,12 @@ import numpy as np
 from gymnasium import spaces
 
 from ppssa_envs.core.orderings import validate_ordering
-from ppssa_envs.core.ppssa import NO_LAYER, arbitrate
+from ppssa_envs.core.ppssa import NO_LAYER, Behavior, arbitrate
 from ppssa_envs.core.task import EpisodeBatch
 
 __all__ = ["Behavior", "BehaviorError", "BehaviorTask", "as_behavior"]
 
 _STACKABLE = (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
-
-
-@dataclass(frozen=True)
-class Behavior:
-    """One behaviour: a name, an activation condition and an action (paper (1)).
-
-    Attributes:
-        name: unique within a task; used in orderings (``"land>brake>steer"``) and errors.
-        is_active: ``observation -> bool`` (with ``vectorized``: batch -> ``k`` bools).
-        act: ``observation -> action`` (with ``vectorized``: batch -> ``k`` actions).
-        vectorized: whether both take and return batches (see the module docstring).
-        description: what it does, for the docs.
-    """
-
-    name: str
-    is_active: Callable[[Any], Any]
-    act: Callable[[Any], Any]
-    vectorized: bool = False
-    description: str = ""
 
 
 class BehaviorError(ValueError):
@@ -412,7 +392,6 @@ class BehaviorTask:
             next_active=next_active,
             reward=reward,
             outcome=outcome,
-            raw=None,
             lost_reward=lost_reward if keep else None,
         )
 
@@ -572,7 +551,7 @@ def _concatenate(parts: list[EpisodeBatch]) -> EpisodeBatch:
     return EpisodeBatch(
         orderings=join("orderings"), episode_reward=join("episode_reward"), n_steps=join("n_steps"),
         active=join("active"), controlling=join("controlling"), next_active=join("next_active"),
-        reward=join("reward"), lost_reward=join("lost_reward"), raw=None,
+        reward=join("reward"), lost_reward=join("lost_reward"),
         outcome={key: np.concatenate([part.outcome[key] for part in parts]) for key in parts[0].outcome},
     )
 

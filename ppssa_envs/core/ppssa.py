@@ -23,34 +23,51 @@ call. The hot path uses :func:`arbitration_tables`: since ``n`` is small, every 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
+
+from ppssa_envs.core.orderings import all_orderings
 
 __all__ = [
     "NO_LAYER",
     "Behavior",
     "arbitrate",
+    "arbitrate_patterns",
+    "controlling_behavior",
     "activation_patterns",
     "arbitration_tables",
 ]
 
 NO_LAYER = -1
 MAX_TABLE_BEHAVIORS = 16  # 2**16 patterns per ordering; beyond that arbitrate() directly
+_MAX_ENUMERATION = 1_000_000  # arbitrate_patterns walks the enumeration's prefix tree up to this many
 
 
 @dataclass(frozen=True)
 class Behavior:
-    """One behaviour ``B_j : S_j -> A`` (paper (1)).
+    """One behaviour ``B_j : S_j -> A`` (paper (1)): a name, an activation condition and an action.
 
-    ``is_active`` and ``command`` take the same keyword arguments (the observation fields the
-    behaviour reads, as broadcastable arrays) and return a bool array and the commanded action.
+    The one behaviour type of the project: the lifting model's behaviours and a user's
+    behaviours for :class:`~ppssa_envs.core.behavior_task.BehaviorTask` are both of this type.
+
+    Attributes:
+        name: unique within a task; used in orderings (``"land>brake>steer"``) and errors.
+        is_active: the activation predicate ``s in S_j``; returns a bool (or a bool array).
+        act: the action the behaviour commands (here a commanded velocity, for lifting).
+        vectorized: whether both take and return batches. :class:`BehaviorTask` calls them with
+            one observation, or with a batch of ``k`` when True; the lifting model's behaviours are
+            vectorized and take keyword arrays of the fields they read (``z, v, tilt, lowest,
+            highest``, broadcastable shapes).
+        description: what it does, for the docs.
     """
 
     name: str
-    is_active: Callable[..., np.ndarray]
-    command: Callable[..., np.ndarray]
+    is_active: Callable[..., Any]
+    act: Callable[..., Any]
+    vectorized: bool = False
     description: str = ""
 
 
@@ -88,6 +105,95 @@ def arbitrate(active: np.ndarray, orderings: np.ndarray) -> tuple[np.ndarray, np
     any_below = below.any(axis=-1)
     next_active = np.where(any_below, below.argmax(axis=-1), NO_LAYER)
     return controlling, next_active
+
+
+def controlling_behavior(active: np.ndarray, ordering: Sequence[int], default: int | None = None) -> np.ndarray:
+    """The behaviour that controls under one ordering, for activations ``active`` ``(batch, ..., n)``:
+    ``ordering[controlling layer]`` (:func:`arbitrate`), ``default`` where no layer is active
+    (``None``: ``NO_LAYER``). Int64, shape ``active.shape[:-1]``."""
+    ordering = np.asarray(ordering, dtype=np.int64)
+    controlling, _ = arbitrate(active, ordering)
+    behavior = ordering[np.maximum(controlling, 0)]
+    return np.where(controlling >= 0, behavior, NO_LAYER if default is None else default)
+
+
+def arbitrate_patterns(orderings: np.ndarray, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`arbitrate` of every ordering ``(K, m)`` in every activation pattern ``(U, n)``:
+    ``(controlling, next_active)``, int arrays ``(K, U)`` equal to ``arbitrate``'s.
+
+    What the learners' selection rules score candidates with. Two exact shortcuts, chosen by the
+    input: every ordering of its length in index order walks the enumeration's prefix tree
+    (:func:`_enumerated_layers`, int8); otherwise, for ``m <= 52``, one matrix product
+    (:func:`_bit_layers`); beyond, :func:`arbitrate` itself (``tests/test_arbitration.py``
+    checks all three equal).
+    """
+    orderings = np.asarray(orderings, dtype=np.int64)
+    patterns = np.asarray(patterns, dtype=bool)
+    if _is_enumeration(orderings, patterns.shape[1]):
+        return _enumerated_layers(patterns.shape[1], orderings.shape[1], patterns)
+    if orderings.shape[1] <= 52:
+        return _bit_layers(orderings, patterns)
+    active = np.broadcast_to(patterns, (orderings.shape[0],) + patterns.shape)
+    return arbitrate(active, orderings)
+
+
+def _is_enumeration(orderings: np.ndarray, n: int) -> bool:
+    """Whether ``orderings`` is every ordering of its length in index order."""
+    if orderings.ndim != 2 or not 1 <= orderings.shape[1] <= n:
+        return False
+    total = math.perm(n, orderings.shape[1])
+    if orderings.shape[0] != total or total > _MAX_ENUMERATION:
+        return False
+    reference = all_orderings(n, orderings.shape[1])
+    return orderings is reference or np.array_equal(orderings, reference)
+
+
+def _enumerated_layers(n: int, m: int, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`arbitrate` of every ordering of ``m`` out of ``n`` (index order) in every pattern.
+
+    Walks the prefix tree of the lexicographic enumeration: the orderings that share a prefix
+    share what it decided (controlling / next active layer so far) in every pattern, so each
+    layer costs one pass over the prefixes of that length instead of one over all orderings.
+    Returns int8 arrays ``(n!/(n-m)!, U)``, equal to arbitrate()'s.
+    """
+    active_t = np.ascontiguousarray(patterns.T)  # (n, U)
+    n_patterns = active_t.shape[1]
+    ctrl = np.full((1, n_patterns), -1, dtype=np.int8)
+    nxt = np.full((1, n_patterns), -1, dtype=np.int8)
+    remaining = np.arange(n)[None, :]  # behaviours not yet placed, per prefix, ascending
+    for layer in range(m):
+        prefixes, r = remaining.shape
+        act = active_t[remaining]  # (P, r, U): the child's new behaviour in each pattern
+        c, q = ctrl[:, None, :], nxt[:, None, :]
+        unset = c < 0
+        here = np.int8(layer)
+        new_ctrl = np.where(act & unset, here, c)
+        new_next = np.where(act & ~unset & (q < 0), here, q)
+        ctrl = new_ctrl.reshape(prefixes * r, n_patterns)
+        nxt = new_next.reshape(prefixes * r, n_patterns)
+        if layer + 1 < m:
+            keep = np.nonzero(~np.eye(r, dtype=bool))[1].reshape(r, r - 1)  # child t drops t
+            remaining = remaining[:, keep].reshape(prefixes * r, r - 1)
+    return ctrl, nxt
+
+
+def _bit_layers(orderings: np.ndarray, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Controlling / next active layer of each ordering (K, m) in each pattern (U, n), ``m <= 52``.
+
+    One matrix product instead of a (K, U, m) gather: layer ``i`` of ``T`` weighs ``2^(m-1-i)``,
+    so the highest set bit of ``Σ_{b active} weight_T(b)`` is the controlling layer and the next
+    bit below it the next active one (exact in float64 for ``m <= 52``).
+    """
+    k, m = orderings.shape
+    weights = np.zeros((k, patterns.shape[1]))
+    np.put_along_axis(weights, orderings, np.exp2(np.arange(m - 1, -1, -1, dtype=float))[None, :], axis=1)
+    total = weights @ patterns.T.astype(float)  # (K, U)
+    _, exponent = np.frexp(total)  # total = mantissa * 2**exponent, mantissa in [0.5, 1)
+    ctrl = np.where(total > 0, m - exponent, -1)
+    rest = total - np.where(total > 0, np.ldexp(1.0, exponent - 1), 0.0)
+    _, exponent = np.frexp(rest)
+    nxt = np.where(rest > 0, m - exponent, -1)
+    return ctrl, nxt
 
 
 def activation_patterns(active: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ factories; outside code adds one with :func:`register_task`, which refuses a tak
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
@@ -17,12 +18,21 @@ import numpy as np
 from ppssa_envs.core.registry import Registry
 from ppssa_envs.core.trace import Trace
 
-__all__ = ["EpisodeBatch", "Task", "RelabelledTask", "TASKS", "make_task", "register_task"]
+__all__ = ["INFO_KEYS", "EpisodeBatch", "outcome_schema_of", "Task", "RelabelledTask", "TASKS", "make_task", "register_task"]
+
+
+#: the keys every episode's ``info`` has (:meth:`EpisodeBatch.info`), besides the task's outcomes,
+#: the ``trace`` when it was recorded, and ``episode_seed`` / ``action`` where the caller gives them
+INFO_KEYS = ("architecture", "episode_reward", "n_steps")
 
 
 @dataclass
 class EpisodeBatch:
-    """A batch of ``B`` finished episodes.
+    """A batch of ``B`` finished episodes: what every task's :meth:`Task.run` returns.
+
+    A task with more results of its own returns a subclass with them as further fields (the
+    lifting simulator's :class:`~ppssa_envs.lifting.simulator.LiftingEpisodes`), so one object
+    goes from the simulator to the learners' :class:`~ppssa_envs.core.trace.Trace`.
 
     Attributes:
         orderings: (B, robots, m) ordering of every robot, top layer first.
@@ -31,10 +41,10 @@ class EpisodeBatch:
         active: (B, H, robots, n) bool, or None when not recorded.
         controlling, next_active: (B, H, robots) int layer indices (-1 none), or None.
         reward: (B, H, robots) per-step per-robot reward of the steps that ran.
+        outcome: per-episode arrays ``(B, ...)`` reported in ``info`` (``success``, ``failed``,
+            ...), as the task's outcome schema declares them.
         lost_reward: (B, H) reward of each step lost after an early end (the same for every robot;
             counted in ``episode_reward``), or None for a task whose episodes never end early.
-        outcome: per-episode arrays reported in ``info`` (``success``, ``failed``, ...).
-        raw: the task's own result object (e.g. :class:`~ppssa_envs.lifting.simulator.LiftingTrace`).
     """
 
     orderings: np.ndarray
@@ -45,11 +55,27 @@ class EpisodeBatch:
     next_active: np.ndarray | None
     reward: np.ndarray
     outcome: dict[str, np.ndarray] = field(default_factory=dict)
-    raw: Any = None
     lost_reward: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.episode_reward.shape[0])
+
+    @classmethod
+    def placeholder(cls, batch: int, n_robots: int, n_behaviors: int, n_layers: int,
+                    outcome_schema: dict[str, tuple[Any, tuple[int, ...]]], record_trace: bool = True) -> "EpisodeBatch":
+        """``batch`` "no episode yet" entries: orderings of -1s, zero rewards, 0 steps (an empty
+        trace when ``record_trace``), zero outcomes of the schema's dtypes and shapes (name ->
+        ``(dtype, shape of one episode's value)``). Its :meth:`info` is a reset info with the
+        step info's keys and types."""
+        empty = np.zeros((batch, 0, n_robots), dtype=np.int64)
+        return cls(
+            orderings=np.full((batch, n_robots, n_layers), -1, dtype=np.int64),
+            episode_reward=np.zeros(batch), n_steps=np.zeros(batch, dtype=np.int64),
+            active=np.zeros((batch, 0, n_robots, n_behaviors), dtype=bool) if record_trace else None,
+            controlling=empty if record_trace else None, next_active=empty if record_trace else None,
+            reward=np.zeros((batch, 0, n_robots)), lost_reward=np.zeros((batch, 0)),
+            outcome={name: np.zeros((batch, *shape), dtype=dtype) for name, (dtype, shape) in outcome_schema.items()},
+        )
 
     def trace(self, b: int) -> Trace:
         """The :class:`~ppssa_envs.core.trace.Trace` of episode ``b`` over the steps it ran (robot 0's
@@ -62,22 +88,48 @@ class EpisodeBatch:
         return Trace.from_arrays(self.orderings[b, 0], self.active[b, :t], self.controlling[b, :t],
                                  self.next_active[b, :t], self.reward[b, :t], lost, check=False)
 
-    def info(self, b: int, episode_seed: int | None = None) -> dict[str, Any]:
-        """The ``info`` of episode ``b``, as the meta-environment hands it to learners: the
-        ``architecture``, the ``episode_reward``, the ``trace`` (when recorded), the task's
-        per-episode ``outcome`` entries, and the ``episode_seed`` when given."""
-        info: dict[str, Any] = {
-            "architecture": tuple(int(x) for x in self.orderings[b, 0]),
-            "episode_reward": float(self.episode_reward[b]),
-        }
+    def info(self, b: int | None = None, episode_seed: Any = None, action: Any = None) -> dict[str, Any]:
+        """The ``info`` of episode ``b``, as the meta-environment hands it to learners, or with
+        ``b=None`` every episode's at once, batched as Gymnasium's vector envs batch infos.
+
+        Keys (:data:`INFO_KEYS` first): ``architecture`` (robot 0's ordering: a tuple, or a
+        ``(B, m)`` array), ``episode_reward`` (a float, or ``(B,)``), ``n_steps`` (an int, or
+        ``(B,)``), the ``trace`` when recorded (a :class:`~ppssa_envs.core.trace.Trace`, or an
+        object array of ``B``), the task's ``outcome`` entries (a Python scalar or an array
+        copy; batched ``(B, ...)``), and ``episode_seed`` / ``action`` when given (an int, or an
+        array of ``B``)."""
+        whole = b is None
+        info: dict[str, Any] = {}
+        if action is not None:
+            info["action"] = np.asarray(action).copy() if whole else int(action)
+        if whole:
+            info["architecture"] = self.orderings[:, 0].copy()
+            info["episode_reward"] = self.episode_reward.copy()
+            info["n_steps"] = self.n_steps.copy()
+        else:
+            info["architecture"] = tuple(int(x) for x in self.orderings[b, 0])
+            info["episode_reward"] = float(self.episode_reward[b])
+            info["n_steps"] = int(self.n_steps[b])
         if episode_seed is not None:
-            info["episode_seed"] = int(episode_seed)
+            info["episode_seed"] = np.asarray(episode_seed).copy() if whole else int(episode_seed)
         if self.active is not None:
-            info["trace"] = self.trace(b)
+            if whole:  # one Trace per episode, as SyncVectorEnv would batch them
+                info["trace"] = np.empty(len(self), dtype=object)
+                info["trace"][:] = [self.trace(row) for row in range(len(self))]
+            else:
+                info["trace"] = self.trace(b)
         for key, values in self.outcome.items():
-            value = values[b]
-            info[key] = value.copy() if isinstance(value, np.ndarray) else value.item()
+            if whole:
+                info[key] = values.copy()
+            else:
+                value = values[b]
+                info[key] = value.copy() if isinstance(value, np.ndarray) else value.item()
         return info
+
+
+def outcome_schema_of(batch: EpisodeBatch) -> dict[str, tuple[Any, tuple[int, ...]]]:
+    """The outcome schema (name -> ``(dtype, shape of one episode's value)``) a batch shows."""
+    return {key: (values.dtype.type, tuple(values.shape[1:])) for key, values in batch.outcome.items()}
 
 
 class Task(Protocol):
@@ -117,11 +169,10 @@ class RelabelledTask:
 
     def run(self, orderings: np.ndarray, seeds: np.ndarray, record: str = "trace") -> EpisodeBatch:
         batch = self.task.run(self.to_original(orderings), seeds, record=record)
-        return EpisodeBatch(
-            orderings=self.inverse[batch.orderings], episode_reward=batch.episode_reward, n_steps=batch.n_steps,
-            active=None if batch.active is None else batch.active[..., self.permutation],
-            controlling=batch.controlling, next_active=batch.next_active, reward=batch.reward,
-            outcome=batch.outcome, raw=batch.raw, lost_reward=batch.lost_reward)
+        # the task's own batch type and extra results are kept; only the numbering changes
+        return dataclasses.replace(
+            batch, orderings=self.inverse[batch.orderings],
+            active=None if batch.active is None else batch.active[..., self.permutation])
 
     def config(self) -> dict[str, Any]:
         return {**self.task.config(), "relabelling": self.permutation.tolist()}

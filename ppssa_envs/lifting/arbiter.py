@@ -1,7 +1,7 @@
 """
 # Lifting with a learned arbiter: each robot picks, every step, which active behaviour controls
 
-| Import             | `from ppssa_envs.lifting.arbiter import LiftingArbiterVectorEnv, sb3_arbiter_vec_env` |
+| Import             | `from ppssa_envs.lifting.arbiter import LiftingArbiterVectorEnv`; `from ppssa_envs.lifting.sb3 import sb3_arbiter_vec_env` |
 |--------------------|------------------------------------------------------------------------------------|
 | Creation           | `LiftingArbiterVectorEnv(num_copies=N)` (Gymnasium `VectorEnv`), `sb3_arbiter_vec_env(num_copies=N)` (Stable-Baselines3 `VecEnv`, extra `sb3`) |
 | Sub-environments   | `num_envs = 3 * N`: row `3c + i` is robot `i` of copy `c` (one shared policy)      |
@@ -80,7 +80,7 @@ episode; a copy terminates when its object slips and is truncated after `horizon
 
 ``` python
 LiftingArbiterVectorEnv(num_copies=1, params=None, fallback=HAND_DESIGNED, **overrides)
-sb3_arbiter_vec_env(num_copies=1, params=None, fallback=HAND_DESIGNED, **overrides)  # needs the sb3 extra
+sb3_arbiter_vec_env(num_copies=1, params=None, fallback=HAND_DESIGNED, **overrides)  # ppssa_envs.lifting.sb3, needs the sb3 extra
 ```
 
 `fallback`: an ordering of all five behaviours (indices or names, top layer first) that decides
@@ -98,13 +98,13 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from ppssa_envs.lifting import simulator as task
-from ppssa_envs.lifting.lifting import INFO_KEYS, N_OBS
-from ppssa_envs.lifting.vector import INFO_DTYPES, N_ROBOTS, LiftingBatch, LiftingVectorEnv
 from ppssa_envs.core.orderings import validate_ordering
+from ppssa_envs.core.ppssa import controlling_behavior
+from ppssa_envs.lifting import model as task
+from ppssa_envs.lifting.spec import INFO_KEYS, N_OBS
+from ppssa_envs.lifting.vector import INFO_DTYPES, N_ROBOTS, LiftingBatch, LiftingVectorEnv
 
-__all__ = ["ARBITER_INFO_KEYS", "N_ARBITER_OBS", "ArbiterBatch", "LiftingArbiterVectorEnv", "sb3_arbiter_vec_env",
-           "LiftingArbiterSB3VecEnv"]
+__all__ = ["ARBITER_INFO_KEYS", "N_ARBITER_OBS", "ArbiterBatch", "LiftingArbiterVectorEnv"]
 
 N_BEHAVIORS = task.N_BEHAVIORS
 N_ARBITER_OBS = N_OBS + N_BEHAVIORS
@@ -179,10 +179,8 @@ class ArbiterBatch(LiftingBatch):
         obs = task.observe(self.state)
         active = task.activations(obs, self.params)  # (N, 3, 5)
         proposals = task.commands(obs, self.params)  # (N, 3, 5)
-        # the fallback ordering's arbitration: the highest active layer wins (push_more is always active)
-        fallback = np.full(choice.shape, self.fallback[-1], dtype=np.int64)
-        for behavior in self.fallback[-2::-1]:
-            fallback = np.where(active[..., behavior], behavior, fallback)
+        # the fallback ordering's arbitration (push_more is always active, so some layer is)
+        fallback = controlling_behavior(active, self.fallback, default=self.fallback[-1])
         chosen_active = np.take_along_axis(active, choice[..., None], axis=-1)[..., 0]
         behavior = np.where(chosen_active, choice, fallback)
         self.controlling, self.inactive = behavior, ~chosen_active
@@ -221,21 +219,3 @@ class LiftingArbiterVectorEnv(LiftingVectorEnv):
 
     def __repr__(self) -> str:
         return f"LiftingArbiterVectorEnv(num_copies={self.num_copies}, num_envs={self.num_envs})"
-
-
-def sb3_arbiter_vec_env(num_copies: int = 1, params: task.LiftingParams | None = None,
-                        fallback: Any = task.HAND_DESIGNED, **overrides: Any):
-    """A Stable-Baselines3 ``VecEnv`` of ``num_copies`` lifting episodes whose robots pick their
-    controlling behaviour (``LiftingArbiterSB3VecEnv``; needs the ``sb3`` extra). The spec is the
-    module docstring."""
-    from ppssa_envs.lifting.sb3 import LiftingArbiterSB3VecEnv
-
-    return LiftingArbiterSB3VecEnv(num_copies, params, fallback, **overrides)
-
-
-def __getattr__(name: str) -> Any:
-    if name == "LiftingArbiterSB3VecEnv":  # imported on demand: it needs Stable-Baselines3 (and torch)
-        from ppssa_envs.lifting.sb3 import LiftingArbiterSB3VecEnv
-
-        return LiftingArbiterSB3VecEnv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

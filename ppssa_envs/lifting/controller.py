@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ppssa_envs.lifting import simulator as task
+from ppssa_envs.lifting import model as task
 from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.ppssa import NO_LAYER, arbitrate
 from ppssa_envs.core.trace import Trace

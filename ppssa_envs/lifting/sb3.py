@@ -10,7 +10,7 @@ install the ``sb3`` extra.
 Example (PPO with one policy for every robot of 16 episodes at a time)::
 
     from stable_baselines3 import PPO
-    from ppssa_envs.lifting.vector import sb3_vec_env
+    from ppssa_envs.lifting.sb3 import sb3_vec_env
 
     venv = sb3_vec_env(num_copies=16)          # 48 robot rows
     model = PPO("MlpPolicy", venv, n_steps=64, seed=0).learn(total_timesteps=6_144)
@@ -32,12 +32,12 @@ except ImportError as error:  # pragma: no cover - exercised only without the ex
         '(pip install torch==2.13.0, the CPU build, see README), then pip install "ppssa[sb3]"'
     ) from error
 
-from ppssa_envs.lifting import simulator as task
-from ppssa_envs.lifting.lifting import INFO_KEYS
+from ppssa_envs.lifting import model as task
+from ppssa_envs.lifting.spec import INFO_KEYS
 from ppssa_envs.lifting.arbiter import ARBITER_INFO_KEYS, ArbiterBatch
 from ppssa_envs.lifting.vector import N_ROBOTS, LiftingBatch, _check_seed
 
-__all__ = ["LiftingArbiterSB3VecEnv", "LiftingSB3VecEnv"]
+__all__ = ["LiftingArbiterSB3VecEnv", "LiftingSB3VecEnv", "sb3_vec_env", "sb3_arbiter_vec_env"]
 
 _STEP_KEYS = INFO_KEYS + ("TimeLimit.truncated",)  # every row of every step
 
@@ -179,3 +179,17 @@ class LiftingArbiterSB3VecEnv(LiftingSB3VecEnv):
                  fallback: Any = task.HAND_DESIGNED, **overrides: Any) -> None:
         self._adopt(ArbiterBatch(num_copies, params, fallback, **overrides))
         self.fallback = self.core.fallback
+
+
+def sb3_vec_env(num_copies: int = 1, params: task.LiftingParams | None = None, **overrides: Any) -> LiftingSB3VecEnv:
+    """A Stable-Baselines3 ``VecEnv`` of ``num_copies`` lifting episodes, one row per robot
+    (:class:`LiftingSB3VecEnv`). The spec is :mod:`ppssa_envs.lifting.vector`'s docstring."""
+    return LiftingSB3VecEnv(num_copies, params, **overrides)
+
+
+def sb3_arbiter_vec_env(num_copies: int = 1, params: task.LiftingParams | None = None,
+                        fallback: Any = task.HAND_DESIGNED, **overrides: Any) -> "LiftingArbiterSB3VecEnv":
+    """A Stable-Baselines3 ``VecEnv`` of ``num_copies`` lifting episodes whose robots pick their
+    controlling behaviour (:class:`LiftingArbiterSB3VecEnv`). The spec is
+    :mod:`ppssa_envs.lifting.arbiter`'s docstring."""
+    return LiftingArbiterSB3VecEnv(num_copies, params, fallback, **overrides)

@@ -38,31 +38,19 @@ class LiftingTask:
         return self.params.horizon
 
     def run(self, orderings: np.ndarray, seeds: np.ndarray, record: str = "trace") -> EpisodeBatch:
-        result = lifting_task.simulate(orderings, seeds, self.params, record=record)
-        return EpisodeBatch(
-            orderings=result.orderings,
-            episode_reward=result.episode_reward,
-            n_steps=result.n_steps,
-            active=result.active,
-            controlling=result.controlling,
-            next_active=result.next_active,
-            reward=result.reward,
-            lost_reward=result.lost_reward,
-            outcome={
-                "success": result.success,
-                "failed": result.failed,
-                "max_tilt": result.max_tilt,
-                "final_heights": result.final_heights,
-            },
-            raw=result,
-        )
+        """The simulator's own result: a :class:`~ppssa_envs.lifting.simulator.LiftingEpisodes`
+        is the :class:`~ppssa_envs.core.task.EpisodeBatch` (nothing copied)."""
+        return lifting_task.simulate(orderings, seeds, self.params, record=record)
+
+    def outcome_schema(self) -> dict[str, tuple[type, tuple[int, ...]]]:
+        """The per-episode outcomes in ``info``: name -> (dtype, shape of one episode's value)."""
+        return dict(lifting_task.OUTCOME_SCHEMA)
 
     def render(self, batch: EpisodeBatch, b: int) -> np.ndarray:
         """The last frame of episode ``b`` (needs a batch run with ``record="full"``)."""
-        raw = batch.raw
         t = int(batch.n_steps[b])
-        return draw_lifting_frame(raw.z[b, t], float(raw.tilt[b, t]), self.params.z_goal,
-                                  self.params.tau0, self.params.tilt_limit, bool(raw.failed[b]))
+        return draw_lifting_frame(batch.z[b, t], float(batch.tilt[b, t]), self.params.z_goal,
+                                  self.params.tau0, self.params.tilt_limit, bool(batch.failed[b]))
 
     def config(self) -> dict[str, Any]:
         return {"task": self.name, **self.params.to_dict()}

@@ -1,7 +1,7 @@
 """
 # Lifting, vectorised: many episodes of the three-robot task in one call
 
-| Import             | `from ppssa_envs.lifting.vector import LiftingVectorEnv, sb3_vec_env`             |
+| Import             | `from ppssa_envs.lifting.vector import LiftingVectorEnv`; `from ppssa_envs.lifting.sb3 import sb3_vec_env` |
 |--------------------|------------------------------------------------------------------------------------|
 | Creation           | `LiftingVectorEnv(num_copies=N)` (Gymnasium `VectorEnv`), `sb3_vec_env(num_copies=N)` (Stable-Baselines3 `VecEnv`, extra `sb3`) |
 | Sub-environments   | `num_envs = 3 * N`: row `3c + i` is robot `i` of copy `c` (one shared policy)      |
@@ -87,13 +87,13 @@ A copy terminates when its object slips (all three rows `terminated`) and is tru
 
 ``` python
 LiftingVectorEnv(num_copies=1, params=None, **overrides)
-sb3_vec_env(num_copies=1, params=None, **overrides)   # LiftingSB3VecEnv, needs the sb3 extra
+sb3_vec_env(num_copies=1, params=None, **overrides)   # ppssa_envs.lifting.sb3, needs the sb3 extra
 ```
 
 `num_copies`: episodes played at once (`N ≥ 1`); `params` / `overrides`: as for
-`lifting_v0.parallel_env` (any `LiftingParams` field). `LiftingSB3VecEnv` (in
-`ppssa_envs.lifting.sb3`) imports Stable-Baselines3, hence torch; it is imported only when
-asked for, so this module and the Gymnasium env need neither. No rendering: watch an episode with
+`lifting_v0.parallel_env` (any `LiftingParams` field). `sb3_vec_env` and `LiftingSB3VecEnv`
+live in `ppssa_envs.lifting.sb3`, which imports Stable-Baselines3, hence torch; this module and
+the Gymnasium env need neither (and do not import that module). No rendering: watch an episode with
 `lifting_v0.parallel_env(render_mode=...)`.
 
 ## Version History
@@ -112,11 +112,11 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ppssa_envs.lifting import simulator as task
-from ppssa_envs.lifting.lifting import INFO_KEYS, N_OBS, observation_bounds
+from ppssa_envs.lifting import model as task
+from ppssa_envs.lifting.spec import INFO_KEYS, N_OBS, observation_bounds
 from ppssa_envs.core.seeding import episode_uniforms
 
-__all__ = ["LiftingBatch", "LiftingVectorEnv", "sb3_vec_env", "LiftingSB3VecEnv"]
+__all__ = ["LiftingBatch", "LiftingVectorEnv"]
 
 N_ROBOTS = task.N_ROBOTS
 #: dtype of each info key in the Gymnasium vector env's info arrays
@@ -358,19 +358,3 @@ class LiftingVectorEnv(VectorEnv):
 
     def __repr__(self) -> str:
         return f"LiftingVectorEnv(num_copies={self.num_copies}, num_envs={self.num_envs})"
-
-
-def sb3_vec_env(num_copies: int = 1, params: task.LiftingParams | None = None, **overrides: Any):
-    """A Stable-Baselines3 ``VecEnv`` of ``num_copies`` lifting episodes, one row per robot
-    (``LiftingSB3VecEnv``; needs the ``sb3`` extra). The spec is the module docstring."""
-    from ppssa_envs.lifting.sb3 import LiftingSB3VecEnv
-
-    return LiftingSB3VecEnv(num_copies, params, **overrides)
-
-
-def __getattr__(name: str) -> Any:
-    if name == "LiftingSB3VecEnv":  # imported on demand: it needs Stable-Baselines3 (and torch)
-        from ppssa_envs.lifting.sb3 import LiftingSB3VecEnv
-
-        return LiftingSB3VecEnv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -54,13 +54,13 @@ from ppssa_envs.core.orderings import all_orderings, encode
 from ppssa_envs.core.validation import check_number
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.registry import register
+from ppssa_learners.common.scores import TIES
 
 __all__ = ["MAX_ARMS", "TIES", "OrderingBandit", "RandomSearch", "EpsilonGreedy", "UCB1", "GaussianThompson",
            "RandomOrderingSearch"]
 
 #: the most orderings a bandit accepts (one arm each); 8!/(8-8)! = 40320 fits, 9! does not
 MAX_ARMS = 50_000
-TIES = ("random", "lowest")
 
 
 class OrderingBandit(Learner):

@@ -31,7 +31,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ppssa_envs.core.subset_dp import dp_states, members, subset_dp, subset_sums, with_each_bit
-from ppssa_learners.common.scores import (READINGS, _fo_layer_values, fo_conditional_scores, fo_pooled_scores,
+from ppssa_learners.common.scores import (SELECTIONS, TABLES, _fo_layer_values, fo_conditional_scores, fo_pooled_scores,
                                    fo_weighted_scores, zo_conditional_scores, zo_pooled_scores)
 
 __all__ = ["Objective", "ZOPooled", "ZOConditional", "FOPooled", "FOConditional", "FOWeighted",
@@ -50,7 +50,7 @@ class Objective:
     """
 
     kind = ""
-    form = ""
+    selection = ""
     polish = 1  #: local search runs from this many of the best starts
 
     def __init__(self, values: np.ndarray, n_behaviors: int, n_layers: int) -> None:
@@ -59,7 +59,7 @@ class Objective:
 
     @property
     def rule(self) -> str:
-        return f"{self.kind}_{self.form}"
+        return f"{self.kind}_{self.selection}"
 
     @property
     def n_orderings(self) -> int:
@@ -94,7 +94,7 @@ def _assignment(cost: np.ndarray) -> np.ndarray:
 
 
 class _Pooled(Objective):
-    form = "pooled"
+    selection = "pooled"
     polish = 8  # scoring is cheap: local search from this many of the best starts
 
     def __init__(self, values, n_behaviors, n_layers, layer_probs) -> None:
@@ -169,7 +169,7 @@ class FOPooled(_Pooled):
 class _PatternRule(Objective):
     """A rule that reads the observed activation patterns (conditional and weighted forms)."""
 
-    form = "weighted"
+    selection = "weighted"
     #: a pattern's term changes only under a move that touches this active layer (0: the first,
     #: the controlling one; 1: the second, the next active one) or one above it
     key_layer = 0
@@ -265,7 +265,7 @@ class ZOConditional(_PatternRule):
     """(11) with ``P(L_i controls | T)``: ``Σ_s p(s) V[c, T(c)]`` over the observed patterns."""
 
     kind = "zo"
-    form = "conditional"
+    selection = "conditional"
 
     def scores(self, orderings):
         return zo_conditional_scores(self.values, self.patterns, self.probs, np.asarray(orderings))
@@ -393,7 +393,7 @@ class FOConditional(_PatternRule):
     With ``m < n`` the behaviours left out change who is "above", and local search is used.
     """
 
-    form = "conditional"
+    selection = "conditional"
     kind = "fo"
 
     def scores(self, orderings):
@@ -455,30 +455,30 @@ def _top_children(rank: np.ndarray, sets: np.ndarray, width: int,
     return w[best], j[best]
 
 
-def make_objective(kind: str, form: str, values: np.ndarray, n_behaviors: int, n_layers: int, *,
+def make_objective(kind: str, selection: str, values: np.ndarray, n_behaviors: int, n_layers: int, *,
                    layer_probs: np.ndarray | None = None, patterns: np.ndarray | None = None,
                    probs: np.ndarray | None = None) -> Objective:
-    """The objective of rule ``kind`` (``"zo"``/``"fo"``) under the reading ``form`` (one of
-    :data:`~ppssa_learners.common.scores.READINGS`).
+    """The objective of table ``kind`` (one of :data:`~ppssa_learners.common.scores.TABLES`) under
+    the reading ``selection`` (one of :data:`~ppssa_learners.common.scores.SELECTIONS`).
 
     ``"pooled"`` needs ``layer_probs`` (m,); ``"conditional"`` and ``"weighted"`` need ``patterns``
     (U, n) bool and ``probs`` (U,). ZO values are ``(m, n)``, FO values ``(n, n + 1)``.
     """
     values = np.asarray(values, dtype=np.float64)
-    if kind not in ("zo", "fo") or form not in READINGS:
-        raise ValueError(f"unknown rule {kind!r}/{form!r}: kind is 'zo' or 'fo', form one of {READINGS}")
+    if kind not in TABLES or selection not in SELECTIONS:
+        raise ValueError(f"unknown rule {kind!r}/{selection!r}: kind is one of {TABLES}, selection one of {SELECTIONS}")
     expected = (n_layers, n_behaviors) if kind == "zo" else (n_behaviors, n_behaviors + 1)
     if values.shape != expected:
         raise ValueError(f"{kind.upper()} values must have shape {expected}, got {values.shape}")
-    if form == "pooled":
+    if selection == "pooled":
         if layer_probs is None or np.shape(layer_probs) != (n_layers,):
             raise ValueError(f"the pooled reading needs layer_probs of shape ({n_layers},)")
         return (ZOPooled if kind == "zo" else FOPooled)(values, n_behaviors, n_layers, layer_probs)
     if patterns is None or probs is None:
-        raise ValueError(f"the {form} reading needs patterns and probs")
+        raise ValueError(f"the {selection} reading needs patterns and probs")
     if kind == "zo":  # ZO has no inner sum: its conditional and weighted readings coincide
         return ZOConditional(values, n_behaviors, n_layers, patterns, probs)
-    return (FOConditional if form == "conditional" else FOWeighted)(values, n_behaviors, n_layers, patterns, probs)
+    return (FOConditional if selection == "conditional" else FOWeighted)(values, n_behaviors, n_layers, patterns, probs)
 
 
 def _set_beam(n: int, m: int, gains: Callable[[int, np.ndarray], np.ndarray], width: int) -> list[np.ndarray]:

@@ -1,4 +1,7 @@
-"""The selection rules of the ZO and FO learners: the decomposed value of candidate orderings.
+"""The selection rules of ZO, FO and the trace learner: the decomposed value of candidate orderings.
+
+The one vocabulary of the rules lives here: the option ``selection=`` (:data:`SELECTIONS`), the
+tables (:data:`TABLES`) and the tie rules (:data:`TIES`).
 
 The paper's decompositions of ``V_T`` (4), each a function of the learner's table and of what it
 has seen of the activation patterns (``docs/design.md`` §5 says which reading is the default and
@@ -25,76 +28,54 @@ is ``V_{i>j}`` (16). ZO tables are ``(m, n)``.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from ppssa_envs.core.orderings import all_orderings
-from ppssa_envs.core.ppssa import arbitrate
+from ppssa_envs.core.ppssa import arbitrate_patterns
 
 __all__ = [
+    "SELECTIONS",
     "READINGS",
+    "TABLES",
+    "TIES",
+    "check_selection",
     "zo_pooled_scores",
     "zo_conditional_scores",
     "fo_pooled_scores",
     "fo_conditional_scores",
     "fo_weighted_scores",
     "layers_under",
+    "LINEAR_RULES",
+    "linear_rule",
+    "score_weights",
+    "direct_scores",
     "best_index",
 ]
 
-#: the readings of ``P(L_i controls)`` the learners accept (``selection=``)
-READINGS = ("conditional", "pooled", "weighted")
-_MAX_ENUMERATION = 1_000_000
+#: The one vocabulary of the selection rules, shared by ZO, FO and the trace learner: the option
+#: ``selection=`` takes one of these readings of ``P(L_i controls)`` (the module docstring).
+SELECTIONS = ("conditional", "pooled", "weighted")
+#: the former name of :data:`SELECTIONS`
+READINGS = SELECTIONS
+#: the decomposition tables: ``"zo"`` ``V[layer, behaviour]`` (m, n), (11); ``"fo"``
+#: ``V[upper, 0 | lower + 1]`` (n, n + 1), (22)
+TABLES = ("zo", "fo")
+#: how a learner breaks exact ties between scores (``ties=``): ``"random"``, uniformly by a
+#: permutation drawn once per learner (:func:`best_index`), or ``"lowest"``, the lowest index
+TIES = ("random", "lowest")
+
+#: :func:`ppssa_envs.core.ppssa.arbitrate_patterns`: every candidate ordering (K, m) arbitrated
+#: in every pattern (U, n), the controlling and next active layers (K, U)
+layers_under = arbitrate_patterns
 
 
-def layers_under(orderings: np.ndarray, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Controlling and next active layer of every ordering (K, m) in every pattern (U, n)."""
-    patterns = np.asarray(patterns, dtype=bool)
-    if _is_enumeration(orderings, patterns.shape[1]):
-        return _enumerated_layers(patterns.shape[1], orderings.shape[1], patterns)
-    active = np.broadcast_to(patterns, (orderings.shape[0],) + patterns.shape)
-    return arbitrate(active, orderings)  # (K, U) each
-
-
-def _is_enumeration(orderings: np.ndarray, n: int) -> bool:
-    """Whether ``orderings`` is every ordering of its length in index order."""
-    if orderings.ndim != 2 or not 1 <= orderings.shape[1] <= n:
-        return False
-    total = math.perm(n, orderings.shape[1])
-    if orderings.shape[0] != total or total > _MAX_ENUMERATION:
-        return False
-    reference = all_orderings(n, orderings.shape[1])
-    return orderings is reference or np.array_equal(orderings, reference)
-
-
-def _enumerated_layers(n: int, m: int, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`arbitrate` of every ordering of ``m`` out of ``n`` (index order) in every pattern.
-
-    Walks the prefix tree of the lexicographic enumeration: the orderings that share a prefix
-    share what it decided (controlling / next active layer so far) in every pattern, so each
-    layer costs one pass over the prefixes of that length instead of one over all orderings.
-    Returns int8 arrays ``(n!/(n-m)!, U)``, equal to arbitrate()'s.
-    """
-    active_t = np.ascontiguousarray(patterns.T)  # (n, U)
-    n_patterns = active_t.shape[1]
-    ctrl = np.full((1, n_patterns), -1, dtype=np.int8)
-    nxt = np.full((1, n_patterns), -1, dtype=np.int8)
-    remaining = np.arange(n)[None, :]  # behaviours not yet placed, per prefix, ascending
-    for layer in range(m):
-        prefixes, r = remaining.shape
-        act = active_t[remaining]  # (P, r, U): the child's new behaviour in each pattern
-        c, q = ctrl[:, None, :], nxt[:, None, :]
-        unset = c < 0
-        here = np.int8(layer)
-        new_ctrl = np.where(act & unset, here, c)
-        new_next = np.where(act & ~unset & (q < 0), here, q)
-        ctrl = new_ctrl.reshape(prefixes * r, n_patterns)
-        nxt = new_next.reshape(prefixes * r, n_patterns)
-        if layer + 1 < m:
-            keep = np.nonzero(~np.eye(r, dtype=bool))[1].reshape(r, r - 1)  # child t drops t
-            remaining = remaining[:, keep].reshape(prefixes * r, r - 1)
-    return ctrl, nxt
+def check_selection(selection: str, supported: tuple[str, ...] = SELECTIONS, who: str = "this learner") -> str:
+    """``selection`` if it is one of :data:`SELECTIONS` that ``who`` supports, else a ``ValueError``
+    naming the value and the members."""
+    if not isinstance(selection, str) or selection not in SELECTIONS:
+        raise ValueError(f"selection must be one of {SELECTIONS}, got {selection!r}")
+    if selection not in supported:
+        raise ValueError(f"selection={selection!r} is not supported by {who}; it takes one of {supported}")
+    return selection
 
 
 def zo_pooled_scores(values: np.ndarray, layer_probs: np.ndarray, orderings: np.ndarray) -> np.ndarray:
@@ -147,6 +128,90 @@ def fo_weighted_scores(values: np.ndarray, patterns: np.ndarray, probs: np.ndarr
     column = np.where(nxt >= 0, np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1) + 1, 0)
     contribution = np.where(ctrl >= 0, values[top, column], 0.0)
     return contribution @ probs
+
+
+#: the rules :func:`score_weights` writes as linear maps (``"<table>_<selection>"``; ZO's weighted
+#: reading is its conditional one)
+LINEAR_RULES = ("fo_conditional", "fo_weighted", "zo_conditional")
+
+
+def linear_rule(table: str, selection: str) -> str:
+    """The :data:`LINEAR_RULES` member of ``table`` under ``selection`` (ZO: weighted = conditional)."""
+    rule = "zo_conditional" if table == "zo" and selection != "pooled" else f"{table}_{selection}"
+    if rule not in LINEAR_RULES:
+        raise ValueError(f"table={table!r} with selection={selection!r} has no linear form; "
+                         f"one of {LINEAR_RULES} is needed")
+    return rule
+
+
+def _linear_form(rule: str) -> str:
+    if rule not in LINEAR_RULES:
+        raise ValueError(f"rule must be one of {LINEAR_RULES}, got {rule!r}")
+    return "zo" if rule == "zo_conditional" else rule[3:]
+
+
+def score_weights(orderings: np.ndarray, patterns: np.ndarray, probs: np.ndarray, n: int,
+                  rule: str) -> np.ndarray:
+    """The pattern rules as linear maps of the table: ``W`` with ``score(T_k) = W[k] · V.ravel()``,
+    (K, n·(n+1)) for an FO table ``V`` (n, n+1), (K, m·n) for a ZO table (m, n). For fixed
+    pattern statistics ``(patterns, probs)`` every pattern rule is linear in the table, so scoring
+    every candidate under a drawn table (the trace learner's Thompson sampling) is one product.
+
+    ``rule`` (one of :data:`LINEAR_RULES`): ``"fo_conditional"``: (22) with ``P(L_i controls | T)``
+    = the probability, over the patterns seen, that layer ``i`` is the highest active layer of
+    ``T``; every lower behaviour ``j`` adds ``V_{T(i)>j}`` unweighted, as printed.
+    ``"fo_weighted"``: ``Σ_s p(s) V[T(c_s), T(q_s)]`` (column 0 when nobody is next active).
+    ``"zo_conditional"``: (11) with ``P(L_i controls | T)``, ``Σ_i P(L_i | T) V[i, T(i)]``.
+    """
+    form = _linear_form(rule)
+    k, m = orderings.shape
+    width = n + 1
+    w = np.zeros((k, m * n if form == "zo" else n * width))
+    rows = np.arange(k)
+    if patterns.shape[0] == 0:
+        return w
+    ctrl, nxt = arbitrate_patterns(orderings, patterns)  # (K, U)
+    if form in ("conditional", "zo"):
+        layer_p = np.stack([(ctrl == i).astype(float) @ probs for i in range(m)], axis=1)  # (K, m)
+        for i in range(m):
+            if form == "zo":
+                w[rows, i * n + orderings[:, i]] += layer_p[:, i]
+                continue
+            upper = orderings[:, i] * width
+            w[rows, upper] += layer_p[:, i]
+            for q in range(i + 1, m):
+                w[rows, upper + orderings[:, q] + 1] += layer_p[:, i]
+        return w
+    top = np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1)
+    column = np.where(nxt >= 0, np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1) + 1, 0)
+    entry = np.where(ctrl >= 0, top * width + column, -1)  # (K, U)
+    for u in range(patterns.shape[0]):
+        ok = entry[:, u] >= 0
+        w[rows[ok], entry[ok, u]] += probs[u]
+    return w
+
+
+def direct_scores(orderings: np.ndarray, patterns: np.ndarray, probs: np.ndarray, table: np.ndarray,
+                  rule: str) -> np.ndarray:
+    """``score_weights(...) @ table.ravel()`` without building ``W``: for a batch of orderings
+    (local search), ``O(K·U·n)``."""
+    form = _linear_form(rule)
+    k, m = orderings.shape
+    if patterns.shape[0] == 0:
+        return np.zeros(k)
+    ctrl, nxt = arbitrate_patterns(orderings, patterns)  # (K, U)
+    if form in ("conditional", "zo"):
+        flat = (np.arange(k)[:, None] * m + ctrl)[ctrl >= 0]
+        weights = np.broadcast_to(probs, ctrl.shape)[ctrl >= 0]
+        layer_p = np.bincount(flat, weights=weights, minlength=k * m).reshape(k, m)
+        if form == "zo":
+            return (table[np.arange(m), orderings] * layer_p).sum(axis=1)
+        pair = table[orderings[:, :, None], orderings[:, None, :] + 1]  # (K, m, m): V[T(i), T(q)]
+        per_layer = table[orderings, 0] + np.triu(pair, k=1).sum(axis=2)
+        return (per_layer * layer_p).sum(axis=1)
+    top = np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1)
+    column = np.where(nxt >= 0, np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1) + 1, 0)
+    return np.where(ctrl >= 0, table[top, column], 0.0) @ probs
 
 
 def best_index(scores: np.ndarray, priority: np.ndarray | None = None) -> int:

@@ -32,10 +32,16 @@ from ppssa_envs.core.subset_dp import dp_states
 from ppssa_learners.common.objectives import DP_MAX_BEHAVIORS, DP_MAX_STATES, Objective, ZOPooled
 from ppssa_learners.common.scores import best_index
 
-__all__ = ["ENUMERATION_LIMIT", "SEARCHES", "Selection", "resolve_search", "select", "neighbours"]
+__all__ = ["ENUMERATION_LIMIT", "TRACE_ENUMERATION_LIMIT", "SEARCHES", "Selection", "resolve_search", "select", "neighbours"]
 
-#: ``"auto"`` enumerates every ordering up to this many (8! = 40320)
+#: ``"auto"`` enumerates every ordering up to this many (8! = 40320): :func:`select` scores each
+#: candidate once per call with the rule's own vectorised scores
 ENUMERATION_LIMIT = 40_320
+#: the trace learner's ``search="auto"`` enumerates up to this many (7! = 5040), lower because it
+#: keeps a ``(K, n·(n+1))`` weight matrix of every candidate, rebuilt from the patterns whenever
+#: a new one is seen, and rescores all of them under a posterior draw every episode (at 8! the
+#: rebuild costs seconds, local search milliseconds)
+TRACE_ENUMERATION_LIMIT = 5040
 #: what ``select(method=...)`` and the learners' ``search=`` accept
 SEARCHES = ("auto", "enumerate", "exact", "assignment", "dp", "local")
 #: orderings :func:`select` may enumerate when asked to

@@ -22,16 +22,15 @@ from ppssa_learners.common.activation_stats import ActivationStats
 from ppssa_learners.common.base import Learner
 from ppssa_learners.decomposition.exploration import random_change
 from ppssa_learners.common.objectives import Objective, make_objective
-from ppssa_learners.common.scores import READINGS, best_index
+from ppssa_learners.common.scores import SELECTIONS, TIES, best_index
 from ppssa_learners.common.search import ENUMERATION_LIMIT, SEARCHES, resolve_search, select
 from ppssa_learners.decomposition.updates import SCHEDULES, learning_rate, update_values
 
 __all__ = ["DecompositionLearner", "TIES", "LOST_STEPS"]
 
-#: exact ties between candidate orderings: uniformly at random (default: a random priority over
-#: the orderings, drawn once per learner from its seed), or the lowest ordering index (the
-#: project's first reading, kept to measure what it did)
-TIES = ("random", "lowest")
+# TIES (:mod:`ppssa_learners.common.scores`): exact ties between candidate orderings uniformly at
+# random (default: a random priority over the orderings, drawn once per learner from its seed), or
+# the lowest ordering index (the project's first reading, kept to measure what it did)
 #: how the steps lost after an early end are credited: one record per lost step (default), the
 #: whole lost rest as one lump added to the slip step's record, or not at all
 LOST_STEPS = ("per_step", "lump", "none")
@@ -78,7 +77,7 @@ class DecompositionLearner(Learner):
         self.decay = check_number("decay", decay, 0, 1, low_open=True)
         self.schedule = check_choice("schedule", schedule, SCHEDULES)
         self.explore = check_number("explore", explore, 0, 1)
-        self.selection = check_choice("selection", selection, READINGS)
+        self.selection = check_choice("selection", selection, SELECTIONS)
         self.initial_value = check_number("initial_value", initial_value)
         self.ties = check_choice("ties", ties, TIES)
         self.lost_steps = check_choice("lost_steps", lost_steps, LOST_STEPS)

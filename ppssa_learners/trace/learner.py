@@ -10,26 +10,32 @@ and ``V_{i>j}`` (16), kept as *sample means* of the records credited to each ent
 (a record is one robot at one step; each step lost after a slip is one more record of the slip
 step's entries, as in the paper's learners). Sample means satisfy (14); (36)'s
 ``α = 0.1·0.99^e`` does not (``Σ α`` is finite), which freezes the paper's tables after a few
-hundred episodes. The score of a candidate ``T`` (``form``):
+hundred episodes. The score of a candidate ``T``: the selection rules' one vocabulary
+(:mod:`ppssa_learners.common.scores`), ``selection=`` and ``table=``:
 
-* ``"conditional"`` (default): (22) as printed — the unweighted sum ``V_{T(i)0} + Σ_{q>i}
-  V_{T(i)>T(q)}`` — times ``P(L_i controls | T)``, estimated *for each candidate* from the
+* ``selection="conditional"`` (default): (22) as printed — the unweighted sum ``V_{T(i)0} +
+  Σ_{q>i} V_{T(i)>T(q)}`` — times ``P(L_i controls | T)``, estimated *for each candidate* from the
   activation patterns seen so far, arbitrated under ``T``;
-* ``"weighted"``: ``Σ_s p(s) V[T(c_s), T(q_s)]`` over the patterns ``s`` seen (``c_s``, ``q_s``
-  the controlling and next active layers of ``T`` in ``s``);
-* ``"zo"``: (11) with ``P(L_i controls | T)``, on a ZO table ``V[layer, behaviour]`` credited by
-  (13) (then the table is ``(m, n)``).
+* ``selection="weighted"``: ``Σ_s p(s) V[T(c_s), T(q_s)]`` over the patterns ``s`` seen (``c_s``,
+  ``q_s`` the controlling and next active layers of ``T`` in ``s``);
+* ``table="zo"``: (11) with ``P(L_i controls | T)``, on a ZO table ``V[layer, behaviour]``
+  credited by (13) (then the table is ``(m, n)``; ZO has no inner sum, so both readings are one).
 
-For fixed pattern statistics every form is linear in the table, ``score(T) = W(T) · V``
-(:func:`score_weights`), so scoring all candidates under a drawn table is one product.
+``selection="pooled"`` (the ZO/FO learners' ``P(L_i)``) is refused: the returns of part 3 and the
+Thompson draws score candidates under ``P(L_i controls | T)``. The former ``form=`` option
+(``"conditional"``, ``"weighted"``, ``"zo"``) still works, with a ``DeprecationWarning``.
+
+For fixed pattern statistics every rule is linear in the table, ``score(T) = W(T) · V``
+(:func:`~ppssa_learners.common.scores.score_weights`), so scoring all candidates under a drawn
+table is one product.
 
 **2. Combinatorial Thompson sampling (what to try).** ``propose()`` draws every table entry from
 a Normal posterior ``N(mean_e, (c·s_e)² / k_e)`` (``c = thompson_scale``, ``k_e`` the number of
 episodes that credited ``e``, ``s_e`` the spread of ``e``'s per-episode means once ``k_e >= 3``
 and the spread of all credited records before; an entry never credited is drawn from
 ``N(0, (c·s)²)``), scores every candidate under the drawn table and plays the argmax among the
-orderings not ruled out (part 3): enumeration up to :data:`ENUMERATION_LIMIT` orderings, local
-search beyond. Records of one episode are strongly correlated, so the posterior counts episodes,
+orderings not ruled out (part 3): enumeration up to
+:data:`~ppssa_learners.common.search.TRACE_ENUMERATION_LIMIT` orderings, local search beyond. Records of one episode are strongly correlated, so the posterior counts episodes,
 not records. This replaces the paper's random swap: an ordering is tried about as often as it
 could be the best under the current uncertainty, so the entries that decide the argmax are the
 ones that get sampled. With probability ``uniform0 / sqrt(1 + t/100)`` (``t`` episodes so far)
@@ -58,33 +64,21 @@ confounded with action, a misspecified form) can reorder good orderings, but it 
 learner for ever on an ordering whose own returns are worse: the bounds are recomputed every
 episode, every ordering keeps being sampled, and the width grows only like ``sqrt(ln t)``, so a
 worse greedy ordering is ruled out once its returns and a better ordering's are known well
-enough — consistency, at the speed of the returns (measured below: slow for the lifting task's
-misspecified ``form="weighted"``).
+enough — consistency, at the speed of the returns (measured in ``docs/trace_learner.md``: slow
+for the lifting task's misspecified ``selection="weighted"``).
 
-**Measured** on the lifting task by ``python -m benchmarks compare --methods trace,fo,zo,ppo
---budgets 50,200,1000 --seeds 20``, at
-δz = 0.2 and with ``--delta-z 0.05``: the final greedy ordering is in the top class in 20 of 20
-seeds at budgets 50, 200 and 1000, regret 0.0000 at 1000, at both δz; episodes to 95% *and
-stay*: median 6 (δz = 0.2) and 5.5 (δz = 0.05), the slowest seed 23, against PPO's 100 and 220
-(the best baseline). Ablations, δz = 0.2, 20 seeds: without Thompson sampling (greedy ordering
-plus the uniform probes) 85% in the top class at budget 50 (100% from 200 on); ``form="zo"``
-85% at 50, 90% at 1000; ``form="weighted"`` 0% at every budget (it prefers a tilt-blind
-ordering), regret at 1000 0.095 with the returns and 0.150 without them; without the uniform
-probes (``uniform0=0``) the same top-class shares and a median of 3 episodes to stay, but no
-guarantee of consistency. With the default form the returns never changed the greedy ordering on
-the lifting task (20 runs × 50 episodes): its decomposition is not biased there. Where it is —
-CartPole's rewards are all positive, so (22)'s unweighted sum favours the always-active behaviour
-on top (README, "Your own behaviours") — the returns correct it: seed 0 still had it on top
-after 30 episodes, and had the right ordering after 60 and 100.
+Measured results (top-class shares, regret, episodes to 95%, the ablations) are in
+``docs/trace_learner.md``, with the command that measured them.
 
 **Ties**: scores within 1e-12 of the best (relative) tie; the previous greedy ordering stays when
 it is among them, otherwise one is drawn uniformly by the learner's generator — never by index,
 so results are invariant, in distribution, to a relabelling of the behaviours. Seeded runs are
 reproducible bit for bit; ``state_dict`` holds the generator and every table.
 
-Options (defaults): ``form`` (``"conditional"``), ``thompson_scale`` (1), ``uniform0`` (0.1),
-``confidence`` (1), ``sd_floor`` (0.25), ``search`` (``"auto"``: enumerate up to
-:data:`ENUMERATION_LIMIT` orderings, local search beyond; or ``"enumerate"`` / ``"local"``),
+Options (defaults): ``selection`` (``"conditional"``), ``table`` (``"fo"``), ``thompson_scale``
+(1), ``uniform0`` (0.1), ``confidence`` (1), ``sd_floor`` (0.25), ``search`` (``"auto"``:
+enumerate up to :data:`~ppssa_learners.common.search.TRACE_ENUMERATION_LIMIT` orderings, local
+search beyond; or ``"enumerate"`` / ``"local"``),
 ``guard`` (True; False drops the returns, for ablations). Beyond enumeration the returns are
 kept per stored episode and tested on demand for the local search's choice against the played
 orderings (the played ordering with the best lower bound replaces a choice that is ruled out).
@@ -93,115 +87,35 @@ orderings (the played ordering with the best lower bound replaces a choice that 
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import numpy as np
 
 from ppssa_envs.core.orderings import all_orderings, encode
-from ppssa_envs.core.ppssa import activation_patterns, arbitrate
+from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
 from ppssa_envs.core.trace import Trace
 from ppssa_envs.core.validation import check_number
 from ppssa_learners.common.activation_stats import ActivationStats
 from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
-from ppssa_learners.common.search import neighbours
+from ppssa_learners.common.scores import TABLES, check_selection, direct_scores, linear_rule, score_weights
+from ppssa_learners.common.search import TRACE_ENUMERATION_LIMIT, neighbours
 
-__all__ = ["TraceLearner", "FORMS", "ENUMERATION_LIMIT", "SEARCHES"]
+__all__ = ["TraceLearner", "SUPPORTED_SELECTIONS", "SEARCHES"]
 
-FORMS = ("conditional", "weighted", "zo")
+#: the readings of :data:`~ppssa_learners.common.scores.SELECTIONS` this learner scores with
+#: (``"pooled"`` is not one: its candidates are always scored under ``P(L_i controls | T)``)
+SUPPORTED_SELECTIONS = ("conditional", "weighted")
 SEARCHES = ("auto", "enumerate", "local")
-#: enumerate every ordering up to this many (7! = 5040); local search beyond (at 8! = 40320 the
-#: per-episode rescoring of every ordering costs seconds, local search milliseconds)
-ENUMERATION_LIMIT = 5040
+#: the deprecated ``form=`` -> (``table``, ``selection``)
+_FORMS = {"conditional": ("fo", "conditional"), "weighted": ("fo", "weighted"), "zo": ("zo", "conditional")}
 #: relative tolerance under which two scores are an exact tie
 TIE_TOLERANCE = 1e-12
 #: episodes over which the uniform share decays by 1/sqrt(2)
 UNIFORM_HALF_LIFE = 100.0
 #: local search (large n) restarts from a random ordering every this many episodes
 RESTART_EVERY = 10
-
-
-def _layers(orderings: np.ndarray, patterns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Controlling / next active layer of each ordering (K, m) in each pattern (U, n): (K, U),
-    as :func:`ppssa_envs.core.ppssa.arbitrate` gives them.
-
-    One matrix product instead of a (K, U, m) gather: layer ``i`` of ``T`` weighs ``2^(m-1-i)``,
-    so the highest set bit of ``Σ_{b active} weight_T(b)`` is the controlling layer and the next
-    bit below it the next active one (exact in float64 for ``m <= 52``).
-    """
-    k, m = orderings.shape
-    if m > 52:
-        active = np.broadcast_to(patterns, (k,) + patterns.shape)
-        return arbitrate(active, orderings)
-    weights = np.zeros((k, patterns.shape[1]))
-    np.put_along_axis(weights, orderings, np.exp2(np.arange(m - 1, -1, -1, dtype=float))[None, :], axis=1)
-    total = weights @ patterns.T.astype(float)  # (K, U)
-    _, exponent = np.frexp(total)  # total = mantissa * 2**exponent, mantissa in [0.5, 1)
-    ctrl = np.where(total > 0, m - exponent, -1)
-    rest = total - np.where(total > 0, np.ldexp(1.0, exponent - 1), 0.0)
-    _, exponent = np.frexp(rest)
-    nxt = np.where(rest > 0, m - exponent, -1)
-    return ctrl, nxt
-
-
-def score_weights(orderings: np.ndarray, patterns: np.ndarray, probs: np.ndarray, n: int,
-                  form: str) -> np.ndarray:
-    """``W`` with ``score(T_k) = W[k] · V.ravel()``: (K, n·(n+1)) for an FO table ``V`` (n, n+1),
-    (K, m·n) for a ZO table (m, n).
-
-    ``"conditional"``: (22) with ``P(L_i controls | T)`` = the probability, over the patterns
-    seen, that layer ``i`` is the highest active layer of ``T``; every lower behaviour ``j``
-    adds ``V_{T(i)>j}`` unweighted, as printed. ``"weighted"``: ``Σ_s p(s) V[T(c_s), T(q_s)]``
-    (column 0 when nobody is next active). ``"zo"``: (11) with ``P(L_i controls | T)``,
-    ``Σ_i P(L_i | T) V[i, T(i)]``.
-    """
-    k, m = orderings.shape
-    width = n + 1
-    w = np.zeros((k, m * n if form == "zo" else n * width))
-    rows = np.arange(k)
-    if patterns.shape[0] == 0:
-        return w
-    ctrl, nxt = _layers(orderings, patterns)  # (K, U)
-    if form in ("conditional", "zo"):
-        layer_p = np.stack([(ctrl == i).astype(float) @ probs for i in range(m)], axis=1)  # (K, m)
-        for i in range(m):
-            if form == "zo":
-                w[rows, i * n + orderings[:, i]] += layer_p[:, i]
-                continue
-            upper = orderings[:, i] * width
-            w[rows, upper] += layer_p[:, i]
-            for q in range(i + 1, m):
-                w[rows, upper + orderings[:, q] + 1] += layer_p[:, i]
-        return w
-    top = np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1)
-    column = np.where(nxt >= 0, np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1) + 1, 0)
-    entry = np.where(ctrl >= 0, top * width + column, -1)  # (K, U)
-    for u in range(patterns.shape[0]):
-        ok = entry[:, u] >= 0
-        w[rows[ok], entry[ok, u]] += probs[u]
-    return w
-
-
-def direct_scores(orderings: np.ndarray, patterns: np.ndarray, probs: np.ndarray, table: np.ndarray,
-                  form: str) -> np.ndarray:
-    """``score_weights(...) @ table.ravel()`` without building ``W``: for a batch of orderings
-    (local search), ``O(K·U·n)``."""
-    k, m = orderings.shape
-    if patterns.shape[0] == 0:
-        return np.zeros(k)
-    ctrl, nxt = _layers(orderings, patterns)  # (K, U)
-    if form in ("conditional", "zo"):
-        flat = (np.arange(k)[:, None] * m + ctrl)[ctrl >= 0]
-        weights = np.broadcast_to(probs, ctrl.shape)[ctrl >= 0]
-        layer_p = np.bincount(flat, weights=weights, minlength=k * m).reshape(k, m)
-        if form == "zo":
-            return (table[np.arange(m), orderings] * layer_p).sum(axis=1)
-        pair = table[orderings[:, :, None], orderings[:, None, :] + 1]  # (K, m, m): V[T(i), T(q)]
-        per_layer = table[orderings, 0] + np.triu(pair, k=1).sum(axis=2)
-        return (per_layer * layer_p).sum(axis=1)
-    top = np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1)
-    column = np.where(nxt >= 0, np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1) + 1, 0)
-    return np.where(ctrl >= 0, table[top, column], 0.0) @ probs
 
 
 @register("trace", group="trace",
@@ -214,24 +128,35 @@ class TraceLearner(Learner):
     uses_trace = True
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
-                 form: str = "conditional", thompson_scale: float = 1.0, uniform0: float = 0.1,
-                 confidence: float = 1.0, sd_floor: float = 0.25, search: str = "auto", guard: bool = True) -> None:
+                 selection: str = "conditional", table: str = "fo", thompson_scale: float = 1.0,
+                 uniform0: float = 0.1, confidence: float = 1.0, sd_floor: float = 0.25, search: str = "auto",
+                 guard: bool = True, form: str | None = None) -> None:
         super().__init__(n_behaviors, n_layers, seed)
-        if form not in FORMS:
-            raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+        if form is not None:  # the former option: form="conditional" | "weighted" | "zo"
+            if form not in _FORMS:
+                raise ValueError(f"form (deprecated: use selection= and table=) must be one of {tuple(_FORMS)}, "
+                                 f"got {form!r}")
+            warnings.warn(f"TraceLearner(form={form!r}) is deprecated: use table={_FORMS[form][0]!r}, "
+                          f"selection={_FORMS[form][1]!r}", DeprecationWarning, stacklevel=2)
+            table, selection = _FORMS[form]
+        if table not in TABLES:
+            raise ValueError(f"table must be one of {TABLES}, got {table!r}")
+        self.selection = check_selection(selection, SUPPORTED_SELECTIONS, "the trace learner")
+        self.table = table
+        self.rule = linear_rule(table, selection)  # ZO has no inner sum: weighted = conditional
         if search not in SEARCHES:
             raise ValueError(f"search must be one of {SEARCHES}, got {search!r}")
         if not isinstance(guard, (bool, np.bool_)):
             raise TypeError(f"guard must be a bool, got {guard!r}")
-        self.form, self.search, self.guard = form, search, bool(guard)
+        self.search, self.guard = search, bool(guard)
         self.thompson_scale = check_number("thompson_scale", thompson_scale, 0)
         self.uniform0 = check_number("uniform0", uniform0, 0, 1)
         self.confidence = check_number("confidence", confidence, 0, low_open=True)
         self.sd_floor = check_number("sd_floor", sd_floor, 0, 1)
         n = self.n_behaviors
-        self.enumerate = search == "enumerate" or (search == "auto" and self.n_orderings <= ENUMERATION_LIMIT)
+        self.enumerate = search == "enumerate" or (search == "auto" and self.n_orderings <= TRACE_ENUMERATION_LIMIT)
         # decomposed values: per entry, records' sum / count and per-episode means' sum / sum of squares / count
-        shape = (self.n_layers, n) if form == "zo" else (n, n + 1)
+        shape = (self.n_layers, n) if table == "zo" else (n, n + 1)
         self.record_sum, self.record_count = np.zeros(shape), np.zeros(shape, dtype=np.int64)
         self.episode_mean_sum, self.episode_mean_sq = np.zeros(shape), np.zeros(shape)
         self.episode_count = np.zeros(shape, dtype=np.int64)
@@ -280,7 +205,7 @@ class TraceLearner(Learner):
     def _weights_all(self) -> np.ndarray:
         if self._weights is None:
             patterns, probs = self.stats.patterns()
-            self._weights = score_weights(self.candidates, patterns, probs, self.n_behaviors, self.form)
+            self._weights = score_weights(self.candidates, patterns, probs, self.n_behaviors, self.rule)
         return self._weights
 
     def scores(self, orderings: np.ndarray | None = None, table: np.ndarray | None = None) -> np.ndarray:
@@ -294,7 +219,7 @@ class TraceLearner(Learner):
             return self._weights_all() @ table.ravel()
         orderings = np.atleast_2d(np.asarray(orderings, dtype=np.int64))
         patterns, probs = self.stats.patterns()
-        return direct_scores(orderings, patterns, probs, table, self.form)
+        return direct_scores(orderings, patterns, probs, table, self.rule)
 
     # ------------------------------------------------------------------ returns (part 3)
     def _beta(self) -> float:
@@ -320,7 +245,7 @@ class TraceLearner(Learner):
             return self.group_agrees.T.astype(float) @ self.group_moments
         orderings = np.atleast_2d(np.asarray(orderings, dtype=np.int64))
         groups = len(self.group_keys)
-        ctrl, _ = _layers(orderings, self.seen_patterns)  # one product over every stored pattern
+        ctrl, _ = arbitrate_patterns(orderings, self.seen_patterns)  # one product over every stored pattern
         chosen = np.where(ctrl >= 0, np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1), -1)
         mismatch = chosen != self.seen_behaviours  # (K, P)
         cell = np.arange(orderings.shape[0])[:, None] * groups + self.seen_groups
@@ -426,7 +351,7 @@ class TraceLearner(Learner):
         order = np.asarray(ordering)
         ctrl, nxt, active = trace.controlling, trace.next_active, trace.active
         upper = order[np.maximum(ctrl, 0)]
-        if self.form == "zo":  # (13): layer i controls with behaviour T(i)
+        if self.table == "zo":  # (13): layer i controls with behaviour T(i)
             step_entries = np.where(ctrl >= 0, np.maximum(ctrl, 0) * self.n_behaviors + upper, -1)
         else:
             column = np.where(nxt >= 0, order[np.maximum(nxt, 0)] + 1, 0)  # (24), or (23) when none
@@ -478,7 +403,7 @@ class TraceLearner(Learner):
                 self.group_agrees = np.vstack([self.group_agrees, np.ones(self.candidates.shape[0], dtype=bool)])
         self.group_moments[g] += [1.0, reward, reward * reward]
         if self.candidates is not None:
-            ctrl, _ = _layers(self.candidates, patterns)
+            ctrl, _ = arbitrate_patterns(self.candidates, patterns)
             chosen = np.take_along_axis(self.candidates, np.maximum(ctrl, 0), axis=1)
             self.group_agrees[g] &= (np.where(ctrl >= 0, chosen, -1) == behaviours).all(axis=1)
         else:
@@ -490,7 +415,7 @@ class TraceLearner(Learner):
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
         state.update({
-            "options": {"form": self.form, "thompson_scale": self.thompson_scale, "uniform0": self.uniform0,
+            "options": {"selection": self.selection, "table": self.table, "thompson_scale": self.thompson_scale, "uniform0": self.uniform0,
                         "confidence": self.confidence, "sd_floor": self.sd_floor, "search": self.search,
                         "guard": self.guard},
             "record_sum": self.record_sum.copy(), "record_count": self.record_count.copy(),
@@ -514,9 +439,13 @@ class TraceLearner(Learner):
             "episode_moments", "stats", "group_keys", "group_moments", "greedy", "greedy_valid"))
         super()._load(state)
         if bool(self.candidates is not None) != bool(options["search"] == "enumerate" or (
-                options["search"] == "auto" and self.n_orderings <= ENUMERATION_LIMIT)):
+                options["search"] == "auto" and self.n_orderings <= TRACE_ENUMERATION_LIMIT)):
             raise ValueError("state was saved with another search mode")
-        self.form, self.thompson_scale, self.uniform0 = options["form"], options["thompson_scale"], options["uniform0"]
+        # a state saved before form= was split into table= and selection= names them by its form
+        self.table, self.selection = _FORMS[options["form"]] if "form" in options else (options["table"],
+                                                                                         options["selection"])
+        self.rule = linear_rule(self.table, self.selection)
+        self.thompson_scale, self.uniform0 = options["thompson_scale"], options["uniform0"]
         self.confidence, self.sd_floor = options["confidence"], options["sd_floor"]
         self.search, self.guard = options["search"], options["guard"]
         for key in ("record_sum", "episode_mean_sum", "episode_mean_sq", "reward_moments", "episode_moments",
