@@ -37,8 +37,11 @@ __version__ = "0.1.0"
 
 #: Gymnasium ids -> (entry point, vector entry point)
 GYMNASIUM_ENVS = {
-    "ppssa/ArchitectureSelection-v0": ("ppssa_envs.meta.architecture_selection:ArchitectureSelectionEnv",
+    "ppssa/ArchitectureSelection-v1": ("ppssa_envs.meta.architecture_selection:ArchitectureSelectionEnv",
                                        "ppssa_envs.meta.architecture_selection:ArchitectureSelectionVectorEnv"),
+    # the old id: the v1 env with a DeprecationWarning saying what changed
+    "ppssa/ArchitectureSelection-v0": ("ppssa_envs.meta.architecture_selection:make_v0",
+                                       "ppssa_envs.meta.architecture_selection:make_vector_v0"),
 }
 #: PettingZoo ids -> {API: entry point}
 PETTINGZOO_ENVS = {

@@ -225,13 +225,13 @@ def test_objects_and_tuples_are_behaviours():
 # --------------------------------------------------------------------------- the meta-env and learners
 def test_meta_env_passes_check_env_and_the_vector_env_runs_a_batch():
     task = cartpole(vectorized=True)
-    env = gym.make("ppssa/ArchitectureSelection-v0", task=task)
+    env = gym.make("ppssa/ArchitectureSelection-v1", task=task)
     check_env(env.unwrapped, skip_render_check=True)
     env.reset(seed=0)
     _, reward, terminated, _, info = env.step(0)
     assert terminated and info["trace"].active.shape[1:] == (1, 3)
     assert info["episode_reward"] == reward and "return" in info
-    vec = gym.make_vec("ppssa/ArchitectureSelection-v0", num_envs=4, vectorization_mode="vector_entry_point", task=task)
+    vec = gym.make_vec("ppssa/ArchitectureSelection-v1", num_envs=4, vectorization_mode="vector_entry_point", task=task)
     vec.reset(seed=0)
     _, rewards, _, _, info = vec.step(np.array([0, 1, 4, 5]))
     assert rewards.shape == (4,) and len(info["trace"]) == 4
@@ -244,7 +244,7 @@ def test_learners_run_on_it_unchanged(name, options):
     # are all positive (CartPole's +1 per step) it puts the always-active recenter on top, above
     # every behaviour it adds to its sum (docs/lunar_lander.md); the weighted reading does not
     task = cartpole(vectorized=True)
-    env = gym.make("ppssa/ArchitectureSelection-v0", task=task)
+    env = gym.make("ppssa/ArchitectureSelection-v1", task=task)
     learner = ppssa_learners.make(name, n_behaviors=3, seed=0, **options)
     env.reset(seed=0)
     for _ in range(25):
@@ -327,7 +327,7 @@ def test_pettingzoo_team_and_per_agent_orderings():
     assert np.array_equal(mixed.reward[0, :, 0], team.reward[0, :, 0])
     left = int(np.flatnonzero(mixed.controlling[0, :, 1] >= 0).max()) + 1  # agent 1 leaves early
     assert left < 30 and (mixed.reward[0, left:, 1] == 0).all() and not mixed.active[0, left:, 1].any()
-    env = gym.make("ppssa/ArchitectureSelection-v0", task=task)
+    env = gym.make("ppssa/ArchitectureSelection-v1", task=task)
     env.reset(seed=0)
     _, _, _, _, info = env.step(env.unwrapped.encode_ordering(good))
     assert info["trace"].reward.shape == (30, 2)

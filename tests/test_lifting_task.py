@@ -630,3 +630,24 @@ def test_lifting_params_to_dict_round_trip():
 def test_lifting_params_reject_wrong_types(changes, match):
     with pytest.raises(ValueError, match=match):
         P.replace(**changes)
+
+
+def test_simulate_returns_the_episode_batch_itself_with_outcomes_that_are_its_fields():
+    """One result from the simulator to the Trace: no container copies the arrays."""
+    from ppssa_envs.core.task import EpisodeBatch, RelabelledTask
+    from ppssa_envs.lifting.task import LiftingTask
+
+    task = LiftingTask(horizon=40)
+    result = task.run(np.array([HAND_DESIGNED, HAND_DESIGNED[::-1]]), np.array([5, 6]), record="full")
+    assert isinstance(result, lt.LiftingEpisodes) and isinstance(result, EpisodeBatch)
+    assert list(result.outcome) == list(lt.OUTCOME_SCHEMA)
+    for name, values in result.outcome.items():
+        assert values is getattr(result, name)
+    direct = lt.simulate(np.array([HAND_DESIGNED, HAND_DESIGNED[::-1]]), np.array([5, 6]), task.params)
+    assert all(np.array_equal(getattr(result, k), getattr(direct, k)) for k in lt.RESULT_FIELDS
+               if getattr(direct, k) is not None)
+    trace = result.trace(1)
+    assert trace.n_steps == result.n_steps[1] and np.shares_memory(trace.reward, result.reward)
+    relabelled = RelabelledTask(task, [4, 3, 2, 1, 0]).run(np.array([[0, 1, 2, 3, 4]]), np.array([5]), record="full")
+    assert isinstance(relabelled, lt.LiftingEpisodes) and relabelled.z is not None  # extras kept
+    assert relabelled.outcome["success"] is relabelled.success

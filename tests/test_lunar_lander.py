@@ -81,7 +81,7 @@ def test_reproducible_bit_for_bit_and_common_random_numbers():
 
 
 def test_meta_env_and_a_learner_run_on_it():
-    env = gym.make("ppssa/ArchitectureSelection-v0", task="lunar_lander", horizon=120)
+    env = gym.make("ppssa/ArchitectureSelection-v1", task="lunar_lander", horizon=120)
     learner = ppssa_learners.make("fo", n_behaviors=5, seed=0)
     env.reset(seed=0)
     for _ in range(3):

@@ -1,4 +1,4 @@
-"""The architecture-selection meta-environment ``ppssa/ArchitectureSelection-v0`` (single and native
+"""The architecture-selection meta-environment ``ppssa/ArchitectureSelection-v1`` (single and native
 vector), against its module docstring (the spec) and docs/design.md §4."""
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from ppssa_envs.lifting.simulator import HAND_DESIGNED, LiftingParams, N_BEHAVIO
 from ppssa_envs.core.orderings import all_orderings, decode, encode
 from ppssa_envs.core.trace import Trace
 
-ENV_ID = "ppssa/ArchitectureSelection-v0"
+ENV_ID = "ppssa/ArchitectureSelection-v1"
 HORIZON = 60  # short episodes keep the suite fast; every check below holds for any horizon
 
 
@@ -52,7 +52,7 @@ def test_make_by_id_after_import():
 
 
 def test_make_with_module_prefix():
-    env = gym.make("ppssa_envs:ppssa/ArchitectureSelection-v0")
+    env = gym.make("ppssa_envs:ppssa/ArchitectureSelection-v1")
     assert isinstance(env.unwrapped, ArchitectureSelectionEnv)
     obs, _ = env.reset(seed=0)
     _, reward, terminated, truncated, _ = env.step(env.action_space.sample())
@@ -367,7 +367,7 @@ def test_unknown_task():
 def test_vector_env_reports_same_step_autoreset_like_sync_vector_env():
     from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
-    envs = RecordEpisodeStatistics(gym.make_vec("ppssa/ArchitectureSelection-v0", num_envs=3,
+    envs = RecordEpisodeStatistics(gym.make_vec("ppssa/ArchitectureSelection-v1", num_envs=3,
                                                 vectorization_mode="vector_entry_point", horizon=30,
                                                 autoreset_mode="same_step"))
     envs.reset(seed=0)
@@ -425,6 +425,99 @@ def test_reset_and_step_infos_have_the_same_keys_and_types():
     assert reset_info.keys() == step_info.keys()
     for key in step_info:
         assert type(reset_info[key]) is type(step_info[key]), key
+
+
+@pytest.mark.parametrize("task_kwargs", [{"horizon": 30}, {"task": "synthetic", "n_behaviors": 4, "horizon": 5}])
+@pytest.mark.parametrize("record_trace", [True, False])
+def test_single_and_vector_infos_have_the_same_keys_at_reset_and_step(task_kwargs, record_trace):
+    """One info builder: the vector env's infos are the single env's, batched (reset included)."""
+    single = gym.make(ENV_ID, record_trace=record_trace, **task_kwargs)
+    vector = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", record_trace=record_trace,
+                          **task_kwargs)
+    _, single_reset = single.reset(seed=0)
+    _, vector_reset = vector.reset(seed=0)
+    _, _, _, _, single_step = single.step(single.action_space.sample())
+    _, _, _, _, vector_step = vector.step(vector.action_space.sample())
+    keys = single_reset.keys()
+    assert {"action", "architecture", "episode_reward", "episode_seed", "n_steps"} <= set(keys)
+    assert ("trace" in keys) == record_trace
+    assert keys == single_step.keys() == vector_reset.keys() == vector_step.keys()
+    for key in keys:
+        assert len(vector_reset[key]) == len(vector_step[key]) == 3, key
+        single_value = np.asarray(single_step[key]) if key != "trace" else single_step[key]
+        if key != "trace":
+            assert np.asarray(vector_step[key]).shape[1:] == single_value.shape, key
+            assert np.asarray(vector_reset[key]).dtype.kind == np.asarray(vector_step[key]).dtype.kind, key
+    assert (vector_reset["action"] == -1).all() and (vector_reset["n_steps"] == 0).all()
+    assert (vector_reset["episode_seed"] == -1).all()
+    _, fixed = vector.reset(options={"episode_seed": 40})
+    assert fixed["episode_seed"].tolist() == [40, 41, 42]
+    single_index = encode(single_step["architecture"], single.unwrapped.n_behaviors)
+    assert single_step["action"] == single_index
+    if record_trace:
+        assert single_step["n_steps"] == single_step["trace"].n_steps
+        assert vector_step["n_steps"].tolist() == [t.n_steps for t in vector_step["trace"]]
+    assert vector_step["action"].tolist() == [encode(tuple(a), vector.n_behaviors) for a in vector_step["architecture"]]
+
+
+class _CountingTask:
+    """The lifting task, counting its runs; with or without the declared outcome schema."""
+
+    def __init__(self, declare: bool) -> None:
+        from ppssa_envs.lifting.task import LiftingTask
+
+        self.inner, self.runs = LiftingTask(horizon=20), 0
+        self.name, self.n_behaviors, self.n_robots = "counting", N_BEHAVIORS, N_ROBOTS
+        self.behavior_names = self.inner.behavior_names
+        if declare:
+            self.outcome_schema = self.inner.outcome_schema
+
+    def run(self, orderings, seeds, record="trace"):
+        self.runs += 1
+        return self.inner.run(orderings, seeds, record=record)
+
+    def config(self):
+        return self.inner.config()
+
+
+def test_reset_info_comes_from_the_declared_outcome_schema_not_a_probe_episode():
+    task = _CountingTask(declare=True)
+    env = ArchitectureSelectionEnv(task=task)
+    vector = ArchitectureSelectionVectorEnv(2, task=task)
+    _, info = env.reset(seed=0)
+    vector.reset(seed=0)
+    assert task.runs == 0
+    assert info["final_heights"].shape == (N_ROBOTS,) and info["success"] is False and info["max_tilt"] == 0.0
+    # a task without the hook is asked by one probe episode, once
+    legacy = _CountingTask(declare=False)
+    env = ArchitectureSelectionEnv(task=legacy)
+    _, legacy_info = env.reset(seed=0)
+    env.reset(seed=1)
+    assert legacy.runs == 1
+    assert legacy_info.keys() == info.keys()
+    assert all(type(legacy_info[k]) is type(info[k]) for k in info)
+
+
+def test_the_lifting_tasks_declared_outcome_schema_is_what_it_returns():
+    from ppssa_envs.core.task import outcome_schema_of
+    from ppssa_envs.lifting.task import LiftingTask
+
+    task = LiftingTask(horizon=25)
+    batch = task.run(np.array([HAND_DESIGNED, HAND_DESIGNED[::-1]]), np.array([1, 2]))
+    assert outcome_schema_of(batch) == task.outcome_schema()
+
+
+def test_the_v0_id_is_an_alias_that_says_what_changed():
+    with pytest.warns(DeprecationWarning, match="ArchitectureSelection-v1.*n_steps"):
+        old = gym.make("ppssa/ArchitectureSelection-v0", horizon=30)
+    new = gym.make(ENV_ID, horizon=30)
+    assert isinstance(old.unwrapped, ArchitectureSelectionEnv)
+    old.reset(seed=4)
+    new.reset(seed=4)
+    assert old.step(17)[1] == new.step(17)[1]
+    with pytest.warns(DeprecationWarning, match="ArchitectureSelection-v1"):
+        vector = gym.make_vec("ppssa/ArchitectureSelection-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    assert isinstance(vector, ArchitectureSelectionVectorEnv)
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -44,7 +44,7 @@ def test_lockstep_learner_equals_plain_learn_on_the_meta_env(task, algorithm):
 
 
 def test_spaces_are_the_meta_envs_and_rewards_are_its_rewards(task):
-    env = gym.make("ppssa/ArchitectureSelection-v0", horizon=HORIZON, record_trace=False)
+    env = gym.make("ppssa/ArchitectureSelection-v1", horizon=HORIZON, record_trace=False)
     result, model = run_on_meta_env("a2c", 1, 5, episode_seed_table(0, 1, 5)[0], horizon=HORIZON)
     assert model.observation_space == env.observation_space
     assert model.action_space == env.action_space

@@ -124,7 +124,7 @@ def test_each_learner_finds_the_exact_optimum_of_its_own_shape(kind):
 
 def test_meta_env_runs_the_synthetic_task():
     assert "synthetic" in TASKS
-    env = gym.make("ppssa/ArchitectureSelection-v0", task="synthetic", n_behaviors=8, n_layers=6, shape="fo",
+    env = gym.make("ppssa/ArchitectureSelection-v1", task="synthetic", n_behaviors=8, n_layers=6, shape="fo",
                    horizon=12)
     env.reset(seed=0)
     _, reward, terminated, truncated, info = env.step(env.action_space.sample())

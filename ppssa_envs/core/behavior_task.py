@@ -2,7 +2,7 @@
 
 A user hands over an environment and a list of behaviours, each a name, an activation condition
 and an action, and gets a :class:`~ppssa_envs.core.task.Task`: the architecture-selection meta-env
-(``gymnasium.make("ppssa/ArchitectureSelection-v0", task=BehaviorTask(...))``), the oracle
+(``gymnasium.make("ppssa/ArchitectureSelection-v1", task=BehaviorTask(...))``), the oracle
 (``python -m benchmarks rank``), the learners and the comparison all run on it unchanged
 (``docs/lunar_lander.md``, "Your own behaviours").
 

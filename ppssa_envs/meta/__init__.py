@@ -1,1 +1,1 @@
-"""The architecture-selection meta-environment (``ppssa/ArchitectureSelection-v0``)."""
+"""The architecture-selection meta-environment (``ppssa/ArchitectureSelection-v1``)."""

@@ -12,8 +12,8 @@ With the default constant observation this is a multi-armed bandit with
 (Stable-Baselines3) sees; the paper's ZO and FO learners use the per-step trace in ``info`` for
 hierarchical credit assignment — that asymmetry is what the benchmarks compare.
 
-``gymnasium.make("ppssa/ArchitectureSelection-v0", task="lifting", ...)`` after
-``import ppssa_envs``, or ``gymnasium.make("ppssa_envs:ppssa/ArchitectureSelection-v0")``.
+``gymnasium.make("ppssa/ArchitectureSelection-v1", task="lifting", ...)`` after
+``import ppssa_envs``, or ``gymnasium.make("ppssa_envs:ppssa/ArchitectureSelection-v1")``.
 
 ## Action Space
 
@@ -53,12 +53,19 @@ per-robot reward (for lifting, paper (31)-(35); a failed episode scores its lost
 | `final_heights`  | (robots,) contact heights at the end                                           |
 | `episode_seed`   | the seed that drew the episode (replayable with `options={"episode_seed": s}`) |
 | `episode_reward` | the step's reward (the team's mean per-step reward), repeated for learners     |
+| `n_steps`        | steps the episode ran (fewer than the horizon when it ended early)             |
+
+The outcome keys (`success`, `failed`, `max_tilt`, `final_heights` for lifting) are the task's
+declared outcome schema (`task.outcome_schema()`: name -> dtype and shape); other tasks have
+their own. One builder (`EpisodeBatch.info`) makes the single env's and the vector env's infos,
+with the same keys.
 
 ## Starting State
 
 Nothing to start: every step draws a fresh episode. The reset info has the step info's keys and
 types with "no episode yet" values (`action` −1, `architecture` of −1s, a `trace` of 0 steps,
-zero outcomes, `episode_seed` the fixed next one or −1). `reset(seed=s)` seeds the generator that
+`n_steps` 0, zero outcomes of the declared schema's dtypes and shapes, `episode_seed` the fixed
+next one or −1); no episode is run to make it. `reset(seed=s)` seeds the generator that
 draws the episode seeds; `reset(options={"episode_seed": e})` fixes the next episode.
 
 ## Episode End
@@ -80,10 +87,11 @@ Stepping again without a reset is allowed and runs another episode (a bandit has
 
 ## Vectorized environment
 
-`gymnasium.make_vec("ppssa/ArchitectureSelection-v0", num_envs=N, vectorization_mode="vector_entry_point")`
+`gymnasium.make_vec("ppssa/ArchitectureSelection-v1", num_envs=N, vectorization_mode="vector_entry_point")`
 gives :class:`ArchitectureSelectionVectorEnv`, which runs the `N` episodes of a step in one call
-of the batch core. Its `info` holds batched arrays (`architecture` (N, m), `success` (N,), ...,
-`n_steps` (N,)) and `trace`, an object array of N `Trace`s.
+of the batch core. Its `info` has the single env's keys as batched arrays (`action` (N,),
+`architecture` (N, m), `success` (N,), ..., `n_steps` (N,)) and `trace`, an object array of N
+`Trace`s; its reset info is the single env's reset info, batched.
 
 Autoreset: every step is a whole episode and nothing carries over, so there is nothing to reset;
 the default `autoreset_mode=AutoresetMode.DISABLED` says so, and stepping again without a reset
@@ -104,14 +112,20 @@ works too (with Gymnasium's own `NEXT_STEP` autoreset: every other step resets).
 
 ## Version History
 
-* v0: Initial release. Later changes within v0 (the results of an episode do not change):
+* v1 (current): what changed since v0's first release (the results of an episode do not):
   `info["trace"]` is a `Trace` object (it was a dict of arrays, which broke `SyncVectorEnv` /
   `AsyncVectorEnv` when episode lengths differed); reset and step infos carry the same keys;
-  the vector env's autoreset mode defaults to `DISABLED` (it was `SAME_STEP`).
+  the single and the vector env's infos have the same keys (`n_steps` in the single env,
+  `action` in the vector env, and a batched reset info where the vector env returned `{}`); the
+  reset info comes from the task's declared outcome schema (no probe episode); the vector env's
+  autoreset mode defaults to `DISABLED` (it was `SAME_STEP`).
+* v0: Initial release. The id `ppssa/ArchitectureSelection-v0` stays registered as an alias: it
+  makes the v1 env and warns (`DeprecationWarning`) with the changes above.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -121,11 +135,16 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ppssa_envs.core.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
-from ppssa_envs.core.task import EpisodeBatch, Task, make_task
-from ppssa_envs.core.trace import Trace
+from ppssa_envs.core.task import EpisodeBatch, Task, make_task, outcome_schema_of
 from ppssa_envs.core.validation import EPISODE_SEED_MAX, check_int, check_seed
 
-__all__ = ["ArchitectureSelectionEnv", "ArchitectureSelectionVectorEnv"]
+__all__ = ["ArchitectureSelectionEnv", "ArchitectureSelectionVectorEnv", "V0_CHANGES"]
+
+#: what ``ppssa/ArchitectureSelection-v1`` changed since v0's first release (the v0 alias says it)
+V0_CHANGES = ("info['trace'] is a Trace object (was a dict of arrays); reset and step infos have the same keys; the "
+              "single and the vector env's infos have the same keys (n_steps, action; a batched vector reset info "
+              "instead of {}); reset infos from the task's declared outcome schema; the vector env's autoreset mode "
+              "defaults to DISABLED (was SAME_STEP). Episode results are unchanged")
 
 ENCODINGS = ("discrete", "multidiscrete")
 _SEED_HIGH = 2**63 - 1
@@ -164,7 +183,8 @@ class _Selection:
         self._single_observation_space = spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
         self._next_episode_seed: int | None = None
         self._last_batch: EpisodeBatch | None = None
-        self._info_template: dict[str, Any] | None = None
+        self._outcome_schema: dict[str, tuple[Any, tuple[int, ...]]] | None = None
+        self._placeholders: dict[int, EpisodeBatch] = {}
 
     def decode_action(self, action: Any) -> tuple[int, ...]:
         """The ordering an action stands for (validated; a clear error for a bad action)."""
@@ -196,6 +216,28 @@ class _Selection:
     def _action_index(self, ordering: tuple[int, ...]) -> int:
         return encode(ordering, self.n_behaviors)
 
+    def outcome_schema(self) -> dict[str, tuple[Any, tuple[int, ...]]]:
+        """The task's per-episode outcomes in ``info``: name -> (dtype, shape of one episode's value),
+        as the task declares them (``task.outcome_schema()``). A task object without that hook
+        (a duck-typed task predating :class:`~ppssa_envs.core.task.Task`'s declaration) is asked
+        by one probe episode instead, once."""
+        if self._outcome_schema is None:
+            declared = getattr(self.task, "outcome_schema", None)
+            if callable(declared):
+                self._outcome_schema = dict(declared())
+            else:
+                probe = self.task.run(np.array([tuple(range(self.n_layers))]), np.array([0]), record="none")
+                self._outcome_schema = outcome_schema_of(probe)
+        return self._outcome_schema
+
+    def _placeholder(self, count: int) -> EpisodeBatch:
+        """``count`` "no episode yet" entries whose :meth:`EpisodeBatch.info` is the reset info."""
+        if self._placeholders.get(count) is None:
+            self._placeholders[count] = EpisodeBatch.placeholder(
+                count, self.task.n_robots, self.n_behaviors, self.n_layers, self.outcome_schema(),
+                record_trace=self.record != "none")
+        return self._placeholders[count]
+
 
 class ArchitectureSelectionEnv(_Selection, gym.Env):
     """Choose a PPSSA layer ordering; one step runs one whole episode. Spec: the module docstring."""
@@ -218,36 +260,9 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
         return np.zeros(1, dtype=np.float32), self._reset_info()
 
     def _reset_info(self) -> dict[str, Any]:
-        """The step info's keys with the same types, for "no episode yet": action -1, an
-        architecture of -1s, a trace of 0 steps, zero outcomes; the episode seed of the next
-        step when fixed, else -1. (Libraries that build their info spec from the reset info
-        then accept the step infos.)"""
-        if self._info_template is None:  # one probe episode tells the task's outcome keys and types
-            ordering = tuple(range(self.n_layers))
-            probe = {"action": 0, **self.task.run(np.array([ordering]), np.array([0]), record=self.record).info(0, 0)}
-            template: dict[str, Any] = {}
-            for key, value in probe.items():
-                if isinstance(value, Trace):
-                    empty = np.zeros((0,) + value.active.shape[1:], dtype=bool)
-                    value = Trace.from_arrays((-1,) * self.n_layers, empty, empty[..., 0].astype(np.int64),
-                                              empty[..., 0].astype(np.int64), empty[..., 0].astype(np.float64),
-                                              check=False)
-                elif isinstance(value, tuple):
-                    value = (-1,) * len(value)
-                elif isinstance(value, np.ndarray):
-                    value = np.zeros_like(value)
-                elif isinstance(value, (bool, np.bool_)):
-                    value = type(value)(False)
-                elif isinstance(value, int) and key in ("action", "episode_seed"):
-                    value = -1
-                else:
-                    value = type(value)(0)
-                template[key] = value
-            self._info_template = template
-        info = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._info_template.items()}
-        if self._next_episode_seed is not None:
-            info["episode_seed"] = self._next_episode_seed
-        return info
+        """The step info's keys with the same types, for "no episode yet" (the module docstring)."""
+        seed = -1 if self._next_episode_seed is None else self._next_episode_seed
+        return self._placeholder(1).info(0, episode_seed=seed, action=-1)
 
     def step(self, action: Any):
         ordering = self.decode_action(action)
@@ -258,7 +273,7 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
         record = "full" if self.render_mode == "rgb_array" else self.record
         batch = self.task.run(np.array([ordering]), np.array([seed]), record=record)
         self._last_batch = batch
-        info = {"action": self._action_index(ordering), **batch.info(0, episode_seed=seed)}
+        info = batch.info(0, episode_seed=seed, action=self._action_index(ordering))
         return np.zeros(1, dtype=np.float32), float(batch.episode_reward[0]), True, False, info
 
     def render(self) -> np.ndarray | None:
@@ -299,7 +314,16 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=check_seed("seed", seed))
         self._next_episode_seed = _episode_seed_option(options, self.num_envs)
-        return np.zeros((self.num_envs, 1), dtype=np.float32), {}
+        if self._next_episode_seed is None:
+            seeds = np.full(self.num_envs, -1, dtype=np.int64)
+        else:
+            seeds = self._fixed_seeds(self._next_episode_seed)
+        info = self._placeholder(self.num_envs).info(None, episode_seed=seeds,
+                                                      action=np.full(self.num_envs, -1, dtype=np.int64))
+        return np.zeros((self.num_envs, 1), dtype=np.float32), info
+
+    def _fixed_seeds(self, first: int) -> np.ndarray:
+        return np.uint64(first) + np.arange(self.num_envs, dtype=np.uint64)
 
     def step(self, actions: Any):
         actions = np.asarray(actions)
@@ -318,21 +342,17 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
                 raise ValueError(f"actions must have shape ({self.num_envs}, {self.n_layers}), got {actions.shape}")
             orderings = np.array([self.decode_action(a) for a in actions])
         if self._next_episode_seed is not None:
-            seeds = np.uint64(self._next_episode_seed) + np.arange(self.num_envs, dtype=np.uint64)
+            seeds = self._fixed_seeds(self._next_episode_seed)
             self._next_episode_seed = None
         else:
             seeds = self.np_random.integers(_SEED_HIGH, size=self.num_envs)
         batch = self.task.run(orderings, seeds, record=self.record)
-        info: dict[str, Any] = {
-            "architecture": batch.orderings[:, 0].copy(),
-            "episode_seed": seeds,
-            "episode_reward": batch.episode_reward.copy(),
-            "n_steps": batch.n_steps.copy(),
-            **{k: v.copy() for k, v in batch.outcome.items()},
-        }
-        if batch.active is not None:  # one Trace per sub-env, as SyncVectorEnv would batch them
-            info["trace"] = np.empty(self.num_envs, dtype=object)
-            info["trace"][:] = [batch.trace(b) for b in range(self.num_envs)]
+        if self.action_encoding == "discrete":
+            indices = actions.astype(np.int64)
+        else:  # the ordering index, as the single env reports it (object ints beyond int64)
+            indices = [encode(tuple(int(b) for b in row), self.n_behaviors) for row in orderings]
+            indices = np.array(indices, dtype=np.int64 if self.n_orderings <= _SEED_HIGH else object)
+        info = batch.info(None, episode_seed=seeds, action=indices)
         obs = np.zeros((self.num_envs, 1), dtype=np.float32)
         terminated = np.ones(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
@@ -356,3 +376,20 @@ def _episode_seed_option(options: dict | None, count: int = 1) -> int | None:
     if "episode_seed" not in options:
         return None
     return check_int("options['episode_seed']", options["episode_seed"], 0, EPISODE_SEED_MAX - (count - 1))
+
+
+def _warn_v0() -> None:
+    warnings.warn("ppssa/ArchitectureSelection-v0 is an alias of ppssa/ArchitectureSelection-v1, which it makes; "
+                  f"changes since v0: {V0_CHANGES}", DeprecationWarning, stacklevel=3)
+
+
+def make_v0(**kwargs: Any) -> ArchitectureSelectionEnv:
+    """The entry point of the old id ``ppssa/ArchitectureSelection-v0``: the v1 env, with a warning."""
+    _warn_v0()
+    return ArchitectureSelectionEnv(**kwargs)
+
+
+def make_vector_v0(**kwargs: Any) -> ArchitectureSelectionVectorEnv:
+    """The vector entry point of the old id ``ppssa/ArchitectureSelection-v0``: the v1 vector env."""
+    _warn_v0()
+    return ArchitectureSelectionVectorEnv(**kwargs)

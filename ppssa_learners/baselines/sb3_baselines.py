@@ -1,13 +1,13 @@
 """Stable-Baselines3 PPO, A2C and DQN on the architecture-selection meta-environment (``docs/baselines.md``).
 
-The meta-environment (``ppssa/ArchitectureSelection-v0``) is a bandit: one step is one whole
+The meta-environment (``ppssa/ArchitectureSelection-v1``) is a bandit: one step is one whole
 lifting episode, the observation is the constant ``[0.]`` and every episode ends after that one
 step. An SB3 algorithm sees only the episode reward, never the trace ZO and FO use.
 
 Two ways to run one, with identical results for the same seed and episodes:
 
 * :func:`run_on_meta_env` — the plain way: ``model.learn(total_timesteps=budget)`` on
-  ``gymnasium.make("ppssa/ArchitectureSelection-v0", record_trace=False, ...)``, wrapped so
+  ``gymnasium.make("ppssa/ArchitectureSelection-v1", record_trace=False, ...)``, wrapped so
   that episode ``k`` is the episode seed ``episode_seeds[k]`` and each step's action, reward and
   the deterministic action after the preceding update are recorded. It returns the same arrays
   as :func:`ppssa_learners.common.loop.run_learning`.
@@ -184,7 +184,7 @@ def run_on_meta_env(algorithm: str, seed: int | None, budget: int, episode_seeds
     episode_seeds = np.asarray(episode_seeds, dtype=np.int64).reshape(-1)
     if len(episode_seeds) < budget:
         raise ValueError(f"{len(episode_seeds)} episode seeds for a budget of {budget} episodes")
-    env = gym.make("ppssa/ArchitectureSelection-v0", task=task, record_trace=False, **task_kwargs)
+    env = gym.make("ppssa/ArchitectureSelection-v1", task=task, record_trace=False, **task_kwargs)
     m = env.unwrapped.n_layers
     rewards = np.zeros((1, budget))
     chosen = np.zeros((1, budget, m), dtype=np.int64)
