@@ -1,5 +1,5 @@
 """PPSSA environments: the purely parallel subsumption architecture, the three-robot lifting task
-(PettingZoo env ``ppssa/Lifting-v0``, parallel and AEC; many episodes at once as a Gymnasium or SB3
+(PettingZoo env ``ppssa/Lifting-v1``, parallel and AEC; many episodes at once as a Gymnasium or SB3
 vector env in :mod:`ppssa_envs.lifting.vector`) and, registered for ``gymnasium.make``, the
 architecture-selection meta-environment.
 
@@ -45,6 +45,8 @@ GYMNASIUM_ENVS = {
 }
 #: PettingZoo ids -> {API: entry point}
 PETTINGZOO_ENVS = {
+    "ppssa/Lifting-v1": {"parallel": "ppssa_envs.lifting_v1:parallel_env", "aec": "ppssa_envs.lifting_v1:env"},
+    # the old id: the v1 env with a DeprecationWarning saying what changed
     "ppssa/Lifting-v0": {"parallel": "ppssa_envs.lifting_v0:parallel_env", "aec": "ppssa_envs.lifting_v0:env"},
 }
 #: task names (``task="lifting"``) -> factory; outside packages add theirs through the entry-point

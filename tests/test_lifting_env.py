@@ -1,6 +1,8 @@
-"""The PettingZoo parallel env ``ppssa/Lifting-v0`` and the PPSSA controller driving it."""
+"""The PettingZoo parallel env ``ppssa/Lifting-v1`` and the PPSSA controller driving it."""
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 import pettingzoo
@@ -8,14 +10,14 @@ import pytest
 from gymnasium import spaces
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
-import ppssa_envs  # noqa: F401  (registers ppssa/Lifting-v0)
+import ppssa_envs  # noqa: F401  (registers ppssa/Lifting-v1)
 from ppssa_envs.lifting import simulator as lt
 from ppssa_envs.lifting.controller import PPSSAController, run_episode
 from ppssa_envs.lifting.simulator import BEHAVIOR_NAMES, HAND_DESIGNED, LiftingParams
 from ppssa_envs.lifting.lifting import AGENTS, LiftingParallelEnv, height_limit, parallel_env
 from ppssa_envs.core.ppssa import arbitrate
 
-ENV_ID = "ppssa/Lifting-v0"
+ENV_ID = "ppssa/Lifting-v1"
 PUSH_ON_TOP = (0, 1, 2, 3, 4)
 
 
@@ -407,3 +409,21 @@ def test_failing_episode_reward_sum_equals_simulate_episode_reward():
     history = _play(env, PPSSAController(PUSH_ON_TOP), options={"episode_seed": seed})
     total = sum(sum(rewards.values()) for rewards, *_ in history)
     assert total / (env.params.horizon * 3) == pytest.approx(trace.episode_reward[0], rel=1e-12)
+
+
+def test_the_v0_id_and_module_are_aliases_that_say_what_changed():
+    from ppssa_envs import lifting_v0, lifting_v1
+
+    with pytest.warns(DeprecationWarning, match="lifting_v1.*float32"):
+        old = pettingzoo.make("parallel", "ppssa/Lifting-v0", horizon=20)
+    new = pettingzoo.make("parallel", ENV_ID, horizon=20)
+    assert isinstance(old, LiftingParallelEnv) and old.metadata["name"] == new.metadata["name"] == "lifting_v1"
+    old_obs, _ = old.reset(seed=3)
+    new_obs, _ = new.reset(seed=3)
+    assert all(np.array_equal(old_obs[a], new_obs[a]) for a in AGENTS)
+    for factory in ("parallel_env", "env", "raw_env"):
+        with pytest.warns(DeprecationWarning, match="changes since v0"):
+            getattr(lifting_v0, factory)()
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", DeprecationWarning)
+            getattr(lifting_v1, factory)()

@@ -1,4 +1,4 @@
-"""``ppssa/Lifting-v0`` under PettingZoo's whole test module, its AEC factories, human rendering,
+"""``ppssa/Lifting-v1`` under PettingZoo's whole test module, its AEC factories, human rendering,
 spaces that hold, and the keep-alive and copy behaviour outside libraries rely on."""
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from pettingzoo.test import (
     state_test,
 )
 
-import ppssa_envs  # noqa: F401  (registers ppssa/Lifting-v0)
+import ppssa_envs  # noqa: F401  (registers ppssa/Lifting-v1)
 from ppssa_envs.lifting import simulator as lt
 from ppssa_envs.lifting import lifting as lifting_v0
 from ppssa_envs.lifting.controller import PPSSAController
@@ -62,7 +62,7 @@ def test_api_test_on_the_aec_env_without_warnings():
 
 
 def test_api_test_on_the_registered_aec_env():
-    env = pettingzoo.make("aec", "ppssa/Lifting-v0", horizon=50)
+    env = pettingzoo.make("aec", "ppssa/Lifting-v1", horizon=50)
     assert isinstance(env, pettingzoo.AECEnv) and env.unwrapped.params.horizon == 50
     _no_warnings(api_test, env, num_cycles=100)
 

@@ -12,7 +12,7 @@ from ppssa_learners.common.team import PerRobotLearners, run_per_robot_episode
 
 
 def make_env():
-    return pettingzoo.make("parallel", "ppssa/Lifting-v0", horizon=60)
+    return pettingzoo.make("parallel", "ppssa/Lifting-v1", horizon=60)
 
 
 def test_each_robot_learns_only_from_its_own_records():

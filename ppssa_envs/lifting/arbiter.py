@@ -214,7 +214,7 @@ class LiftingArbiterVectorEnv(LiftingVectorEnv):
 
     def render(self) -> None:
         raise NotImplementedError(
-            "LiftingArbiterVectorEnv does not render; watch an episode with lifting_v0.parallel_env(render_mode=...)"
+            "LiftingArbiterVectorEnv does not render; watch an episode with lifting_v1.parallel_env(render_mode=...)"
         )
 
     def __repr__(self) -> str:

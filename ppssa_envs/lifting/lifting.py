@@ -1,9 +1,9 @@
 """
 # Lifting
 
-| Import             | `from ppssa_envs import lifting_v0`                                    |
+| Import             | `from ppssa_envs import lifting_v1`                                    |
 |--------------------|-------------------------------------------------------------------------|
-| Creation           | `lifting_v0.parallel_env()`, `lifting_v0.env()` (AEC), `pettingzoo.make("parallel" or "aec", "ppssa/Lifting-v0")` |
+| Creation           | `lifting_v1.parallel_env()`, `lifting_v1.env()` (AEC), `pettingzoo.make("parallel" or "aec", "ppssa/Lifting-v1")` |
 | Actions            | Continuous                                                              |
 | Parallel API       | Yes                                                                     |
 | Manual Control     | No                                                                      |
@@ -203,9 +203,9 @@ bounds), within what SuperSuit 3.11 can do:
 ## Arguments
 
 ``` python
-lifting_v0.parallel_env(render_mode=None, params=None, max_cycles=None, **overrides)
-lifting_v0.env(...)       # AEC: parallel_to_aec(parallel_env(...)) (order enforcing)
-lifting_v0.raw_env(...)   # AEC without the order-enforcing wrapper
+lifting_v1.parallel_env(render_mode=None, params=None, max_cycles=None, **overrides)
+lifting_v1.env(...)       # AEC: parallel_to_aec(parallel_env(...)) (order enforcing)
+lifting_v1.raw_env(...)   # AEC without the order-enforcing wrapper
 ```
 
 `render_mode`: see Rendering. `params`: a `ppssa_envs.lifting.simulator.LiftingParams`; `max_cycles`:
@@ -215,13 +215,15 @@ error.
 
 ## Version History
 
-* v0 (current): float32 spaces with finite bounds derived from the model; one info schema
+* v1 (current): float32 spaces with finite bounds derived from the model; one info schema
   (reset and step infos with the same scalar keys; `lost_reward` is the lost steps' sum and
   `lost_steps` their count, where it was the per-step array); `env()` / `raw_env()` AEC factories;
   `render_mode="human"`; unseeded envs draw each episode from fresh entropy; spaces held in
-  dicts (no `lru_cache` keeping envs alive). Rewards and dynamics unchanged.
+  dicts (no `lru_cache` keeping envs alive). Rewards and dynamics unchanged. (These changes were
+  first made under v0; Gymnasium and PettingZoo bump the version when behaviour changes.)
 * v0 (first release): float64 spaces, unbounded height, per-step `lost_reward` array in the
-  failing step's info, parallel API only.
+  failing step's info, parallel API only. The id `ppssa/Lifting-v0` and `ppssa_envs.lifting_v0`
+  stay as aliases: they make the v1 env and warn (`DeprecationWarning`) with what changed.
 """
 
 from __future__ import annotations
@@ -266,14 +268,14 @@ def raw_env(render_mode: str | None = None, params: task.LiftingParams | None = 
 def env(render_mode: str | None = None, params: task.LiftingParams | None = None,
         **overrides: Any) -> AECEnv:
     """The lifting env as an AEC env with PettingZoo's order-enforcing wrapper
-    (``parallel_to_aec(parallel_env(...))``), as ``pettingzoo.make("aec", "ppssa/Lifting-v0")``."""
+    (``parallel_to_aec(parallel_env(...))``), as ``pettingzoo.make("aec", "ppssa/Lifting-v1")``."""
     return parallel_to_aec(parallel_env(render_mode=render_mode, params=params, **overrides))
 
 
 class LiftingParallelEnv(ParallelEnv):
     """Three robots lifting an object; the PettingZoo spec is the module docstring."""
 
-    metadata = {"name": "lifting_v0", "render_modes": ["human", "rgb_array"], "render_fps": 100,
+    metadata = {"name": "lifting_v1", "render_modes": ["human", "rgb_array"], "render_fps": 100,
                 "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, params: task.LiftingParams | None = None,
@@ -479,7 +481,7 @@ class LiftingParallelEnv(ParallelEnv):
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
-            self._window = LiftingWindow(fps=1.0 / self.params.dt, caption="ppssa lifting_v0")
+            self._window = LiftingWindow(fps=1.0 / self.params.dt, caption="ppssa lifting_v1")
         self._window.show(frame)
         return None
 

@@ -158,7 +158,7 @@ class LiftingSB3VecEnv(VecEnv):
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         raise NotImplementedError(
-            "LiftingSB3VecEnv does not render; watch an episode with lifting_v0.parallel_env(render_mode=...)"
+            "LiftingSB3VecEnv does not render; watch an episode with lifting_v1.parallel_env(render_mode=...)"
         )
 
     def __repr__(self) -> str:

@@ -20,7 +20,7 @@ single-agent algorithm trains **one policy shared by all robots** (parameter sha
 PettingZoo's SB3 tutorial does with SuperSuit), with `3 N` transitions per step. Copies end and
 restart independently.
 
-Every copy plays exactly what `lifting_v0.parallel_env()` plays from the same episode seed under
+Every copy plays exactly what `lifting_v1.parallel_env()` plays from the same episode seed under
 the same commands, bit for bit (tested), and what `lifting_task.simulate` plays for a PPSSA.
 
 ## Action Space
@@ -91,10 +91,10 @@ sb3_vec_env(num_copies=1, params=None, **overrides)   # ppssa_envs.lifting.sb3, 
 ```
 
 `num_copies`: episodes played at once (`N ≥ 1`); `params` / `overrides`: as for
-`lifting_v0.parallel_env` (any `LiftingParams` field). `sb3_vec_env` and `LiftingSB3VecEnv`
+`lifting_v1.parallel_env` (any `LiftingParams` field). `sb3_vec_env` and `LiftingSB3VecEnv`
 live in `ppssa_envs.lifting.sb3`, which imports Stable-Baselines3, hence torch; this module and
 the Gymnasium env need neither (and do not import that module). No rendering: watch an episode with
-`lifting_v0.parallel_env(render_mode=...)`.
+`lifting_v1.parallel_env(render_mode=...)`.
 
 ## Version History
 
@@ -239,7 +239,7 @@ class LiftingBatch:
         steps = s.step
         lost_reward = np.where(slipped, self.lost_tail[np.minimum(steps, p.horizon)], 0.0)
         lost_steps = np.where(slipped, p.horizon - steps, 0)
-        # the lost rest of the horizon is paid on the slip step, as lifting_v0 does
+        # the lost rest of the horizon is paid on the slip step, as lifting_v1 does
         reward = np.where(slipped[:, None], step_reward + lost_reward[:, None], step_reward)
         truncated = running & ~slipped & (steps >= p.horizon)
         at_goal = (np.abs(s.z - p.z_goal) < 0.5).all(axis=1) & (s.tilt < p.tau0)
@@ -353,7 +353,7 @@ class LiftingVectorEnv(VectorEnv):
 
     def render(self) -> None:
         raise NotImplementedError(
-            "LiftingVectorEnv does not render; watch an episode with lifting_v0.parallel_env(render_mode=...)"
+            "LiftingVectorEnv does not render; watch an episode with lifting_v1.parallel_env(render_mode=...)"
         )
 
     def __repr__(self) -> str:
