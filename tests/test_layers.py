@@ -158,3 +158,29 @@ def test_each_sublayer_rule_catches_a_violation(module_path, source):
 ])
 def test_allowed_imports_are_not_flagged(module_path, source):
     assert sublayer_violations(module_path, source) == []
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_cycles_of_two(modules: dict[str, str]) -> list[tuple[str, str]]:
+    """Pairs of modules (name -> source) that import each other, lazily or not (package
+    ``__init__`` modules aside: a submodule naturally imports its package)."""
+    edges = {name: {m for m in imported_modules(source) if m in modules and m != name}
+             for name, source in modules.items()}
+    return sorted((a, b) for a in edges for b in edges[a]
+                  if a < b and a in edges[b] and not (a.startswith(b + ".") or b.startswith(a + ".")))
+
+
+def test_no_two_modules_import_each_other():
+    """E.g. the lifting vector envs and their SB3 faces: the SB3 module imports the vector modules,
+    never the reverse (the ``sb3_vec_env`` factories live in ``ppssa_envs.lifting.sb3``)."""
+    modules = {module_name(p): p.read_text(encoding="utf-8") for p in MODULES}
+    assert import_cycles_of_two(modules) == []
+
+
+def test_the_cycle_check_catches_a_lazy_cycle():
+    modules = {"pkg.a": "from pkg.b import x\n", "pkg.b": "def f():\n    from pkg import a\n", "pkg": ""}
+    assert import_cycles_of_two(modules) == [("pkg.a", "pkg.b")]
