@@ -249,7 +249,7 @@ class Ranking:
 
 
 # --------------------------------------------------------------------------- cache
-_SIMULATOR_MODULES = ("ppssa_envs.lifting.simulator", "ppssa_envs.core.ppssa", "ppssa_envs.core.orderings", "ppssa_envs.core.seeding")
+_SIMULATOR_MODULES = ("ppssa_envs.lifting.simulator", "ppssa_envs.lifting.model", "ppssa_envs.core.ppssa", "ppssa_envs.core.orderings", "ppssa_envs.core.seeding")
 
 
 @lru_cache(maxsize=1)

@@ -254,3 +254,16 @@ def test_controlling_behavior_equals_the_former_loops_of_the_arbiter_and_flat():
         for b in ordering[-2::-1]:
             former = np.where(active[..., b], b, former)
         np.testing.assert_array_equal(controlling_behavior(active, ordering, default=ordering[-1]), former)
+
+
+def test_one_behavior_type_for_the_lifting_model_and_user_tasks():
+    from ppssa_envs.core import behavior_task, ppssa
+    from ppssa_envs.lifting.model import LiftingParams, behaviors
+
+    assert behavior_task.Behavior is ppssa.Behavior
+    lifting = behaviors(LiftingParams())
+    assert all(isinstance(b, ppssa.Behavior) and b.vectorized and b.description for b in lifting)
+    v = np.array([[1.0, 6.0, 0.0]])
+    np.testing.assert_array_equal(lifting[1].act(v=v), np.full_like(v, 5.0))  # (27) dont_go_fast
+    user = behavior_task.as_behavior(("brake", lambda obs: True, lambda obs: 0))
+    assert isinstance(user, ppssa.Behavior) and not user.vectorized
