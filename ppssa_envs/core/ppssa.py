@@ -44,6 +44,7 @@ __all__ = [
 NO_LAYER = -1
 MAX_TABLE_BEHAVIORS = 16  # 2**16 patterns per ordering; beyond that arbitrate() directly
 _MAX_ENUMERATION = 1_000_000  # arbitrate_patterns walks the enumeration's prefix tree up to this many
+_PREFIX_TREE_MIN = 720  # ... and from this many (6!): for fewer, one matrix product is faster (timed with 5!-8!)
 
 
 @dataclass(frozen=True)
@@ -121,15 +122,16 @@ def arbitrate_patterns(orderings: np.ndarray, patterns: np.ndarray) -> tuple[np.
     """:func:`arbitrate` of every ordering ``(K, m)`` in every activation pattern ``(U, n)``:
     ``(controlling, next_active)``, int arrays ``(K, U)`` equal to ``arbitrate``'s.
 
-    What the learners' selection rules score candidates with. Two exact shortcuts, chosen by the
-    input: every ordering of its length in index order walks the enumeration's prefix tree
+    What the learners' selection rules score candidates with. Two exact shortcuts, whichever is
+    faster for the input: every ordering of its length in index order, at least
+    :data:`_PREFIX_TREE_MIN` of them, walks the enumeration's prefix tree
     (:func:`_enumerated_layers`, int8); otherwise, for ``m <= 52``, one matrix product
-    (:func:`_bit_layers`); beyond, :func:`arbitrate` itself (``tests/test_arbitration.py``
-    checks all three equal).
+    (:func:`_bit_layers`, faster for fewer orderings); beyond, :func:`arbitrate` itself
+    (``tests/test_arbitration.py`` checks all three equal).
     """
     orderings = np.asarray(orderings, dtype=np.int64)
     patterns = np.asarray(patterns, dtype=bool)
-    if _is_enumeration(orderings, patterns.shape[1]):
+    if orderings.shape[0] >= _PREFIX_TREE_MIN and _is_enumeration(orderings, patterns.shape[1]):
         return _enumerated_layers(patterns.shape[1], orderings.shape[1], patterns)
     if orderings.shape[1] <= 52:
         return _bit_layers(orderings, patterns)
