@@ -13,7 +13,9 @@ learners, plain bandits and library baselines, behind one interface
 # import their libraries only when a learner is made)
 from ppssa_learners.decomposition import zero_order, first_order  # noqa: F401,I001
 from ppssa_learners.trace import learner as _trace_learner  # noqa: F401
-from ppssa_learners.baselines import bandits, semi_bandits, optuna_search, sb3_baselines  # noqa: F401
+from ppssa_learners.baselines import bandits  # noqa: F401
+from ppssa_learners.decomposition import semi_bandits  # noqa: F401  (built on the ZO/FO learners)
+from ppssa_learners.baselines import optuna_search, sb3_baselines  # noqa: F401
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.loop import LearningResult, episode_seed_table, run_learning
 from ppssa_learners.common.registry import LearnerSpec, available, make, register, spec

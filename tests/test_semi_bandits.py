@@ -9,7 +9,7 @@ import pytest
 import ppssa_learners
 from ppssa_envs.core.wrappers import ScaledTask, ShiftedTask
 from ppssa_envs.synthetic.paper_shapes import SyntheticTask
-from ppssa_learners.baselines.semi_bandits import CascadeKLUCB, SemiBandit
+from ppssa_learners.decomposition.semi_bandits import CascadeKLUCB, SemiBandit
 from ppssa_learners.common.loop import episode_seed_table, run_learning
 
 TABLE_LEARNERS = ["cucb-zo", "cucb-fo", "cts-zo", "cts-fo"]

@@ -58,7 +58,7 @@ def test_bad_arguments_name_the_argument():
 
 
 def test_the_meta_env_runs_a_world_and_passes_gymnasium_s_checker():
-    env = gym.make("ppssa/ArchitectureSelection-v0", task="cartpole", horizon=30)
+    env = gym.make("ppssa/ArchitectureSelection-v1", task="cartpole", horizon=30)
     check_env(env.unwrapped, skip_render_check=True)
     env.reset(seed=0)
     _, reward, *_, info = env.step(env.unwrapped.encode_ordering(cartpole.HAND_DESIGNED))

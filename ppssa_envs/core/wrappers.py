@@ -28,6 +28,7 @@ Convention for suites: a world "with a constant added to every step reward" is
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Callable
 
 import numpy as np
@@ -69,12 +70,13 @@ class RewardTransformTask:
         batch = self.task.run(orderings, seeds, record=record)
         outcome = {key: (self.transform(value) if key in _REWARD_OUTCOMES else value)
                    for key, value in batch.outcome.items()}
-        return EpisodeBatch(
-            orderings=batch.orderings, episode_reward=self.transform(batch.episode_reward), n_steps=batch.n_steps,
-            active=batch.active, controlling=batch.controlling, next_active=batch.next_active,
+        # the task's own batch type and extra results (e.g. lifting's trajectories) are kept
+        transformed = dataclasses.replace(
+            batch, episode_reward=self.transform(batch.episode_reward),
             reward=None if batch.reward is None else self.transform(batch.reward),
-            outcome=outcome, raw=batch.raw,
             lost_reward=None if batch.lost_reward is None else self.transform(batch.lost_reward))
+        transformed.outcome = outcome
+        return transformed
 
     def config(self) -> dict[str, Any]:
         config = dict(self.task.config())
