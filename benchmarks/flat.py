@@ -9,13 +9,13 @@ Policies learned end to end with Stable-Baselines3 PPO, each robot one row of a 
 with one policy shared by the three robots (parameter sharing), compared with the PPSSA's fixed
 orderings on the same episodes:
 
-* **flat** (:func:`ppssa_envs.lifting.vector.sb3_vec_env`): the policy outputs the robot's
+* **flat** (:func:`ppssa_envs.lifting.sb3.sb3_vec_env`): the policy outputs the robot's
   commanded velocity from its observation. Action scale: the policy acts in ``[-1, 1]``, mapped
   affinely onto ``[0, v_unloaded]`` (8 by default) — no robot moves faster than ``v_unloaded``
   whatever it commands, and every command above ``v_max`` (5) draws the same penalty (35), so the
   commands this leaves out change nothing but the observed ``v``; SB3 clips the Gaussian's samples
   to ``[-1, 1]`` before the mapping.
-* **arbiter** (:func:`ppssa_envs.lifting.arbiter.sb3_arbiter_vec_env`): the policy picks, every
+* **arbiter** (:func:`ppssa_envs.lifting.sb3.sb3_arbiter_vec_env`): the policy picks, every
   step, which behaviour controls (``Discrete(5)``), seeing its observation and the 5
   activations; a choice of an inactive behaviour is masked to the ``--arbiter-fallback``
   ordering's highest active behaviour (default the hand-designed one), not penalised, and

@@ -1,5 +1,5 @@
 """PPSSA environments: the purely parallel subsumption architecture, the three-robot lifting task
-(PettingZoo env ``ppssa/Lifting-v0``, parallel and AEC; the whole team as one Gymnasium env under
+(PettingZoo env ``ppssa/Lifting-v1``, parallel and AEC; the whole team as one Gymnasium env under
 the same id, :mod:`ppssa_envs.lifting.team`; many episodes at once as a Gymnasium or SB3 vector env
 in :mod:`ppssa_envs.lifting.vector`) and, registered for ``gymnasium.make``, the
 architecture-selection meta-environment.
@@ -40,12 +40,17 @@ __version__ = "0.1.0"
 GYMNASIUM_ENVS = {
     # the whole team as one env (joint action, concatenated observation, team reward); the same id
     # in PettingZoo's registry is the per-robot env
-    "ppssa/Lifting-v0": ("ppssa_envs.lifting.team:lifting_team_env", None),
-    "ppssa/ArchitectureSelection-v0": ("ppssa_envs.meta.architecture_selection:ArchitectureSelectionEnv",
+    "ppssa/Lifting-v1": ("ppssa_envs.lifting.team:lifting_team_env", None),
+    "ppssa/ArchitectureSelection-v1": ("ppssa_envs.meta.architecture_selection:ArchitectureSelectionEnv",
                                        "ppssa_envs.meta.architecture_selection:ArchitectureSelectionVectorEnv"),
+    # the old id: the v1 env with a DeprecationWarning saying what changed
+    "ppssa/ArchitectureSelection-v0": ("ppssa_envs.meta.architecture_selection:make_v0",
+                                       "ppssa_envs.meta.architecture_selection:make_vector_v0"),
 }
 #: PettingZoo ids -> {API: entry point}
 PETTINGZOO_ENVS = {
+    "ppssa/Lifting-v1": {"parallel": "ppssa_envs.lifting_v1:parallel_env", "aec": "ppssa_envs.lifting_v1:env"},
+    # the old id: the v1 env with a DeprecationWarning saying what changed
     "ppssa/Lifting-v0": {"parallel": "ppssa_envs.lifting_v0:parallel_env", "aec": "ppssa_envs.lifting_v0:env"},
 }
 #: task names (``task="lifting"``) -> factory; outside packages add theirs through the entry-point

@@ -58,7 +58,7 @@ def test_the_tree_becomes_a_task_its_order_is_learned_and_exported():
     assert task.behavior_names == ("recenter", "catch_left", "catch_right")
     # the tree's own order is (0, 1, 2): recenter on top, the pole falls at once
     tree_value = task.run(np.array([(0, 1, 2)] * 5), np.arange(5), record="none").episode_reward.mean()
-    meta = gym.make("ppssa/ArchitectureSelection-v0", task=task)
+    meta = gym.make("ppssa/ArchitectureSelection-v1", task=task)
     # UCB1: with the always-active behaviour numbered first, fo's (22) puts it on top at 30 episodes
     # (the README's caution about all-positive rewards); this test is about the tree round trip
     learner = ppssa_learners.make("ucb1", n_behaviors=task.n_behaviors, seed=0)

@@ -75,7 +75,7 @@ def test_a_relative_file_reference_is_read_from_the_current_directory(task_file:
 
 
 def test_the_meta_env_takes_a_reference(task_file: Path):
-    env = gym.make("ppssa/ArchitectureSelection-v0", task=f"{task_file}:make_task", horizon=10)
+    env = gym.make("ppssa/ArchitectureSelection-v1", task=f"{task_file}:make_task", horizon=10)
     env.reset(seed=0)
     _, reward, *_ = env.step(0)
     assert 0 < reward <= 1

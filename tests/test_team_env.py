@@ -1,4 +1,4 @@
-"""``gymnasium.make("ppssa/Lifting-v0")``: the whole team as one Gymnasium env (joint action,
+"""``gymnasium.make("ppssa/Lifting-v1")``: the whole team as one Gymnasium env (joint action,
 concatenated observation, team reward), beside the unchanged PettingZoo id."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env
 import ppssa_envs
 from ppssa_envs.lifting.team import TeamEnv
 
-ID = "ppssa/Lifting-v0"
+ID = "ppssa/Lifting-v1"
 
 
 def test_the_id_is_in_both_registries():

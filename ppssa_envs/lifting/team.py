@@ -1,4 +1,4 @@
-"""The whole team as one Gymnasium env: ``gymnasium.make("ppssa/Lifting-v0")``.
+"""The whole team as one Gymnasium env: ``gymnasium.make("ppssa/Lifting-v1")``.
 
 :class:`TeamEnv` turns any PettingZoo ``ParallelEnv`` whose agents all have ``Box`` observation
 and action spaces into one single-agent Gymnasium env — the centralised view a single-agent
@@ -15,8 +15,8 @@ library (Stable-Baselines3, CleanRL) trains on:
 * **info**: ``{agent: that agent's info}``.
 
 ``reset(seed=...)``, ``render()`` and ``close()`` go to the PettingZoo env; its
-``render_mode`` and ``metadata`` are the team env's. The PettingZoo id ``ppssa/Lifting-v0``
-(``pettingzoo.make("parallel", "ppssa/Lifting-v0")``) is unchanged: same name, other registry.
+``render_mode`` and ``metadata`` are the team env's. The PettingZoo id ``ppssa/Lifting-v1``
+(``pettingzoo.make("parallel", "ppssa/Lifting-v1")``) is unchanged: same name, other registry.
 
 PettingZoo and SuperSuit convert between their own APIs and to *vector* envs with one row per
 agent (parameter sharing, :mod:`ppssa_envs.lifting.vector`), but have no joint-action
@@ -104,7 +104,7 @@ def _concatenated(boxes: list[spaces.Box]) -> spaces.Box:
 
 
 def lifting_team_env(render_mode: str | None = None, params: Any = None, **overrides: Any) -> TeamEnv:
-    """The three-robot lifting task as one Gymnasium env (the entry point of ``ppssa/Lifting-v0``
+    """The three-robot lifting task as one Gymnasium env (the entry point of ``ppssa/Lifting-v1``
     in Gymnasium's registry); the arguments are :func:`ppssa_envs.lifting.lifting.parallel_env`'s."""
     from ppssa_envs.lifting.lifting import parallel_env
 

@@ -40,9 +40,10 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import validate_ordering
+from ppssa_envs.core.ppssa import controlling_behavior
 from ppssa_envs.lifting import simulator as lifting_task
 from ppssa_envs.lifting.arbiter import N_ARBITER_OBS, ArbiterBatch
-from ppssa_envs.lifting.lifting import N_OBS
+from ppssa_envs.lifting.spec import N_OBS
 from ppssa_envs.lifting.simulator import HAND_DESIGNED, LiftingParams
 from ppssa_envs.lifting.vector import N_ROBOTS, LiftingBatch
 
@@ -76,8 +77,8 @@ def flat_command(action: np.ndarray, params: LiftingParams) -> np.ndarray:
 def sb3_training_env(kind: str = "flat", num_copies: int = 16, params: LiftingParams | None = None,
                      fallback: Sequence[int] = HAND_DESIGNED):
     """The SB3 ``VecEnv`` a policy of ``kind`` trains on: ``num_copies`` lifting episodes, one row
-    per robot (:func:`ppssa_envs.lifting.vector.sb3_vec_env`, or for ``"arbiter"``
-    :func:`ppssa_envs.lifting.arbiter.sb3_arbiter_vec_env` with ``fallback`` for inactive
+    per robot (:func:`ppssa_envs.lifting.sb3.sb3_vec_env`, or for ``"arbiter"``
+    :func:`ppssa_envs.lifting.sb3.sb3_arbiter_vec_env` with ``fallback`` for inactive
     choices), behind the fixed observation scaling and (``"flat"``) the action mapping of
     :func:`flat_command`, its rewards scaled by ``VecNormalize(norm_obs=False, norm_reward=True)``."""
     _check_kind(kind)
@@ -89,12 +90,12 @@ def sb3_training_env(kind: str = "flat", num_copies: int = 16, params: LiftingPa
         raise ImportError(f"sb3_training_env needs Stable-Baselines3 ({SB3_INSTALL}): {error}") from error
 
     if kind == "flat":
-        from ppssa_envs.lifting.vector import sb3_vec_env
+        from ppssa_envs.lifting.sb3 import sb3_vec_env
 
         venv = sb3_vec_env(num_copies, params)
         action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
     else:
-        from ppssa_envs.lifting.arbiter import sb3_arbiter_vec_env
+        from ppssa_envs.lifting.sb3 import sb3_arbiter_vec_env
 
         venv = sb3_arbiter_vec_env(num_copies, params, fallback)
         action_space = venv.action_space
@@ -156,7 +157,8 @@ def evaluate(kind: str, choose: Callable[[np.ndarray], np.ndarray], seeds: Itera
             command = flat_command(actions, params).reshape(n, N_ROBOTS)
         else:
             running = (~core.state.failed & (core.state.step < params.horizon))[:, None]
-            hand = _highest_active(observations[:, N_OBS:].reshape(n, N_ROBOTS, -1) > 0.5, HAND_DESIGNED)
+            hand = controlling_behavior(observations[:, N_OBS:].reshape(n, N_ROBOTS, -1) > 0.5, HAND_DESIGNED,
+                                        default=HAND_DESIGNED[-1])
             command = core.commands_from(actions)
             counts["steps"] += int(running.sum()) * N_ROBOTS
             counts["inactive"] += int((core.inactive & running).sum())
@@ -170,17 +172,9 @@ def evaluate(kind: str, choose: Callable[[np.ndarray], np.ndarray], seeds: Itera
     return {"reward": total / (N_ROBOTS * params.horizon), "success": success, "failed": failed, **counts}
 
 
-def _highest_active(active: np.ndarray, ordering: Sequence[int]) -> np.ndarray:
-    """Behaviour the PPSSA ``ordering`` lets control for activations ``active`` ``(..., 5)``."""
-    behavior = np.full(active.shape[:-1], ordering[-1], dtype=np.int64)
-    for b in ordering[-2::-1]:
-        behavior = np.where(active[..., b], b, behavior)
-    return behavior
-
-
 def ordering_chooser(ordering: Sequence[int]) -> Callable[[np.ndarray], np.ndarray]:
     """An arbiter policy that picks what the PPSSA ``ordering`` would (reads the activation columns)."""
-    return lambda observations: _highest_active(observations[:, N_OBS:] > 0.5, ordering)
+    return lambda observations: controlling_behavior(observations[:, N_OBS:] > 0.5, ordering, default=ordering[-1])
 
 
 def model_chooser(model) -> Callable[[np.ndarray], np.ndarray]:
