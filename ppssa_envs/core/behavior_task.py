@@ -88,7 +88,7 @@ from gymnasium import spaces
 
 from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.ppssa import NO_LAYER, arbitrate
-from ppssa_envs.core.task import EpisodeBatch
+from ppssa_envs.core.task import EpisodeBatch, OutcomeField, Task
 
 __all__ = ["Behavior", "BehaviorError", "BehaviorTask", "as_behavior"]
 
@@ -167,8 +167,11 @@ def _describe_env(env: str | Callable[..., Any]) -> str:
     return f"{module}:{qualname}" if module else str(qualname)
 
 
-class BehaviorTask:
+class BehaviorTask(Task):
     """A PPSSA task over an outside env and user behaviours (spec: the module docstring).
+
+    Its reward is a function of the controlling-behaviour sequence
+    (``controlling_sequence_reward``): the env sees only the controlling behaviour's actions.
 
     Args:
         env: a Gymnasium env id (``"CartPole-v1"``), or a callable returning a new
@@ -185,6 +188,8 @@ class BehaviorTask:
             reward), ``terminated``, ``truncated`` (B,) bool, ``n_steps`` (B,), ``last_reward``
             (B, agents) (the reward of each agent's last step), ``last_observation`` (the first
             agent's last observation, stacked like a vectorised behaviour's batch).
+        outcome_fields: the keys ``outcomes`` adds, ``key -> OutcomeField(dtype, shape)``
+            (:meth:`outcome_schema`; without it the meta-env learns them from one probe episode).
         config_extra: JSON-ready entries added to :meth:`config` (e.g. behaviour parameters),
             so that a change of them changes the oracle's cache key.
         max_envs: at most this many env instances (episodes stepped together); a larger batch
@@ -195,7 +200,8 @@ class BehaviorTask:
                  default_action: Any = None, lost_step_reward: float = 0.0, name: str = "behaviors",
                  hand_designed: Sequence[int | str] | None = None, env_kwargs: dict[str, Any] | None = None,
                  outcomes: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
-                 config_extra: dict[str, Any] | None = None, max_envs: int = 256) -> None:
+                 config_extra: dict[str, Any] | None = None, max_envs: int = 256,
+                 outcome_fields: dict[str, OutcomeField] | None = None) -> None:
         if not isinstance(env, str) and not callable(env):
             raise TypeError(f"env must be a Gymnasium env id or a callable returning an env, got {env!r}")
         self._env_spec = env
@@ -219,6 +225,10 @@ class BehaviorTask:
         if outcomes is not None and not callable(outcomes):
             raise TypeError(f"outcomes must be callable or None, got {outcomes!r}")
         self._outcomes = outcomes
+        if outcome_fields is not None and (not isinstance(outcome_fields, dict) or not all(
+                isinstance(k, str) and isinstance(v, OutcomeField) for k, v in outcome_fields.items())):
+            raise TypeError(f"outcome_fields must be a dict of name -> OutcomeField, got {outcome_fields!r}")
+        self._outcome_fields = None if outcome_fields is None else dict(outcome_fields)
         self._config_extra = dict(config_extra or {})
         if isinstance(max_envs, bool) or not isinstance(max_envs, (int, np.integer)) or max_envs < 1:
             raise ValueError(f"max_envs must be an integer >= 1, got {max_envs!r}")
@@ -533,7 +543,19 @@ class BehaviorTask:
                 terminated[b] = any(bool(terms.get(a, False)) for a in joint)
                 truncated[b] = not terminated[b]
 
-    # ------------------------------------------------------------------ Task protocol
+    # ------------------------------------------------------------------ Task interface
+    controlling_sequence_reward = True
+
+    def outcome_schema(self) -> dict[str, OutcomeField]:
+        """``return`` (the mean over agents of the summed reward), ``terminated`` and ``truncated``,
+        then the keys ``outcomes`` adds (``outcome_fields``; undeclared: one probe episode)."""
+        if self._outcomes is not None and self._outcome_fields is None:
+            return super().outcome_schema()
+        return {"return": OutcomeField(np.float64, (), "the mean over agents of the summed reward"),
+                "terminated": OutcomeField(bool, (), "the env ended the episode (terminated)"),
+                "truncated": OutcomeField(bool, (), "the env truncated the episode"),
+                **(self._outcome_fields or {})}
+
     def config(self) -> dict[str, Any]:
         """What determines the task's episodes (JSON-ready; part of the oracle's cache key)."""
         return {

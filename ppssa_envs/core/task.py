@@ -1,6 +1,8 @@
-"""Tasks the architecture-selection meta-environment can run, behind one small interface.
+"""Tasks the architecture-selection meta-environment can run, behind one base class.
 
-A task runs a batch of whole episodes, episode ``b`` under ordering ``orderings[b]`` from episode
+:class:`Task` declares every hook the meta-environment and the benchmark commands use, with its
+default (names, hand-designed ordering, calibration groups, outcome schema, oracle defaults,
+cache-key sources). A task runs a batch of whole episodes, episode ``b`` under ordering ``orderings[b]`` from episode
 seed ``seeds[b]``, and returns an :class:`EpisodeBatch`: the per-step trace
 (:class:`~ppssa_envs.core.trace.Trace`, ``docs/design.md`` §2) plus per-episode results.
 :data:`TASKS` (a :class:`~ppssa_envs.core.registry.Registry`) maps names (``task="lifting"``) to
@@ -30,15 +32,15 @@ import importlib.util
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import Any, Callable
 
 import numpy as np
 
 from ppssa_envs.core.registry import Registry
 from ppssa_envs.core.trace import Trace
 
-__all__ = ["EpisodeBatch", "Task", "RelabelledTask", "TASKS", "TASK_ENTRY_POINT_GROUP", "is_task_reference",
-           "load_task_reference", "make_task", "register_task", "unknown_task_message"]
+__all__ = ["EpisodeBatch", "OutcomeField", "Task", "RelabelledTask", "TASKS", "TASK_ENTRY_POINT_GROUP",
+           "is_task_reference", "load_task_reference", "make_task", "register_task", "unknown_task_message"]
 
 
 @dataclass
@@ -101,18 +103,119 @@ class EpisodeBatch:
         return info
 
 
-class Task(Protocol):
-    name: str
+@dataclass(frozen=True)
+class OutcomeField:
+    """One per-episode outcome a task reports (``EpisodeBatch.outcome[key]`` and the ``info`` key).
+
+    Attributes:
+        dtype: the numpy dtype of one episode's value (``bool``, ``float64``, ...).
+        shape: the shape of one episode's value (``()`` for a number).
+        description: what it is, in one line.
+    """
+
+    dtype: Any
+    shape: tuple[int, ...] = ()
+    description: str = ""
+
+    def empty(self) -> Any:
+        """The value for "no episode yet" (zeros / False), as :meth:`EpisodeBatch.info` hands a
+        value of this field: a Python scalar for shape ``()``, else an array."""
+        value = np.zeros(self.shape, dtype=np.dtype(self.dtype))
+        return value.item() if value.shape == () else value
+
+
+class Task:
+    """What the meta-environment and every benchmark command know about a task: a base class that
+    declares every hook they use, with its default.
+
+    A subclass sets the attributes and implements :meth:`run`; every other hook has a default
+    that a task overrides where it knows better. ``rank``, the oracle, ``compare`` and the other
+    commands of ``python -m benchmarks`` use only these hooks, so a user's task (e.g. a
+    :class:`~ppssa_envs.core.behavior_task.BehaviorTask`) takes the same path as the lifting task.
+
+    Attributes:
+        name: the task's name (``config()["task"]``, the reports' titles).
+        n_behaviors: ``n``, the behaviours the orderings order.
+        behavior_names: their ``n`` names, in index order.
+        n_robots: robots (agents) per episode, each under the episode's ordering (default 1).
+        hand_designed: an ordering (behaviour indices, top layer first) a designer chose, which
+            ``rank`` places among all orderings; None (default) when there is none.
+        oracle_episodes: default common episodes per ordering of the exhaustive ranking (the
+            oracle) of ``rank``, ``compare`` and the suite (default 100).
+        benchmark_runs: default learning runs per method of ``compare`` (default 5).
+        benchmark_budgets: default budgets (episodes per run) of ``compare`` (default (50, 200)).
+        controlling_sequence_reward: True when the reward is a function of the
+            controlling-behaviour sequence: two orderings that make the same behaviours control at
+            every step earn the same reward (the lifting task, a :class:`BehaviorTask`); False
+            (default) when it may depend on more, such as the synthetic first-order shape's
+            next-active layer. Learners and checks that rely on the property may read it.
+    """
+
+    name: str = "task"
     n_behaviors: int
     behavior_names: tuple[str, ...]
-    n_robots: int
+    n_robots: int = 1
+    hand_designed: tuple[int, ...] | None = None
+    oracle_episodes: int = 100
+    benchmark_runs: int = 5
+    benchmark_budgets: tuple[int, ...] = (50, 200)
+    controlling_sequence_reward: bool = False
 
-    def run(self, orderings: np.ndarray, seeds: np.ndarray, record: str = "trace") -> EpisodeBatch: ...
+    def run(self, orderings: np.ndarray, seeds: np.ndarray, record: str = "trace") -> EpisodeBatch:
+        """Run episode ``b`` under ``orderings[b]`` from episode seed ``seeds[b]``; ``record``:
+        ``"full"``, ``"trace"`` (the per-step trace) or ``"none"`` (rewards and outcomes only)."""
+        raise NotImplementedError(f"{type(self).__name__} must implement run(orderings, seeds, record)")
 
-    def config(self) -> dict[str, Any]: ...
+    def config(self) -> dict[str, Any]:
+        """What determines the task's episodes, JSON-ready (part of the oracle's cache key);
+        ``"task"`` holds the name. Default: just the name."""
+        return {"task": self.name}
+
+    def source_modules(self) -> tuple[str, ...]:
+        """Modules whose source determines the episodes (the oracle's cache is keyed by their
+        source). Default: the module of the task's class."""
+        return (type(self).__module__,)
+
+    def outcome_schema(self) -> dict[str, OutcomeField]:
+        """The per-episode outcomes :meth:`run` reports (``EpisodeBatch.outcome``), key ->
+        :class:`OutcomeField`, in the order ``run`` reports them; the meta-environment builds its
+        reset ``info`` from it (:meth:`OutcomeField.empty`).
+
+        Default, for a task that does not declare its outcomes: read once from one episode of
+        ordering ``0, 1, ..., n-1`` from seed 0 (and kept). A task whose episodes cost much should
+        declare them (the built-in tasks do)."""
+        schema = self.__dict__.get("_outcome_schema_probe")
+        if schema is None:
+            batch = self.run(np.array([tuple(range(self.n_behaviors))]), np.array([0]), record="none")
+            schema = {key: OutcomeField(np.asarray(value).dtype, np.asarray(value).shape[1:])
+                      for key, value in batch.outcome.items()}
+            self.__dict__["_outcome_schema_probe"] = schema
+        return dict(schema)
+
+    def oracle_outcomes(self, batch: EpisodeBatch) -> dict[str, np.ndarray]:
+        """Per-episode numbers ``(B,)`` the oracle averages per ordering (``Ranking.outcomes``,
+        the columns of ``rank.csv`` after the top class); a name ending in ``_rate`` holds a
+        share in [0, 1]. Default: ``<key>_rate`` for each boolean number of ``batch.outcome``,
+        ``mean_<key>`` for each other number, then ``mean_steps`` (the steps run)."""
+        values: dict[str, np.ndarray] = {}
+        for key, value in batch.outcome.items():
+            value = np.asarray(value)
+            if value.shape == (len(batch),) and (value.dtype == bool or np.issubdtype(value.dtype, np.number)):
+                values[f"{key}_rate" if value.dtype == bool else f"mean_{key}"] = value.astype(np.float64)
+        values["mean_steps"] = np.asarray(batch.n_steps, dtype=np.float64)
+        return values
+
+    def calibration_groups(self, orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
+        """The task's calibration: groups of orderings (rows of ``orderings``) whose best should
+        score clearly below :attr:`hand_designed`, as ``name -> (title, boolean mask)``.
+
+        A task that declares groups states a calibration, which ``rank`` checks (passed /
+        FAILED); a task with none (default) gets its hand-designed ordering's rank reported as
+        a finding."""
+        return {}
 
 
-class RelabelledTask:
+class RelabelledTask(Task):
     """``task`` with its behaviours renumbered: behaviour ``k`` here is ``task``'s behaviour
     ``permutation[k]``.
 
@@ -131,6 +234,11 @@ class RelabelledTask:
         self.name = f"{task.name}[relabelled]"
         self.n_behaviors, self.n_robots = task.n_behaviors, task.n_robots
         self.behavior_names = tuple(task.behavior_names[j] for j in permutation)
+        hand = getattr(task, "hand_designed", None)
+        self.hand_designed = None if hand is None else tuple(int(self.inverse[b]) for b in hand)
+        for name in ("oracle_episodes", "benchmark_runs", "benchmark_budgets", "controlling_sequence_reward"):
+            if hasattr(task, name):
+                setattr(self, name, getattr(task, name))
 
     def to_original(self, orderings: Any) -> np.ndarray:
         """Orderings in the new numbering -> the same orderings in ``task``'s numbering."""
@@ -146,6 +254,18 @@ class RelabelledTask:
 
     def config(self) -> dict[str, Any]:
         return {**self.task.config(), "relabelling": self.permutation.tolist()}
+
+    def source_modules(self) -> tuple[str, ...]:
+        return tuple(self.task.source_modules()) + (__name__,)
+
+    def outcome_schema(self) -> dict[str, OutcomeField]:
+        return self.task.outcome_schema()
+
+    def oracle_outcomes(self, batch: EpisodeBatch) -> dict[str, np.ndarray]:
+        return self.task.oracle_outcomes(batch)
+
+    def calibration_groups(self, orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
+        return self.task.calibration_groups(self.to_original(orderings))
 
 
 #: the entry-point group through which installed packages add tasks (``docs/tasks.md``)

@@ -8,16 +8,22 @@ import numpy as np
 
 from ppssa_envs.lifting import simulator as lifting_task
 from ppssa_envs.lifting.rendering import draw_lifting_frame
-from ppssa_envs.core.task import EpisodeBatch
+from ppssa_envs.core.task import EpisodeBatch, OutcomeField, Task
 
 __all__ = ["LiftingTask"]
 
 
-class LiftingTask:
+class LiftingTask(Task):
     """The three-robot lifting task (:mod:`ppssa_envs.lifting.simulator`) as a meta-env task.
 
     Keyword arguments are :class:`~ppssa_envs.lifting.simulator.LiftingParams` fields (``delta_z``,
     ``horizon``, ...) or ``params=`` a whole ``LiftingParams``.
+
+    Its calibration (``docs/design.md`` §3, :meth:`calibration_groups`): the hand-designed
+    ordering is in the top class, and the best *tilt-blind* ordering (``push_more`` above both
+    ``hurry_up`` and ``slow_down``: since ``push_more`` is always active, a tilt behaviour below
+    it never controls) and the best ordering with ``push_more`` above ``dont_go_fast`` score
+    clearly lower than it.
     """
 
     name = "lifting"
@@ -25,6 +31,10 @@ class LiftingTask:
     behavior_names = lifting_task.BEHAVIOR_NAMES
     n_robots = lifting_task.N_ROBOTS
     hand_designed = lifting_task.HAND_DESIGNED
+    oracle_episodes = 500
+    benchmark_runs = 20
+    benchmark_budgets = (50, 200, 1000)
+    controlling_sequence_reward = True
 
     def __init__(self, params: lifting_task.LiftingParams | None = None, **overrides: Any) -> None:
         params = lifting_task.LiftingParams() if params is None else params
@@ -56,6 +66,37 @@ class LiftingTask:
             },
             raw=result,
         )
+
+    def outcome_schema(self) -> dict[str, OutcomeField]:
+        return {
+            "success": OutcomeField(bool, (), "the object reached the goal height without slipping"),
+            "failed": OutcomeField(bool, (), "the object slipped (the tilt passed the limit): the episode ended early"),
+            "max_tilt": OutcomeField(np.float64, (), "the episode's largest tilt (degrees)"),
+            "final_heights": OutcomeField(np.float64, (self.n_robots,), "each robot's corner height at the end"),
+        }
+
+    def oracle_outcomes(self, batch: EpisodeBatch) -> dict[str, np.ndarray]:
+        """Success and failure rates and the mean and maximum tilt (degrees) of each episode."""
+        raw = batch.raw
+        return {"success_rate": np.asarray(raw.success, dtype=np.float64),
+                "failure_rate": np.asarray(raw.failed, dtype=np.float64),
+                "mean_tilt": np.asarray(raw.mean_tilt, dtype=np.float64),
+                "max_tilt": np.asarray(raw.max_tilt, dtype=np.float64)}
+
+    def calibration_groups(self, orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
+        names = self.behavior_names
+        position = {name: np.argmax(np.asarray(orderings) == names.index(name), axis=1) for name in names}
+        push = position["push_more"]
+        return {
+            "tilt_blind": ("Tilt-blind (`push_more` above both `hurry_up` and `slow_down`: the tilt behaviours "
+                           "never control)", (push < position["hurry_up"]) & (push < position["slow_down"])),
+            "push_more_above_dont_go_fast": ("`push_more` above `dont_go_fast` (the speed limit never controls)",
+                                             push < position["dont_go_fast"]),
+        }
+
+    def source_modules(self) -> tuple[str, ...]:
+        return ("ppssa_envs.lifting.simulator", "ppssa_envs.lifting.kernel", "ppssa_envs.lifting.task",
+                "ppssa_envs.core.ppssa", "ppssa_envs.core.orderings", "ppssa_envs.core.seeding")
 
     def render(self, batch: EpisodeBatch, b: int) -> np.ndarray:
         """The last frame of episode ``b`` (needs a batch run with ``record="full"``)."""

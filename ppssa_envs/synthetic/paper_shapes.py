@@ -70,7 +70,7 @@ from ppssa_envs.core.subset_dp import subset_dp
 from ppssa_envs.core.validation import check_int, check_number
 from ppssa_envs.core.orderings import n_orderings
 from ppssa_envs.core.ppssa import NO_LAYER, arbitrate
-from ppssa_envs.core.task import EpisodeBatch
+from ppssa_envs.core.task import EpisodeBatch, OutcomeField, Task
 
 __all__ = ["SHAPES", "SyntheticInstance", "SyntheticTask"]
 
@@ -103,8 +103,12 @@ class SyntheticInstance:
     idle_reward: float
 
 
-class SyntheticTask:
+class SyntheticTask(Task):
     """The synthetic task (module docstring) as a meta-environment task.
+
+    Its reward is not declared a function of the controlling-behaviour sequence
+    (``controlling_sequence_reward`` False): the mean table is indexed by layer positions, and the
+    first-order shape's also by the next-active layer.
 
     Args:
         n_behaviors: ``n >= 1`` (2 to 20 and more; exact optimum for ``n <= 20``).
@@ -185,6 +189,9 @@ class SyntheticTask:
                                           idle_reward=self.idle_reward)
 
     # ------------------------------------------------------------------ Task interface
+    def outcome_schema(self) -> dict[str, OutcomeField]:
+        return {"expected_reward": OutcomeField(np.float64, (), "the ordering's true value (mean over robots)")}
+
     def config(self) -> dict[str, Any]:
         return {"task": self.name, "n_behaviors": self.n_behaviors, "n_layers": self.n_layers,
                 "instance_seed": self.instance_seed, "shape": self.shape, "noise": self.noise,

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.behavior_task import Behavior, BehaviorTask
+from ppssa_envs.core.task import OutcomeField
 
 __all__ = ["LunarLanderParams", "BEHAVIOR_NAMES", "HAND_DESIGNED", "make_behaviors", "LunarLanderTask",
            "landing_outcome", "require_box2d"]
@@ -162,6 +163,8 @@ class LunarLanderTask(BehaviorTask):
 
         super().__init__(ENV_ID, make_behaviors(self.params), horizon=self.params.horizon, default_action=NOOP,
                          name="lunar_lander", hand_designed=HAND_DESIGNED, outcomes=outcomes,
+                         outcome_fields={"success": OutcomeField(bool, (), "came to rest on the pad, both legs down"),
+                                         "failed": OutcomeField(bool, (), "crashed or flew off the screen")},
                          config_extra={"params": asdict(self.params)})
 
     def config(self) -> dict[str, Any]:
@@ -170,8 +173,7 @@ class LunarLanderTask(BehaviorTask):
     #: default episodes per ordering of ``python -m benchmarks rank --task lunar_lander``
     oracle_episodes = 100
 
-    @staticmethod
-    def calibration_groups(orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
+    def calibration_groups(self, orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
         """Groups of orderings that should score clearly below the hand-designed one (``rank``
         checks it): ``drift`` is always active, so a behaviour below it never controls; and
         ``level`` above ``steer`` undoes the tilt that steering needs."""
