@@ -1,0 +1,129 @@
+"""Command-line options every command shares, as frozen values: the task and the executor.
+
+Every command parses its options into one frozen config dataclass; the parts that several
+commands take live here so that each is spelled and checked once:
+
+* :class:`TaskChoice` (``--task NAME``, ``--task-arg NAME=VALUE``, and the lifting shorthands
+  ``--horizon``, ``--delta-z``, ``--hurry-up-literal``, ``--param``, which become keyword
+  arguments of the task like ``--task-arg``): builds the task through
+  :func:`ppssa_envs.core.task.make_task`, whatever the task;
+* :class:`ExecutorOptions` (``--executor``, ``--ray-*``);
+* :func:`add_deprecated_alias`: an old flag spelling that still works and says its new name.
+
+The seed scheme of every command is in ``docs/design.md`` ("Seeds").
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+from benchmarks.common import BenchmarkError
+
+__all__ = ["TaskChoice", "ExecutorOptions", "add_task_arguments", "add_deprecated_alias"]
+
+
+def add_task_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--task`` and ``--task-arg`` (the lifting shorthands come from
+    :func:`benchmarks.common.add_params_arguments`)."""
+    from benchmarks.common import parse_task_arg
+
+    parser.add_argument("--task", default="lifting", metavar="NAME",
+                        help="a registered task (default lifting; e.g. lunar_lander)")
+    parser.add_argument("--task-arg", action="append", type=parse_task_arg, default=[], metavar="NAME=VALUE",
+                        help="a keyword argument of the task, VALUE read as JSON (repeatable)")
+
+
+#: the lifting shorthand flags and the keyword argument each sets
+_SHORTHANDS = (("--horizon", "horizon"), ("--delta-z", "delta_z"), ("--hurry-up-literal", "hurry_up_literal"))
+
+
+@dataclass(frozen=True)
+class TaskChoice:
+    """A task by registered name and keyword arguments (JSON-ready), buildable anywhere (a Ray
+    worker included). ``shorthands`` names the lifting flags that set some of the arguments, for
+    the error when the task does not take them."""
+
+    name: str = "lifting"
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    shorthands: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise BenchmarkError(f"--task must be a task name, got {self.name!r}")
+        if not isinstance(self.kwargs, dict) or not all(isinstance(k, str) for k in self.kwargs):
+            raise BenchmarkError(f"task arguments must be a dict of names to values, got {self.kwargs!r}")
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "TaskChoice":
+        """The task chosen by ``--task``/``--task-arg`` and the lifting shorthand flags."""
+        kwargs = dict(getattr(args, "task_arg", None) or [])
+        set_by: dict[str, str] = {name: "--task-arg" for name in kwargs}
+        values = {"horizon": getattr(args, "horizon", None), "delta_z": getattr(args, "delta_z", None),
+                  "hurry_up_literal": True if getattr(args, "hurry_up_literal", None) else None}
+        flags = [(flag, name, values[name]) for flag, name in _SHORTHANDS]
+        flags += [("--param", name, value) for name, value in (getattr(args, "param", None) or [])]
+        used = []
+        for flag, name, value in flags:
+            if value is None:
+                continue
+            if name in set_by:
+                raise BenchmarkError(f"{flag} and {set_by[name]} both set the task argument {name!r}")
+            kwargs[name], set_by[name] = value, flag
+            if flag != "--horizon":  # every task takes a horizon
+                used.append(flag)
+        return cls(args.task, kwargs, tuple(dict.fromkeys(used)))
+
+    def build(self) -> Any:
+        """The task, made by :func:`ppssa_envs.core.task.make_task`; a bad name or argument is one
+        :class:`BenchmarkError` line."""
+        from ppssa_envs.core.task import TASKS, make_task
+
+        if ":" not in self.name and self.name not in TASKS:
+            raise BenchmarkError(f"unknown task {self.name!r}; known tasks: {', '.join(TASKS.names())}")
+        try:
+            return make_task(self.name, **self.kwargs)
+        except ImportError as error:
+            raise BenchmarkError(str(error)) from error
+        except (TypeError, ValueError) as error:
+            if self.shorthands:
+                raise BenchmarkError(f"{', '.join(self.shorthands)} set lifting parameters, which task "
+                                     f"{self.name!r} does not take ({error}); use --task-arg NAME=VALUE") from error
+            raise BenchmarkError(f"invalid arguments for task {self.name!r}: {error}") from error
+
+    def identity(self) -> dict[str, Any]:
+        return {"task": self.name, "task_kwargs": dict(self.kwargs)}
+
+
+@dataclass(frozen=True)
+class ExecutorOptions:
+    """``--executor`` and the ``--ray-*`` options (where the units run; results do not depend on it)."""
+
+    name: str = "local"
+    address: str | None = None
+    workers: int | None = None
+    retries: int = 2
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "ExecutorOptions":
+        return cls(args.executor, args.ray_address, args.ray_workers, args.ray_retries)
+
+    def make(self, progress: bool = True) -> Any:
+        """The executor (not started yet)."""
+        from benchmarks.executor import make_executor
+
+        return make_executor(self.name, address=self.address, workers=self.workers, max_retries=self.retries,
+                             progress=progress)
+
+
+class _DeprecatedAlias(argparse.Action):
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: warning: {option_string} is deprecated, use {self.metavar}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def add_deprecated_alias(parser: argparse.ArgumentParser, old: str, new: str, dest: str, **kwargs: Any) -> None:
+    """``old`` as a hidden spelling of ``new`` (same ``dest``) that warns once used."""
+    parser.add_argument(old, dest=dest, action=_DeprecatedAlias, metavar=new, help=argparse.SUPPRESS, **kwargs)
