@@ -31,7 +31,8 @@ from ppssa_envs.core.registry import Registry
 #: name -> module path of every command (a registry like the tasks' and the learners': a taken
 #: name is refused)
 COMMANDS: Registry[str] = Registry("command")
-for _name in ("rank", "throughput", "reproduce", "synthetic", "compare", "flat", "suite"):
+for _name in ("rank", "throughput", "reproduce", "synthetic", "compare", "flat", "suite", "direct_ppo",
+              "executor_speedup"):
     COMMANDS.register(_name, f"benchmarks.{_name}")
 
 PROG = "python -m benchmarks"
@@ -70,7 +71,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
             continue
         summary = _summary(module)
         command_parser = sub.add_parser(
-            name, help=summary, description=(module.__doc__ or summary),
+            name, help=summary, description=getattr(module, "DESCRIPTION", None) or summary,
             formatter_class=argparse.RawDescriptionHelpFormatter,
         )
         module.add_arguments(command_parser)

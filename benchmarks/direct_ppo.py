@@ -1,6 +1,6 @@
 """PPO on LunarLander's own actions: the point of reference for the architecture learners.
 
-``python -m benchmarks.direct_ppo [--steps 55000] [--seeds 3] [--eval-episodes 100] [--out DIR]``
+``python -m benchmarks direct_ppo [--steps 55000] [--runs 3] [--eval-episodes 100] [--out DIR]``
 (needs the extras ``sb3`` and ``box2d``) trains Stable-Baselines3 PPO directly on
 ``LunarLander-v3``'s four discrete actions for ``--steps`` environment steps, the budget of the
 meta-env counted in the same currency: every meta-episode of ``task="lunar_lander"`` runs one
@@ -25,12 +25,13 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from benchmarks.common import prepare_out_dir, write_json_atomic
+from benchmarks.common import BenchmarkError, at_least_two, positive_int, prepare_out_dir, write_json_atomic
+from benchmarks.options import add_deprecated_alias
 from benchmarks.oracle import episode_seeds
 from benchmarks.stats import mean_and_ci
 
@@ -105,26 +106,51 @@ def train_and_evaluate(steps: int = DEFAULT_STEPS, seed: int = 0, eval_episodes:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m benchmarks.direct_ppo", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=DEFAULT_STEPS, help=f"env steps (default {DEFAULT_STEPS})")
-    parser.add_argument("--seeds", type=int, default=3, help="training seeds 0..N-1 (default 3)")
-    parser.add_argument("--eval-episodes", type=int, default=100, help="evaluation episodes (default 100)")
+HELP = "train PPO directly on LunarLander's actions (the reference for the architecture learners)"
+DESCRIPTION = ("Train Stable-Baselines3 PPO on LunarLander-v3's four actions for --steps env steps per run "
+               "and evaluate the deterministic policy on the oracle's episode seeds; writes direct_ppo.json "
+               "into --out. Needs the sb3 and box2d extras. Details: docs/lunar_lander.md.")
+
+
+@dataclass(frozen=True)
+class DirectPPOConfig:
+    """Everything ``direct_ppo`` depends on: run ``r`` trains with seed ``r``."""
+
+    steps: int = DEFAULT_STEPS
+    runs: int = 3
+    eval_episodes: int = 100
+    out: str = "results/direct_ppo"
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> "DirectPPOConfig":
+        return cls(args.steps, args.runs, args.eval_episodes, args.out)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS,
+                        help=f"env steps per training run (default {DEFAULT_STEPS})")
+    parser.add_argument("--runs", type=positive_int, default=3, help="training runs, seeds 0..R-1 (default 3)")
+    add_deprecated_alias(parser, "--seeds", "--runs", "runs", type=positive_int)
+    parser.add_argument("--eval-episodes", type=at_least_two, default=100,
+                        help="evaluation episodes, the oracle's episode seeds (default 100)")
     parser.add_argument("--out", default="results/direct_ppo", help="output folder (default results/direct_ppo)")
-    args = parser.parse_args(argv)
-    if args.steps < 1 or args.seeds < 1 or args.eval_episodes < 2:
-        parser.error("--steps and --seeds must be >= 1 and --eval-episodes >= 2")
-    out = prepare_out_dir(args.out)
+
+
+def main(args: argparse.Namespace) -> int:
+    config = DirectPPOConfig.from_args(args)
+    out = prepare_out_dir(config.out)
     started = time.perf_counter()
     runs = []
-    for seed in range(args.seeds):
-        runs.append(train_and_evaluate(args.steps, seed, args.eval_episodes))
+    for seed in range(config.runs):
+        try:
+            runs.append(train_and_evaluate(config.steps, seed, config.eval_episodes))
+        except ImportError as error:  # a missing extra: one line that names its pip install
+            raise BenchmarkError(str(error)) from error
         print(json.dumps(runs[-1]))
     summary = {
         "env": ENV_ID,
-        "steps": args.steps,
-        "eval_episodes": args.eval_episodes,
+        "steps": config.steps,
+        "eval_episodes": config.eval_episodes,
         "ppo_kwargs": {**_ppo_kwargs(), "n_envs": 4},
         "runs": runs,
         **{key: mean_and_ci(np.array([run[key] for run in runs]))
@@ -132,11 +158,13 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": time.perf_counter() - started,
     }
     write_json_atomic(out / "direct_ppo.json", summary)
-    print(f"PPO, {args.steps} env steps, {args.seeds} seeds: return {summary['mean_return']['mean']:.1f}, "
+    print(f"PPO, {config.steps} env steps, {config.runs} runs: return {summary['mean_return']['mean']:.1f}, "
           f"success {summary['success_rate']['mean']:.1%}, crashed {summary['failed_rate']['mean']:.1%}; "
           f"wrote {out / 'direct_ppo.json'} in {summary['wall_s']:.0f} s")
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # the command through the CLI: its output lock and one-line errors
+    from benchmarks.__main__ import main as cli
+
+    sys.exit(cli(["direct_ppo", *sys.argv[1:]]))

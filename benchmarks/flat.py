@@ -1,6 +1,6 @@
 """Flat baselines: is a fixed priority order enough? (``docs/flat.md``)
 
-``python -m benchmarks flat [--budget 300000] [--seeds 3] [--seed 0] [--episodes 500]
+``python -m benchmarks flat [--budget 300000] [--runs 3] [--seed 0] [--oracle-episodes 500]
 [--out results/flat] [--methods flat,arbiter,arbiter_push_more] [--checkpoints 10]
 [--arbiter-fallback ORDERING]
 [--cache-dir DIR | --no-cache] [--no-progress] [task parameter options]``
@@ -44,7 +44,7 @@ reported. The trace learners ``zo`` and ``fo`` (``ppssa_learners.common.loop.run
 lifting episodes a flat run could have had with no failures.
 
 **Evaluation**: deterministically (the policy's mean / most likely action) on the oracle's
-episodes (:func:`benchmarks.oracle.episode_seeds` ``(--seed, --episodes)``, the episodes of
+episodes (:func:`benchmarks.oracle.episode_seeds` ``(--seed, --oracle-episodes)``, the episodes of
 ``python -m benchmarks rank``), every episode over the full horizon. Per-step reward is the
 meta-environment's episode reward: the team's mean per-step reward over the fixed horizon, lost
 steps included (the sum of the three robots' rewards over the episode, the lost rest of the
@@ -59,7 +59,7 @@ Writes into ``--out``: ``summary.json`` (configuration, machine, every run, aggr
 with 95% Student-t half-widths, the oracle rows, the trace learners, the learning curves),
 ``table.md`` and ``learning_curves.png``. Wall times are seconds per run on this machine:
 training only (the checkpoint evaluations are timed apart); a fixed ordering's "cost" is the
-exhaustive ranking's 120 · ``--episodes`` lifting episodes (the best ordering) or nothing (the
+exhaustive ranking's 120 · ``--oracle-episodes`` lifting episodes (the best ordering) or nothing (the
 hand-designed one).
 """
 
@@ -78,7 +78,9 @@ from benchmarks.common import (BenchmarkError, add_params_arguments, as_ordering
                                params_from_args, params_to_dict, positive_int, nonnegative_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
-from benchmarks.oracle import Ranking, episode_seeds, exhaustive_ranking, mean_and_ci, paired_difference
+from benchmarks.options import add_deprecated_alias
+from benchmarks.oracle import (Ranking, add_cache_arguments, cache_dir_from_args, episode_seeds, exhaustive_ranking,
+                              mean_and_ci, paired_difference)
 from ppssa_envs import HAND_DESIGNED, LiftingParams, encode
 from ppssa_envs.lifting import simulator as lifting_task
 from ppssa_envs.lifting.training import evaluate as _evaluate
@@ -107,11 +109,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--budget", type=positive_int, default=300_000, metavar="STEPS",
                         help="environment steps (robot rows × steps) per training run (default 300000, "
                              "500 lifting episodes)")
-    parser.add_argument("--seeds", type=positive_int, default=3, help="training runs per method (default 3)")
+    parser.add_argument("--runs", type=positive_int, default=3, help="training runs per method (default 3)")
+    add_deprecated_alias(parser, "--seeds", "--runs", "runs", type=positive_int)
     parser.add_argument("--seed", type=nonnegative_int, default=0,
                         help="seed of the runs and of the oracle's episodes (default 0)")
-    parser.add_argument("--episodes", type=int, default=500, metavar="N",
+    parser.add_argument("--oracle-episodes", type=int, default=500, metavar="N",
                         help="evaluation episodes, the oracle's (default 500, as `rank`)")
+    add_deprecated_alias(parser, "--episodes", "--oracle-episodes", "oracle_episodes", type=int)
     parser.add_argument("--methods", default=",".join(METHODS), metavar="LIST",
                         help=f"comma-separated subset of {','.join(METHODS)} (default all)")
     parser.add_argument("--num-copies", type=positive_int, default=NUM_COPIES, metavar="N",
@@ -125,10 +129,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ordering that decides when `arbiter` picks an inactive behaviour "
                              "(default the hand-designed one; `arbiter_push_more` always falls back to push_more)")
     parser.add_argument("--out", default="results/flat", metavar="DIR", help="output folder (default results/flat)")
-    cache = parser.add_mutually_exclusive_group()
-    cache.add_argument("--cache-dir", default="results/cache", metavar="DIR",
-                       help="where the oracle is cached (default results/cache, shared with `compare`)")
-    cache.add_argument("--no-cache", action="store_true", help="neither read nor write the oracle cache")
+    add_cache_arguments(parser)
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_executor_arguments(parser)
     add_params_arguments(parser)
@@ -259,14 +260,14 @@ def train_run(method: str, run: int, config: dict[str, Any], params: LiftingPara
 
 def trace_learner_runs(name: str, n_episodes: int, config: dict[str, Any], params: LiftingParams,
                        ranking: Ranking, bar: Any) -> list[dict[str, Any]]:
-    """``config["seeds"]`` runs of the trace learner ``name`` for ``n_episodes`` lifting episodes
+    """``config["runs"]`` runs of the trace learner ``name`` for ``n_episodes`` lifting episodes
     (the seeds of ``compare``), scored by the oracle."""
     import ppssa_learners
     from benchmarks.compare import learner_seed
     from ppssa_envs.lifting.task import LiftingTask
     from ppssa_learners.common.loop import episode_seed_table, run_learning
 
-    n_runs = config["seeds"]
+    n_runs = config["runs"]
     learners = [ppssa_learners.make(name, n_behaviors=lifting_task.N_BEHAVIORS,
                                     seed=learner_seed(config["seed"], name, r)) for r in range(n_runs)]
     table = episode_seed_table(config["seed"], n_runs, n_episodes)
@@ -282,7 +283,8 @@ def trace_learner_runs(name: str, n_episodes: int, config: dict[str, Any], param
             "method": name, "run": r, "lifting_episodes": n_episodes,
             "env_steps": n_episodes * N_ROBOTS * params.horizon, "train_wall_s": wall / n_runs,
             "greedy": ordering_to_str(greedy), "reward": float(ranking.mean[index]),
-            "success_rate": float(ranking.success_rate[index]), "failure_rate": float(ranking.failure_rate[index]),
+            "success_rate": float(ranking.outcomes["success_rate"][index]),
+            "failure_rate": float(ranking.outcomes["failure_rate"][index]),
             "in_top_class": bool(ranking.top_class[index]), "greedy_value_curve": curve,
         })
     return runs
@@ -299,8 +301,8 @@ def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def _fixed_row(ranking: Ranking, ordering: Sequence[int]) -> dict[str, Any]:
     index = ranking.index_of(tuple(ordering))
     return {"ordering": ordering_to_str(ordering), "reward": float(ranking.mean[index]),
-            "reward_ci95": float(ranking.ci95[index]), "success_rate": float(ranking.success_rate[index]),
-            "failure_rate": float(ranking.failure_rate[index]), "rank": ranking.rank_of(index),
+            "reward_ci95": float(ranking.ci95[index]), "success_rate": float(ranking.outcomes["success_rate"][index]),
+            "failure_rate": float(ranking.outcomes["failure_rate"][index]), "rank": ranking.rank_of(index),
             "in_top_class": bool(ranking.top_class[index])}
 
 
@@ -316,8 +318,8 @@ def write_table(summary: dict[str, Any], path: Path) -> None:
         "# Flat baselines against the fixed orderings",
         "",
         f"`python -m benchmarks flat` — budget {c['budget']} environment steps per run (robot rows × steps; "
-        f"{c['budget'] // c['steps_per_lifting_episode']} lifting episodes), {c['seeds']} runs per method, evaluated "
-        f"deterministically on the oracle's {c['episodes']} episodes (seed {c['seed']}). Per-step reward: the team's "
+        f"{c['budget'] // c['steps_per_lifting_episode']} lifting episodes), {c['runs']} runs per method, evaluated "
+        f"deterministically on the oracle's {c['oracle_episodes']} episodes (seed {c['seed']}). Per-step reward: the team's "
         "mean per-step reward over the horizon, lost steps included (the `rank` values). Learned methods: mean over "
         "runs ± 95% Student-t half-width. Wall time: seconds of training per run on this machine.",
         "",
@@ -418,8 +420,9 @@ def main(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     params = params_from_args(args)
     methods = parse_methods(args.methods)
-    if args.episodes < 2:
-        raise BenchmarkError(f"--episodes must be at least 2 (a confidence interval needs two), got {args.episodes}")
+    if args.oracle_episodes < 2:
+        raise BenchmarkError(f"--oracle-episodes must be at least 2 (a confidence interval needs two), "
+                             f"got {args.oracle_episodes}")
     try:
         fallback = as_ordering(args.arbiter_fallback)
     except ValueError as error:
@@ -429,20 +432,20 @@ def main(args: argparse.Namespace) -> int:
                              f"got {args.arbiter_fallback!r}")
     _require_sb3()
     out = prepare_out_dir(args.out)
-    cache_dir = None if args.no_cache else Path(args.cache_dir)
+    cache_dir = cache_dir_from_args(args)
     if cache_dir is not None:
         prepare_out_dir(cache_dir)
     steps_per_episode = N_ROBOTS * params.horizon
     n_trace_episodes = args.budget // steps_per_episode
-    config = {"methods": list(methods), "budget": args.budget, "seeds": args.seeds, "seed": args.seed,
-              "episodes": args.episodes, "checkpoints": args.checkpoints, "arbiter_fallback": fallback,
+    config = {"methods": list(methods), "budget": args.budget, "runs": args.runs, "seed": args.seed,
+              "oracle_episodes": args.oracle_episodes, "checkpoints": args.checkpoints, "arbiter_fallback": fallback,
               "arbiter_fallback_names": ordering_to_str(fallback),
               "num_copies": args.num_copies, "n_steps": args.n_steps, "steps_per_lifting_episode": steps_per_episode,
               "trace_learner_episodes": n_trace_episodes, "params": params_to_dict(params)}
 
-    ranking = exhaustive_ranking(params, n_episodes=args.episodes, seed=args.seed, cache_dir=cache_dir,
+    ranking = exhaustive_ranking(params, n_episodes=args.oracle_episodes, seed=args.seed, cache_dir=cache_dir,
                                  progress=not args.no_progress)
-    seeds = episode_seeds(args.seed, args.episodes)
+    seeds = episode_seeds(args.seed, args.oracle_episodes)
     hand_index = ranking.index_of(HAND_DESIGNED)
     check = evaluate("arbiter", ordering_chooser(HAND_DESIGNED), seeds, params)
     evaluation_check = {"reward": float(check["reward"].mean()), "oracle_reward": float(ranking.mean[hand_index]),
@@ -463,14 +466,14 @@ def main(args: argparse.Namespace) -> int:
     summary["evaluation_check"] = evaluation_check
     summary["methods"], summary["trace_learners"] = {}, {}
     units = ([("trace", name) for name in TRACE_LEARNERS] if n_trace_episodes >= 1 else []) + \
-        [(method, run) for method in methods for run in range(args.seeds)]
+        [(method, run) for method in methods for run in range(args.runs)]
     done: dict[tuple[str, Any], Any] = {}
     finished = []
     with executor_from_args(args, progress=not args.no_progress) as executor:
         common = (config, params, seeds, ranking, hand_index, n_trace_episodes)
         for result in executor.run(flat_unit, units, common=common, desc="flat (lifting episodes)", bar_unit="ep",
-                                   weight=lambda u: n_trace_episodes * args.seeds if u[0] == "trace"
-                                   else args.budget / steps_per_episode):
+                                   weight=lambda u: n_trace_episodes * args.runs if u[0] == "trace"
+                                   else max(1, args.budget // steps_per_episode)):
             finished.append(result)
             if result.ok:
                 done[result.unit] = result.value
@@ -482,7 +485,7 @@ def main(args: argparse.Namespace) -> int:
             summary["trace_learners"][unit[1]] = {"lifting_episodes": n_trace_episodes, "runs": runs,
                                                   "aggregate": aggregate(runs)}
     for method in methods:
-        runs = [done[(method, run)] for run in range(args.seeds)]
+        runs = [done[(method, run)] for run in range(args.runs)]
         summary["methods"][method] = {"runs": runs, "aggregate": aggregate(runs)}
     summary["wall_s"] = time.perf_counter() - started
     write_json_atomic(out / "summary.json", summary)

@@ -8,21 +8,35 @@ commands take live here so that each is spelled and checked once:
   arguments of the task like ``--task-arg``): builds the task through
   :func:`ppssa_envs.core.task.make_task`, whatever the task;
 * :class:`ExecutorOptions` (``--executor``, ``--ray-*``);
-* :func:`add_deprecated_alias`: an old flag spelling that still works and says its new name.
+* :func:`add_deprecated_alias`: an old flag spelling that still works and says its new name;
+* :func:`learner_seed`: the learner's seed of a learning run.
 
-The seed scheme of every command is in ``docs/design.md`` ("Seeds").
+The seed scheme of every command (``--seed S``): the oracle's episodes are
+``benchmarks.oracle.episode_seeds(S, N)``; learning run ``r`` of a method plays the episodes of row
+``r`` of ``ppssa_learners.common.loop.episode_seed_table(S, ...)`` (the same for every method) and
+seeds its learner with ``learner_seed(S, method, r)`` (independent of the other methods chosen);
+``docs/design.md`` ("Seeds") has the table.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from benchmarks.common import BenchmarkError
 
-__all__ = ["TaskChoice", "ExecutorOptions", "add_task_arguments", "add_deprecated_alias"]
+__all__ = ["TaskChoice", "ExecutorOptions", "add_task_arguments", "add_deprecated_alias", "learner_seed"]
+
+
+def learner_seed(seed: int, method: str, index: int) -> int:
+    """The learner's seed of run ``index`` of ``method`` under ``--seed seed``: independent of the
+    other methods chosen."""
+    return int(np.random.SeedSequence([int(seed), zlib.crc32(method.encode()), int(index)]).generate_state(1)[0])
 
 
 def add_task_arguments(parser: argparse.ArgumentParser) -> None:

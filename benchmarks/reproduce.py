@@ -29,7 +29,7 @@ import ppssa_learners
 from benchmarks.common import (add_params_arguments, at_least_two, machine_info, nonnegative_int, ordering_to_str, params_from_args,
                                positive_int, probability, write_json_atomic, write_text_atomic)
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
-from benchmarks.oracle import exhaustive_ranking
+from benchmarks.oracle import add_cache_arguments, cache_dir_from_args, exhaustive_ranking
 from benchmarks.stats import mean_and_ci, mean_ci
 from ppssa_envs import HAND_DESIGNED
 from ppssa_envs.lifting import simulator as lifting_task
@@ -97,7 +97,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fresh episodes per run to evaluate the final greedy ordering (default 20)")
     parser.add_argument("--oracle-episodes", type=at_least_two, default=500,
                         help="episodes per ordering of the exhaustive ranking (default 500)")
-    parser.add_argument("--cache-dir", default="results/cache", help="where the exhaustive ranking is cached")
+    add_cache_arguments(parser)
     parser.add_argument("--chunk", type=positive_int, default=50,
                         help="runs per batch; curves.csv is appended after each (default 50)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -143,7 +143,7 @@ def main(args: argparse.Namespace) -> int:
     base = params_from_args(args)  # the methods set δz themselves
     tasks = {dz: LiftingTask(params=base.replace(delta_z=dz)) for dz in delta_zs}
     rankings = {dz: exhaustive_ranking(tasks[dz].params, n_episodes=args.oracle_episodes, seed=args.seed,
-                                       cache_dir=args.cache_dir, progress=not args.no_progress)
+                                       cache_dir=cache_dir_from_args(args), progress=not args.no_progress)
                 for dz in delta_zs}
     hand = {dz: evaluate_orderings(tasks[dz], np.array([HAND_DESIGNED] * n_runs), seeds) for dz in delta_zs}
     hand_eval = {dz: evaluate_orderings(tasks[dz], np.array([HAND_DESIGNED] * n_runs), eval_seeds) for dz in delta_zs}

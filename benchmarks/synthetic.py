@@ -43,6 +43,7 @@ import numpy as np
 
 import ppssa_learners
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
+from benchmarks.options import add_deprecated_alias
 from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, positive_int, probability, write_bytes_atomic,
                                write_json_atomic, write_text_atomic)
 from ppssa_envs.synthetic.paper_shapes import MAX_EXACT_BEHAVIORS, SyntheticTask
@@ -91,7 +92,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="numbers of behaviours n (m = n layers) (default 5,8,12,16,20)")
     parser.add_argument("--shapes", default="zo,fo", help="instance shapes, zo and/or fo (default zo,fo)")
     parser.add_argument("--instances", type=positive_int, default=2, help="instances per n and shape (default 2)")
-    parser.add_argument("--seeds", type=positive_int, default=2, help="learning runs per instance (default 2)")
+    parser.add_argument("--runs", type=positive_int, default=2, help="learning runs per instance (default 2)")
+    add_deprecated_alias(parser, "--seeds", "--runs", "runs", type=positive_int)
     parser.add_argument("--episodes", type=positive_int, default=80, help="episodes per run (default 80)")
     parser.add_argument("--horizon", type=positive_int, default=20, help="steps per episode (default 20)")
     parser.add_argument("--noise", type=float, default=0.5, help="per-step reward noise σ (default 0.5)")
@@ -188,12 +190,12 @@ def run_instance(unit: tuple[int, str, int], args: argparse.Namespace, methods: 
     best, best_value = task.best() if exact else (None, np.nan)
     exact_s = time.perf_counter() - t0
     rand_value = task.random_value(seed=instance_seed)
-    seeds = episode_seed_table(args.seed * 7919 + n * 101 + inst * 13 + (shape == "fo"), args.seeds, args.episodes)
+    seeds = episode_seed_table(args.seed * 7919 + n * 101 + inst * 13 + (shape == "fo"), args.runs, args.episodes)
     learners: dict[str, list[Learner]] = {}
     skipped: dict[str, str] = {}
     for method in methods:
         group = []
-        for r in range(args.seeds):
+        for r in range(args.runs):
             try:
                 group.append(_make_learner(method, n, args.seed * 100_003 + r, args))
             except (ValueError, MemoryError) as error:
@@ -236,7 +238,7 @@ def main(args: argparse.Namespace) -> int:
     finished = []
     with executor_from_args(args, progress=not args.no_progress) as executor:
         for result in executor.run(run_instance, units, common=(args, tuple(methods)), desc="synthetic",
-                                   weight=lambda unit: len(methods) * args.seeds * args.episodes, bar_unit="ep"):
+                                   weight=lambda unit: len(methods) * args.runs * args.episodes, bar_unit="ep"):
             finished.append(result)
             if result.ok:
                 results[result.unit] = result.value
@@ -312,7 +314,7 @@ def _summarise(runs: list[Run], instances: list[dict[str, Any]], methods: list[s
     return {
         "protocol": {"sizes": args.sizes, "shapes": sorted({r.shape for r in runs}, key=["zo", "fo"].index),
                      "instances": args.instances,
-                     "seeds": args.seeds, "episodes": args.episodes, "horizon": args.horizon, "noise": args.noise,
+                     "seeds": args.runs, "episodes": args.episodes, "horizon": args.horizon, "noise": args.noise,
                      "correlation": args.correlation, "explore": args.explore, "schedule": args.schedule,
                      "search": args.search, "seed": args.seed, "reach": REACH},
         "instances": instances,

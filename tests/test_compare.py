@@ -12,12 +12,16 @@ import pytest
 
 from benchmarks import compare
 from benchmarks.__main__ import main as cli
+from benchmarks import report
 from benchmarks.common import BenchmarkError, params_to_dict
 from benchmarks.compare import CompareConfig, Unit, budget_metrics, episodes_to_reach, run_compare
+from benchmarks.options import TaskChoice
 from benchmarks.oracle import OracleCacheWarning, Ranking, cache_paths
-from ppssa_envs import LiftingParams
+from ppssa_envs import BEHAVIOR_NAMES, LiftingParams
+from ppssa_envs.lifting.task import LiftingTask
 
 PARAMS = LiftingParams(horizon=30)
+TASK = TaskChoice("lifting", {"horizon": 30})
 FAST = ["zo", "fo", "random", "egreedy", "ucb1", "thompson"]
 try:
     import optuna  # noqa: F401
@@ -28,7 +32,7 @@ except ImportError:
 
 
 def tiny(tmp_path: Path, name: str = "out", **changes) -> CompareConfig:
-    options = dict(methods=tuple(FAST), budgets=(3, 6), seeds=2, oracle_episodes=4, params=PARAMS,
+    options = dict(methods=tuple(FAST), budgets=(3, 6), runs=2, oracle_episodes=4, task=TASK,
                    out=tmp_path / name, cache_dir=tmp_path / "cache", batch=3, progress=False)
     options.update(changes)
     return CompareConfig(**options)
@@ -44,7 +48,8 @@ def known_ranking() -> Ranking:
     rewards = np.repeat(values[:, None], 2, axis=1)
     zeros = np.zeros(120)
     per = {"success_rate": zeros, "failure_rate": zeros, "mean_tilt": zeros, "max_tilt": zeros}
-    return Ranking.from_arrays(rewards, per, params_to_dict(PARAMS), 2, 0)
+    return Ranking.from_arrays(rewards, per, params_to_dict(PARAMS), 2, 0, task="lifting",
+                               behavior_names=BEHAVIOR_NAMES)
 
 
 def test_metrics_from_a_known_table():
@@ -93,13 +98,13 @@ def test_fastest_and_ratio():
     assert f["fastest"]["method"] == "fo"
     assert f["best_baseline"]["method"] == "ucb1" and f["best_trace_method"]["method"] == "fo"
     assert f["baseline_over_trace_ratio"] == pytest.approx(5.0)
-    sentence = compare._fastest_sentence(f)
+    sentence = report._fastest_sentence(f)
     assert "**fo**" in sentence and "5.00× the episodes of the trace learner" in sentence
     # a baseline faster than both trace learners
     summary["methods"]["ucb1"]["budgets"]["100"] = entry(4.0)
     f = compare.fastest(summary, 100)
     assert f["fastest"]["method"] == "ucb1" and f["baseline_over_trace_ratio"] == pytest.approx(0.5)
-    assert "the trace learner needs 2.00× the episodes of the baseline" in compare._fastest_sentence(f)
+    assert "the trace learner needs 2.00× the episodes of the baseline" in report._fastest_sentence(f)
     # ties on the median: the larger share of runs that reach it wins
     summary["methods"]["zo"]["budgets"]["100"] = entry(4.0, share=0.9)
     assert compare.fastest(summary, 100)["fastest"]["method"] == "ucb1"
@@ -117,7 +122,7 @@ def test_reach_and_stay():
 
 
 def test_plan_units_and_learner_seeds():
-    config = CompareConfig(methods=("zo", "dqn"), budgets=(10, 5), seeds=3, sb3_seeds=2)
+    config = CompareConfig(methods=("zo", "dqn"), budgets=(10, 5), runs=3, sb3_runs=2, oracle_episodes=500)
     assert config.budgets == (5, 10)
     units = compare.plan_units(config)
     assert units[:3] == [Unit("zo", s, 10) for s in range(3)]
@@ -202,8 +207,8 @@ def test_resume_with_other_options_is_refused(tmp_path):
     run_compare(tiny(tmp_path, methods=("zo",)))
     with pytest.raises(BenchmarkError, match="other options.*budgets"):
         run_compare(tiny(tmp_path, methods=("zo",), budgets=(3, 7), resume=True))
-    with pytest.raises(BenchmarkError, match="seeds"):
-        run_compare(tiny(tmp_path, methods=("zo",), seeds=3, resume=True))
+    with pytest.raises(BenchmarkError, match="runs"):
+        run_compare(tiny(tmp_path, methods=("zo",), runs=3, resume=True))
 
 
 def test_resume_without_a_ledger_starts_afresh(tmp_path):
@@ -221,7 +226,7 @@ def test_corrupt_or_mismatched_oracle_cache_is_recomputed(tmp_path):
     config = tiny(tmp_path, methods=("ucb1",))
     run_compare(config)
     before = (tmp_path / "out" / "runs.csv").read_bytes()
-    npz, meta = cache_paths(tmp_path / "cache", params_to_dict(PARAMS), 4, 0)
+    npz, meta = cache_paths(tmp_path / "cache", LiftingTask(params=PARAMS), 4, 0)
     assert npz.exists() and meta.exists()
     npz.write_bytes(b"not a zip file")
     with pytest.warns(OracleCacheWarning, match="checksum"):
@@ -256,7 +261,7 @@ def test_bad_budgets(capsys, tmp_path, budgets):
     assert code == 2 and "budget" in err
 
 
-@pytest.mark.parametrize("field, value", [("seeds", 0), ("oracle_episodes", 1), ("batch", -1), ("seed", -3)])
+@pytest.mark.parametrize("field, value", [("runs", 0), ("oracle_episodes", 1), ("batch", -1), ("seed", -3)])
 def test_bad_config_values(tmp_path, field, value):
     with pytest.raises(BenchmarkError, match=field):
         tiny(tmp_path, **{field: value})
@@ -273,7 +278,7 @@ def test_a_missing_extra_says_which_pip_install_brings_it(tmp_path, monkeypatch,
 
 
 def test_cli_runs_a_tiny_comparison(tmp_path, capsys):
-    code = cli(["compare", "--methods", "random", "--budgets", "4", "--seeds", "2", "--horizon", "30",
+    code = cli(["compare", "--methods", "random", "--budgets", "4", "--runs", "2", "--horizon", "30",
                 "--oracle-episodes", "3", "--out", str(tmp_path / "cli"), "--cache-dir", str(tmp_path / "cache"),
                 "--no-progress"])
     assert code == 0
@@ -284,7 +289,7 @@ def test_cli_runs_a_tiny_comparison(tmp_path, capsys):
 def test_compare_runs_on_another_registered_task(tmp_path, capsys):
     pytest.importorskip("Box2D")
     code = cli(["compare", "--task", "lunar_lander", "--task-arg", "horizon=60", "--methods", "trace,fo,random",
-                "--budgets", "3", "--seeds", "2", "--oracle-episodes", "2", "--out", str(tmp_path / "ll"),
+                "--budgets", "3", "--runs", "2", "--oracle-episodes", "2", "--out", str(tmp_path / "ll"),
                 "--cache-dir", str(tmp_path / "cache"), "--no-progress"])
     assert code == 0, capsys.readouterr().err
     summary = json.loads((tmp_path / "ll" / "summary.json").read_text())

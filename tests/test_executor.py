@@ -290,6 +290,7 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
     import json
 
     from benchmarks.compare import CompareConfig, run_compare
+    from benchmarks.options import ExecutorOptions, TaskChoice
 
     METHODS = ("zo", "fo", "random", "optuna") if "optuna" in LEARNING_METHODS else ("zo", "fo", "random", "ucb1")
     storage = {}  # the optuna runs keep their studies in a journal file shared by the workers
@@ -297,13 +298,13 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
         storage = {"optuna_storage": str(tmp_path / "optuna.log")}
 
     def tiny(name: str, **changes) -> CompareConfig:
-        options = dict(methods=METHODS, budgets=(3, 6), seeds=3, oracle_episodes=4,
-                       params=PARAMS, out=tmp_path / name, cache_dir=tmp_path / "cache", batch=2,
-                       progress=False, executor="ray", ray_workers=2)
+        options = dict(methods=METHODS, budgets=(3, 6), runs=3, oracle_episodes=4,
+                       task=TaskChoice("lifting", {"horizon": PARAMS.horizon}), out=tmp_path / name, cache_dir=tmp_path / "cache",
+                       batch=2, progress=False, executor=ExecutorOptions("ray", workers=2))
         options.update(changes)
         return CompareConfig(**options)
 
-    run_compare(tiny("local", executor="local"))
+    run_compare(tiny("local", executor=ExecutorOptions("local")))
     whole = (tmp_path / "local" / "runs.csv").read_bytes()
     summary = run_compare(tiny("ray", **storage))  # uses the module's Ray instance, leaves it running
     assert (tmp_path / "ray" / "runs.csv").read_bytes() == whole
@@ -333,10 +334,10 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
 def test_speedup_benchmark_writes_its_json(ray_executor, tmp_path):
     import json
 
-    from benchmarks import executor_speedup
+    from benchmarks.__main__ import main as cli
 
-    argv = ["--methods", "zo,ucb1", "--seeds", "2", "--budget", "3", "--out", str(tmp_path), "--no-progress"]
-    assert executor_speedup.main(argv) == 0
+    argv = ["--methods", "zo,ucb1", "--runs", "2", "--budget", "3", "--out", str(tmp_path), "--no-progress"]
+    assert cli(["executor_speedup", *argv]) == 0
     stored = json.loads((tmp_path / "speedup.json").read_text())
     assert stored["identical_results"] and stored["workload"]["runs"] == 4
     assert stored["trials"][0]["ray"]["workers"] == 2 and stored["median"]["local_wall_s"] > 0
@@ -379,7 +380,7 @@ def test_synthetic_on_ray_gives_the_local_runs(ray_executor, tmp_path):
 
     from benchmarks.__main__ import main as cli
 
-    argv = ["synthetic", "--sizes", "4,5", "--instances", "2", "--seeds", "2", "--episodes", "4", "--horizon", "6",
+    argv = ["synthetic", "--sizes", "4,5", "--instances", "2", "--runs", "2", "--episodes", "4", "--horizon", "6",
             "--methods", "fo-conditional,zo-pooled,random-search", "--timing-repeats", "1", "--no-progress"]
     assert cli([*argv, "--out", str(tmp_path / "local")]) == 0
     assert cli([*argv, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
@@ -414,7 +415,7 @@ def test_flat_on_ray_gives_the_local_results(ray_executor, tmp_path):
 
     from benchmarks.__main__ import main as cli
 
-    argv = ["flat", "--budget", "193", "--seeds", "1", "--episodes", "6", "--checkpoints", "2", "--horizon", "30",
+    argv = ["flat", "--budget", "193", "--runs", "1", "--oracle-episodes", "6", "--checkpoints", "2", "--horizon", "30",
             "--num-copies", "2", "--n-steps", "16", "--methods", "flat,arbiter", "--no-progress",
             "--cache-dir", str(tmp_path / "cache")]
     assert cli([*argv, "--out", str(tmp_path / "local")]) == 0
@@ -431,7 +432,7 @@ def test_flat_on_ray_gives_the_local_results(ray_executor, tmp_path):
 def test_rank_on_ray_writes_the_local_ranking(ray_executor, tmp_path):
     from benchmarks.__main__ import main as cli
 
-    argv = ["rank", "--episodes", "6", "--horizon", "30", "--no-progress", "--no-cache"]
+    argv = ["rank", "--oracle-episodes", "6", "--horizon", "30", "--no-progress", "--no-cache"]
     assert cli([*argv, "--out", str(tmp_path / "local")]) == 0
     assert cli([*argv, "--executor", "ray", "--out", str(tmp_path / "ray")]) == 0
     assert (tmp_path / "local" / "rank.csv").read_bytes() == (tmp_path / "ray" / "rank.csv").read_bytes()

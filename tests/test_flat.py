@@ -20,7 +20,7 @@ from ppssa_envs.lifting.vector import LiftingVectorEnv  # noqa: E402
 
 HORIZON = 30
 ROLLOUT = 3 * 2 * 16  # environment steps of a rollout of 2 copies × 16 steps
-TINY = ["--budget", str(2 * ROLLOUT + 1), "--seeds", "2", "--episodes", "12", "--checkpoints", "2", "--horizon",
+TINY = ["--budget", str(2 * ROLLOUT + 1), "--runs", "2", "--oracle-episodes", "12", "--checkpoints", "2", "--horizon",
         str(HORIZON), "--num-copies", "2", "--n-steps", "16", "--no-progress"]
 
 
@@ -97,7 +97,7 @@ def test_action_mapping_and_observation_scale():
 
 def test_same_seed_same_results(tmp_path):
     def run(name):
-        options = ["--budget", "100", "--seeds", "1", "--episodes", "4", "--checkpoints", "1", "--horizon", "10",
+        options = ["--budget", "100", "--runs", "1", "--oracle-episodes", "4", "--checkpoints", "1", "--horizon", "10",
                    "--num-copies", "2", "--n-steps", "8",
                    "--methods", "arbiter_push_more,flat", "--no-progress", "--no-cache", "--out", str(tmp_path / name)]
         assert cli(["flat", *options]) == 0
@@ -118,7 +118,7 @@ def test_same_seed_same_results(tmp_path):
     (["--methods", "flat,bogus"], "--methods must be a comma-separated subset of flat,arbiter"),
     (["--arbiter-fallback", "stop_at_goal>nope"], "--arbiter-fallback"),
     (["--arbiter-fallback", "stop_at_goal>push_more"], "must order all 5 behaviours"),
-    (["--episodes", "1"], "--episodes must be at least 2"),
+    (["--oracle-episodes", "1"], "--oracle-episodes must be at least 2"),
     (["--param", "tilt_limit=1"], "invalid task parameters"),
 ])
 def test_bad_input_is_one_line(options, message, tmp_path, capsys):

@@ -117,7 +117,8 @@ def test_missing_box2d_names_the_extra(monkeypatch):
 
 def test_rank_cli_on_a_short_horizon(tmp_path, capsys):
     out = tmp_path / "rank"
-    assert cli(["rank", "--task", "lunar_lander", "--episodes", "2", "--horizon", "40", "--out", str(out),
+    assert cli(["rank", "--task", "lunar_lander", "--oracle-episodes", "2", "--horizon", "40", "--out", str(out),
+                "--cache-dir", str(tmp_path / "cache"),
                 "--no-progress"]) == 0
     summary = json.loads((out / "rank.json").read_text())
     assert summary["task"] == "lunar_lander" and summary["n_orderings"] == 120 and summary["params"]["horizon"] == 40
@@ -126,7 +127,8 @@ def test_rank_cli_on_a_short_horizon(tmp_path, capsys):
     assert header.startswith("rank,ordering,index,value,ci95,diff_to_best,diff_ci95,in_top_class,") and "success_rate" in header
     assert "Exhaustive ranking of the `lunar_lander` orderings" in (out / "rank.md").read_text()
     # a second run (--force: the folder holds the first one's results) loads the oracle from the cache
-    assert cli(["rank", "--task", "lunar_lander", "--episodes", "2", "--horizon", "40", "--out", str(out),
+    assert cli(["rank", "--task", "lunar_lander", "--oracle-episodes", "2", "--horizon", "40", "--out", str(out),
+                "--cache-dir", str(tmp_path / "cache"),
                 "--no-progress", "--force"]) == 0
     assert json.loads((out / "rank.json").read_text())["from_cache"] is True
     assert cli(["rank", "--task", "lunar_lander", "--delta-z", "0.1", "--out", str(out), "--force"]) == 2

@@ -33,12 +33,13 @@ from benchmarks.oracle import (
 from ppssa_envs.core.registry import Registry
 from ppssa_envs import HAND_DESIGNED, LiftingParams, all_orderings, encode
 from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.lifting.task import LiftingTask
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = LiftingParams(horizon=30)
 N_EPISODES = 20
-ARRAYS = ("rewards", "mean", "ci95", "diff_to_best", "diff_ci95", "top_class", "success_rate",
-          "failure_rate", "mean_tilt", "max_tilt", "episode_seeds", "orderings")
+ARRAYS = ("rewards", "mean", "ci95", "diff_to_best", "diff_ci95", "top_class", "episode_seeds", "orderings")
+OUTCOMES = ("success_rate", "failure_rate", "mean_tilt", "max_tilt")
 
 
 def small_ranking(cache_dir=None, params=SMALL):
@@ -53,6 +54,9 @@ def ranking():
 def assert_same(a, b):
     for name in ARRAYS:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert list(a.outcomes) == list(b.outcomes)
+    for name in a.outcomes:
+        np.testing.assert_array_equal(a.outcomes[name], b.outcomes[name], err_msg=name)
     assert a.best_index == b.best_index
     assert a.params == b.params
 
@@ -103,9 +107,11 @@ def test_ranking_uses_common_random_numbers(ranking):
     for index in (0, encode(HAND_DESIGNED, 5), 119):
         trace = lifting_task.simulate(all_orderings(5)[index], seeds, SMALL, record="none")
         np.testing.assert_allclose(ranking.rewards[index], trace.episode_reward, rtol=0, atol=1e-12)
-        assert ranking.failure_rate[index] == pytest.approx(trace.failed.mean())
-        assert ranking.success_rate[index] == pytest.approx(trace.success.mean())
-        assert ranking.max_tilt[index] == pytest.approx(trace.max_tilt.mean())
+        assert tuple(ranking.outcomes) == OUTCOMES
+        assert ranking.outcomes["failure_rate"][index] == pytest.approx(trace.failed.mean())
+        assert ranking.outcomes["success_rate"][index] == pytest.approx(trace.success.mean())
+        assert ranking.outcomes["mean_tilt"][index] == pytest.approx(trace.mean_tilt.mean())
+        assert ranking.outcomes["max_tilt"][index] == pytest.approx(trace.max_tilt.mean())
 
 
 def test_ranking_queries(ranking):
@@ -140,7 +146,7 @@ def test_ordering_strings_round_trip():
 def test_cache_round_trip_gives_identical_arrays(tmp_path, ranking):
     first = small_ranking(tmp_path)
     assert not first.from_cache
-    npz, meta = cache_paths(tmp_path, params_to_dict(SMALL), N_EPISODES, 0)
+    npz, meta = cache_paths(tmp_path, LiftingTask(params=SMALL), N_EPISODES, 0)
     assert npz.exists() and meta.exists()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -150,18 +156,20 @@ def test_cache_round_trip_gives_identical_arrays(tmp_path, ranking):
     assert_same(ranking, second)
 
 
-def test_cache_key_covers_params_episodes_and_seed():
+def test_cache_key_covers_task_params_episodes_seed_and_simulator():
     base = params_to_dict(SMALL)
-    key = oracle.cache_key(base, 20, 0)
-    assert key != oracle.cache_key(params_to_dict(SMALL.replace(delta_z=0.05)), 20, 0)
-    assert key != oracle.cache_key(base, 21, 0)
-    assert key != oracle.cache_key(base, 20, 1)
-    assert key == oracle.cache_key(dict(base), 20, 0)
+    key = oracle.cache_key("lifting", base, 20, 0, "fingerprint")
+    assert key != oracle.cache_key("lifting", params_to_dict(SMALL.replace(delta_z=0.05)), 20, 0, "fingerprint")
+    assert key != oracle.cache_key("lifting", base, 21, 0, "fingerprint")
+    assert key != oracle.cache_key("lifting", base, 20, 1, "fingerprint")
+    assert key != oracle.cache_key("lifting", base, 20, 0, "another")
+    assert key != oracle.cache_key("other_task", base, 20, 0, "fingerprint")
+    assert key == oracle.cache_key("lifting", dict(base), 20, 0, "fingerprint")
 
 
 def test_truncated_cache_is_detected_and_recomputed(tmp_path, ranking):
     small_ranking(tmp_path)
-    npz, _ = cache_paths(tmp_path, params_to_dict(SMALL), N_EPISODES, 0)
+    npz, _ = cache_paths(tmp_path, LiftingTask(params=SMALL), N_EPISODES, 0)
     data = npz.read_bytes()
     npz.write_bytes(data[: len(data) // 2])
     with pytest.warns(OracleCacheWarning, match="corrupt or truncated"):
@@ -176,7 +184,7 @@ def test_truncated_cache_is_detected_and_recomputed(tmp_path, ranking):
 
 def test_truncated_metadata_is_detected_and_recomputed(tmp_path, ranking):
     small_ranking(tmp_path)
-    _, meta = cache_paths(tmp_path, params_to_dict(SMALL), N_EPISODES, 0)
+    _, meta = cache_paths(tmp_path, LiftingTask(params=SMALL), N_EPISODES, 0)
     meta.write_text(meta.read_text()[:40])
     with pytest.warns(OracleCacheWarning, match="not readable JSON"):
         again = small_ranking(tmp_path)
@@ -186,7 +194,7 @@ def test_truncated_metadata_is_detected_and_recomputed(tmp_path, ranking):
 
 def test_non_finite_cache_with_valid_checksum_is_detected(tmp_path, ranking):
     small_ranking(tmp_path)
-    npz, meta_path = cache_paths(tmp_path, params_to_dict(SMALL), N_EPISODES, 0)
+    npz, meta_path = cache_paths(tmp_path, LiftingTask(params=SMALL), N_EPISODES, 0)
     with np.load(npz) as stored:
         arrays = {name: np.array(stored[name]) for name in stored.files}
     arrays["rewards"][3, 4] = np.nan
@@ -203,8 +211,8 @@ def test_non_finite_cache_with_valid_checksum_is_detected(tmp_path, ranking):
 def test_mismatched_parameter_cache_is_detected_and_recomputed(tmp_path):
     other = SMALL.replace(horizon=25)
     small_ranking(tmp_path)  # cache for horizon 30
-    src_npz, src_json = cache_paths(tmp_path, params_to_dict(SMALL), N_EPISODES, 0)
-    dst_npz, dst_json = cache_paths(tmp_path, params_to_dict(other), N_EPISODES, 0)
+    src_npz, src_json = cache_paths(tmp_path, LiftingTask(params=SMALL), N_EPISODES, 0)
+    dst_npz, dst_json = cache_paths(tmp_path, LiftingTask(params=other), N_EPISODES, 0)
     shutil.copy(src_npz, dst_npz)  # a horizon-30 cache under the horizon-25 name
     shutil.copy(src_json, dst_json)
     with pytest.warns(OracleCacheWarning, match=r"parameters differ in \['horizon'\]"):
@@ -216,12 +224,12 @@ def test_mismatched_parameter_cache_is_detected_and_recomputed(tmp_path):
 
 
 def test_cache_from_another_simulator_version_is_detected(tmp_path, monkeypatch, ranking):
-    current = oracle.simulator_fingerprint()
-    monkeypatch.setattr(oracle, "simulator_fingerprint", lambda: "0000old0000model")
+    current = oracle.task_fingerprint
+    monkeypatch.setattr(oracle, "task_fingerprint", lambda task: "0000old0000model")
     small_ranking(tmp_path)
-    old_npz, old_json = cache_paths(tmp_path, params_to_dict(SMALL), N_EPISODES, 0)
-    monkeypatch.setattr(oracle, "simulator_fingerprint", lambda: current)
-    new_npz, new_json = cache_paths(tmp_path, params_to_dict(SMALL), N_EPISODES, 0)
+    old_npz, old_json = cache_paths(tmp_path, LiftingTask(params=SMALL), N_EPISODES, 0)
+    monkeypatch.setattr(oracle, "task_fingerprint", current)
+    new_npz, new_json = cache_paths(tmp_path, LiftingTask(params=SMALL), N_EPISODES, 0)
     assert new_npz != old_npz  # the fingerprint is part of the key
     shutil.copy(old_npz, new_npz)
     shutil.copy(old_json, new_json)
@@ -234,7 +242,8 @@ def test_cache_from_another_simulator_version_is_detected(tmp_path, monkeypatch,
 # --------------------------------------------------------------------------- CLI
 def test_rank_cli_writes_the_three_files(tmp_path, capsys):
     out = tmp_path / "rank"
-    code = cli_main(["rank", "--episodes", str(N_EPISODES), "--horizon", "30", "--out", str(out),
+    code = cli_main(["rank", "--oracle-episodes", str(N_EPISODES), "--horizon", "30", "--out", str(out),
+                     "--cache-dir", str(tmp_path / "cache"),
                      "--no-progress"])
     assert code == 0
     for name in ("rank.csv", "rank.md", "rank.json", "rank.png"):
@@ -254,8 +263,10 @@ def test_rank_cli_writes_the_three_files(tmp_path, capsys):
     assert report["params"]["horizon"] == 30 and report["n_episodes"] == N_EPISODES
     assert checks["hand_designed"]["ordering"] == hand
     assert isinstance(checks["hand_designed_in_top_class"], bool)
-    assert checks["tilt_blind"]["n_orderings"] == 40
-    assert checks["push_more_above_dont_go_fast"]["n_orderings"] == 60
+    assert checks["groups"]["tilt_blind"]["n_orderings"] == 40
+    assert checks["groups"]["push_more_above_dont_go_fast"]["n_orderings"] == 60
+    assert checks["calibrated"] is True and isinstance(checks["passed"], bool)  # lifting's own calibration
+    assert ("calibration passed" if checks["passed"] else "calibration FAILED") in capsys.readouterr().out
     assert report["top_class_size"] == len(report["top_class"])
     ranking = small_ranking()
     assert report["top_class_size"] == ranking.top_class_size
@@ -266,7 +277,7 @@ def test_unwritable_out_names_the_path(tmp_path, capsys):
     blocker = tmp_path / "plain-file"
     blocker.write_text("not a folder")
     out = blocker / "rank"
-    code = cli_main(["rank", "--episodes", "2", "--horizon", "5", "--out", str(out), "--no-progress"])
+    code = cli_main(["rank", "--oracle-episodes", "2", "--horizon", "5", "--out", str(out), "--no-progress"])
     assert code == 2
     err = capsys.readouterr().err
     assert str(out) in err and "error" in err
@@ -354,15 +365,27 @@ def test_rank_cli_on_a_registered_task(tmp_path, monkeypatch, capsys):
     fresh.register("cartpole_oracle_test", _cartpole_task)
     monkeypatch.setattr(tasks, "TASKS", fresh)
     out = tmp_path / "rank"
-    assert cli_main(["rank", "--task", "cartpole_oracle_test", "--episodes", "3", "--task-arg", "horizon=20",
+    assert cli_main(["rank", "--task", "cartpole_oracle_test", "--oracle-episodes", "3", "--task-arg", "horizon=20",
+                     "--cache-dir", str(tmp_path / "cache"),
                      "--out", str(out), "--no-progress"]) == 0
     summary = json.loads((out / "rank.json").read_text())
     assert summary["task"] == "cartpole_oracle_test" and summary["params"]["horizon"] == 20
-    assert summary["checks"]["hand_designed_in_top_class"] is True and summary["checks"]["passed"] is True
+    # a user's task declares no calibration: its hand-designed ordering's rank is a finding, not a check
+    assert summary["checks"]["hand_designed_in_top_class"] is True and summary["checks"]["calibrated"] is False
+    assert summary["checks"]["passed"] is None
+    printed = capsys.readouterr().out
+    rank = summary["checks"]["hand_designed"]["rank"]
+    assert f"your hand-designed ordering ranks {rank} of 6, in the top class" in printed
+    assert "calibration" not in printed and "FAILED" not in printed
+    assert "Finding: your hand-designed ordering ranks" in (out / "rank.md").read_text()
     rows = list(csv.DictReader((out / "rank.csv").open()))
     assert len(rows) == 6 and rows[-1]["ordering"].startswith("recenter>")
     assert "mean_return" in rows[0]
     assert cli_main(["rank", "--task", "no_such_task", "--out", str(out), "--force"]) == 2
     assert "unknown task 'no_such_task'" in capsys.readouterr().err
-    assert cli_main(["rank", "--task-arg", "horizon=20", "--out", str(out), "--force"]) == 2
-    assert "--task-arg is for tasks other than lifting" in capsys.readouterr().err
+    # --task-arg reaches the lifting task as it reaches any other (LiftingParams fields)
+    assert cli_main(["rank", "--task-arg", "horizon=5", "--oracle-episodes", "2", "--out", str(out), "--force",
+                     "--no-cache", "--no-progress"]) == 0
+    assert json.loads((out / "rank.json").read_text())["params"]["horizon"] == 5
+    assert cli_main(["rank", "--task-arg", "horizon=5", "--horizon", "6", "--out", str(out), "--force"]) == 2
+    assert "--horizon and --task-arg both set the task argument 'horizon'" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import pytest
 from benchmarks.__main__ import main as cli
 from benchmarks.common import LOCK_NAME, OutputDirError, claim_out_dir
 
-COMPARE = ["compare", "--methods", "random", "--budgets", "3", "--seeds", "2", "--horizon", "20",
+COMPARE = ["compare", "--methods", "random", "--budgets", "3", "--runs", "2", "--horizon", "20",
            "--oracle-episodes", "3", "--no-progress"]
 
 
@@ -37,7 +37,7 @@ def test_a_folder_with_results_is_never_overwritten_silently(tmp_path, capsys):
 
 def test_the_same_rule_for_every_command(tmp_path, capsys):
     out = tmp_path / "synthetic"
-    argv = ["synthetic", "--sizes", "4", "--instances", "1", "--seeds", "1", "--episodes", "3", "--horizon", "5",
+    argv = ["synthetic", "--sizes", "4", "--instances", "1", "--runs", "1", "--episodes", "3", "--horizon", "5",
             "--methods", "fo-conditional", "--timing-repeats", "1", "--no-progress", "--out", str(out)]
     assert run(argv, capsys)[0] == 0
     code, err = run(argv, capsys)
@@ -130,6 +130,6 @@ class _no_exit:
 def test_a_cache_dir_that_is_a_file_is_a_one_line_error(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    code, err = run(["rank", "--episodes", "2", "--horizon", "5", "--no-progress", "--cache-dir", str(blocker),
+    code, err = run(["rank", "--oracle-episodes", "2", "--horizon", "5", "--no-progress", "--cache-dir", str(blocker),
                      "--out", str(tmp_path / "r")], capsys)
     assert code == 2 and err.count("\n") == 1 and str(blocker) in err

@@ -12,6 +12,7 @@ import gymnasium as gym  # noqa: E402
 
 import ppssa_envs  # noqa: E402,F401
 from benchmarks.compare import CompareConfig, run_compare  # noqa: E402
+from benchmarks.options import TaskChoice  # noqa: E402
 from ppssa_learners.common.loop import episode_seed_table, run_learning  # noqa: E402
 from ppssa_envs import LiftingParams  # noqa: E402
 from ppssa_envs.lifting.task import LiftingTask  # noqa: E402
@@ -85,8 +86,8 @@ def test_bad_use():
 
 def test_compare_with_sb3_resumes_identically(tmp_path):
     def config(name, **changes):
-        return CompareConfig(methods=("ppo", "dqn"), budgets=(4, 7), seeds=2, oracle_episodes=3,
-                             params=LiftingParams(horizon=HORIZON), out=tmp_path / name,
+        return CompareConfig(methods=("ppo", "dqn"), budgets=(4, 7), runs=2, oracle_episodes=3,
+                             task=TaskChoice("lifting", {"horizon": HORIZON}), out=tmp_path / name,
                              cache_dir=tmp_path / "cache", batch=2, progress=False, **changes)
 
     summary = run_compare(config("whole"))

@@ -183,7 +183,7 @@ def test_benchmark_command_writes_its_files(tmp_path):
     from benchmarks.__main__ import main as cli_main
 
     out = tmp_path / "synthetic"
-    code = cli_main(["synthetic", "--sizes", "4,9", "--instances", "1", "--seeds", "2", "--episodes", "4",
+    code = cli_main(["synthetic", "--sizes", "4,9", "--instances", "1", "--runs", "2", "--episodes", "4",
                      "--methods", "zo-conditional,fo-pooled,ucb1,random-search", "--timing-repeats", "1",
                      "--out", str(out), "--no-progress"])
     assert code == 0
