@@ -89,6 +89,10 @@ from ppssa_envs.lifting.training import (flat_command, model_chooser, observatio
 from ppssa_envs.lifting.vector import N_ROBOTS
 
 HELP = "flat baselines (PPO end to end, PPO learned arbiters) against the fixed orderings and ZO/FO"
+DESCRIPTION = ("Train PPO end to end on the lifting task (a flat policy, and arbiters that pick the "
+               "controlling behaviour) for --runs runs of --budget env steps, evaluate them on the oracle's "
+               "episodes beside the hand-designed and best orderings and ZO/FO; writes summary.json, table.md "
+               "and learning_curves.png into --out. Needs the sb3 extra. Details: docs/flat.md.")
 
 METHODS = ("flat", "arbiter", "arbiter_push_more")
 #: fallback of ``arbiter_push_more``: push_more first, so an inactive choice gives control to the

@@ -1,7 +1,7 @@
 """Rank every ordering of a task exhaustively (the oracle) and report where the hand-designed one stands.
 
 ``python -m benchmarks rank [--task NAME] [--oracle-episodes N] [--seed S] [--out DIR]``; the
-options, outputs and checks are in ``docs/design.md`` §3 ("rank").
+options, outputs and checks are in ``docs/design.md`` §8 ("rank").
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ HELP = "rank every ordering of a task on common random episodes (the oracle)"
 DESCRIPTION = ("Evaluate every ordering of the task on the same episodes, rank them with 95% confidence "
                "intervals, and report where the hand-designed ordering stands (the task's calibration "
                "checks, where it declares them). Writes rank.csv, rank.md, rank.json and rank.png into "
-               "--out. Details: docs/design.md, section 3.")
+               "--out. Details: docs/design.md, section 8.")
 
 #: the columns of rank.csv before the task's per-ordering outcomes
 CSV_COLUMNS = ("rank", "ordering", "index", "value", "ci95", "diff_to_best", "diff_ci95", "in_top_class")

@@ -37,6 +37,9 @@ from ppssa_learners.common.loop import episode_seed_table, evaluate_orderings, r
 from ppssa_envs.lifting.task import LiftingTask
 
 HELP = "reproduce the paper's experiment (Fig. 3-5): ZO and FO vs the hand-designed ordering"
+DESCRIPTION = ("Run ZO and FO on the lifting task for --runs runs of --episodes episodes, each at the paper's δz "
+               "(and its variants), against the hand-designed ordering and the oracle; writes the figures, report.md and "
+               "summary.json into --out. Details: docs/design.md, section 6.")
 
 PAPER_DELTA_Z = {"zo": 0.2, "fo": 0.05}
 CURVE_FIELDS = ["method", "learner", "variant", "delta_z", "run", "episode", "performance",

@@ -52,6 +52,9 @@ from ppssa_learners.common.loop import episode_seed_table
 from ppssa_learners.common.search import ENUMERATION_LIMIT, resolve_search, select
 
 HELP = "synthetic instances with exact values: regret and selection time of ZO, FO and baselines against n"
+DESCRIPTION = ("Run ZO, FO and the baselines on synthetic tasks of --sizes behaviours whose values are known "
+               "exactly, for --runs runs of --episodes episodes per instance; writes summary.json, table.md and "
+               "synthetic.png into --out. Details: docs/synthetic.md.")
 
 #: the paper's learners under each reading of P(L_i controls) (ZO has no inner sum to weight)
 DECOMPOSITION = ("zo-conditional", "zo-pooled", "fo-conditional", "fo-pooled", "fo-weighted")

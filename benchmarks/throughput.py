@@ -63,6 +63,8 @@ import numpy as np
 from benchmarks.common import BenchmarkError, machine_info, prepare_out_dir, write_json_atomic, write_text_atomic
 
 HELP = "measure env-steps/s of the PettingZoo env and robot-steps/s of the batch simulator"
+DESCRIPTION = ("Measure env steps per second of the PettingZoo env and robot steps per second of the batch "
+               "simulator at several batch sizes; writes throughput.json into --out. Details: README, 'Throughput'.")
 
 BATCH_SIZES = (1, 4, 16, 64, 256, 1024, 4096)
 FULL_RECORD_BATCH = 4096

@@ -108,14 +108,27 @@ class OutcomeField:
     """One per-episode outcome a task reports (``EpisodeBatch.outcome[key]`` and the ``info`` key).
 
     Attributes:
-        dtype: the numpy dtype of one episode's value (``bool``, ``float64``, ...).
+        dtype: the numpy dtype of one episode's value (``bool``, ``np.float64``, ...; kept as a
+            ``np.dtype``).
         shape: the shape of one episode's value (``()`` for a number).
-        description: what it is, in one line.
+        description: what it is, in one line (not compared).
     """
 
     dtype: Any
     shape: tuple[int, ...] = ()
-    description: str = ""
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        try:
+            dtype = np.dtype(self.dtype)
+        except TypeError:
+            raise ValueError(f"OutcomeField dtype must be a numpy dtype, got {self.dtype!r}") from None
+        shape = tuple(self.shape) if isinstance(self.shape, (tuple, list)) else None
+        if shape is None or not all(isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n >= 0
+                                    for n in shape):
+            raise ValueError(f"OutcomeField shape must be a tuple of sizes >= 0, got {self.shape!r}")
+        object.__setattr__(self, "dtype", dtype)
+        object.__setattr__(self, "shape", tuple(int(n) for n in shape))
 
     def empty(self) -> Any:
         """The value for "no episode yet" (zeros / False), as :meth:`EpisodeBatch.info` hands a
