@@ -78,7 +78,7 @@ from benchmarks.common import (BenchmarkError, add_params_arguments, as_ordering
                                params_from_args, params_to_dict, positive_int, nonnegative_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
-from benchmarks.options import add_deprecated_alias
+from benchmarks.options import add_deprecated_alias, command_config
 from benchmarks.oracle import (Ranking, add_cache_arguments, cache_dir_from_args, episode_seeds, exhaustive_ranking,
                               mean_and_ci, paired_difference)
 from ppssa_envs import HAND_DESIGNED, LiftingParams, encode
@@ -420,7 +420,12 @@ def flat_unit(unit: tuple[str, Any], config: dict[str, Any], params: LiftingPara
     return train_run(method, run, config, params, seeds, ranking.rewards[hand_index], _NoBar())
 
 
+#: the options of ``flat`` as one frozen value (``main`` reads only it)
+FlatConfig = command_config("FlatConfig", add_arguments, __name__)
+
+
 def main(args: argparse.Namespace) -> int:
+    args = FlatConfig.from_args(args)
     started = time.perf_counter()
     params = params_from_args(args)
     methods = parse_methods(args.methods)

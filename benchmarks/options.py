@@ -9,7 +9,9 @@ commands take live here so that each is spelled and checked once:
   :func:`ppssa_envs.core.task.make_task`, whatever the task;
 * :class:`ExecutorOptions` (``--executor``, ``--ray-*``);
 * :func:`add_deprecated_alias`: an old flag spelling that still works and says its new name;
-* :func:`learner_seed`: the learner's seed of a learning run.
+* :func:`learner_seed`: the learner's seed of a learning run;
+* :func:`command_config`: a command's frozen config dataclass made from its own options (one
+  field per option, its default the option's), for the commands whose options are the config.
 
 The seed scheme of every command (``--seed S``): the oracle's episodes are
 ``benchmarks.oracle.episode_seeds(S, N)``; learning run ``r`` of a method plays the episodes of row
@@ -21,16 +23,19 @@ seeds its learner with ``learner_seed(S, method, r)`` (independent of the other 
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 import zlib
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields, make_dataclass
 from typing import Any
 
 import numpy as np
 
 from benchmarks.common import BenchmarkError
 
-__all__ = ["TaskChoice", "ExecutorOptions", "add_task_arguments", "add_deprecated_alias", "learner_seed"]
+__all__ = ["TaskChoice", "ExecutorOptions", "add_task_arguments", "add_deprecated_alias", "learner_seed",
+           "command_config"]
 
 
 def learner_seed(seed: int, method: str, index: int) -> int:
@@ -141,3 +146,32 @@ class _DeprecatedAlias(argparse.Action):
 def add_deprecated_alias(parser: argparse.ArgumentParser, old: str, new: str, dest: str, **kwargs: Any) -> None:
     """``old`` as a hidden spelling of ``new`` (same ``dest``) that warns once used."""
     parser.add_argument(old, dest=dest, action=_DeprecatedAlias, metavar=new, help=argparse.SUPPRESS, **kwargs)
+
+
+def command_config(name: str, add_arguments: Callable[[argparse.ArgumentParser], None], module: str) -> type:
+    """A frozen dataclass ``module.name`` with one field per option that ``add_arguments`` adds
+    (the option's ``dest``, default the option's default) and ``from_args(namespace)``.
+
+    Assign it to ``name`` in ``module`` (so that a Ray worker can unpickle it). A command that
+    reads ``args.x`` reads ``config.x`` alike, from a value that cannot change under it."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_arguments(parser)
+    specs, seen = [], set()
+    for action in parser._actions:
+        if action.dest in seen or action.dest == argparse.SUPPRESS:
+            continue  # a deprecated alias shares its option's dest
+        seen.add(action.dest)
+        default = action.default
+        if isinstance(default, (list, dict, set)):
+            specs.append((action.dest, Any, field(default_factory=lambda d=default: copy.deepcopy(d))))
+        else:
+            specs.append((action.dest, Any, field(default=default)))
+    cls = make_dataclass(name, specs, frozen=True)
+    cls.__module__ = module  # where pickle (a Ray worker) finds it
+    cls.__doc__ = f"The options of ``{module}`` as one frozen value (:func:`benchmarks.options.command_config`)."
+
+    def from_args(config_cls: type, args: argparse.Namespace) -> Any:
+        return config_cls(**{f.name: getattr(args, f.name) for f in fields(config_cls)})
+
+    cls.from_args = classmethod(from_args)
+    return cls

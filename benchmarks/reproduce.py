@@ -28,6 +28,7 @@ import numpy as np
 import ppssa_learners
 from benchmarks.common import (add_params_arguments, at_least_two, machine_info, nonnegative_int, ordering_to_str, params_from_args,
                                positive_int, probability, write_json_atomic, write_text_atomic)
+from benchmarks.options import command_config
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.oracle import add_cache_arguments, cache_dir_from_args, exhaustive_ranking
 from benchmarks.stats import mean_and_ci, mean_ci
@@ -134,7 +135,12 @@ def _append(path: Path, text: str) -> None:
         handle.flush()
 
 
+#: the options of ``reproduce`` as one frozen value (``main`` reads only it)
+ReproduceConfig = command_config("ReproduceConfig", add_arguments, __name__)
+
+
 def main(args: argparse.Namespace) -> int:
+    args = ReproduceConfig.from_args(args)
     out = Path(args.out)
     started = time.perf_counter()
     methods = _methods(not args.no_sensitivity, args.delta_z)

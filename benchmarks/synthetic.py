@@ -43,7 +43,7 @@ import numpy as np
 
 import ppssa_learners
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
-from benchmarks.options import add_deprecated_alias
+from benchmarks.options import add_deprecated_alias, command_config
 from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, positive_int, probability, write_bytes_atomic,
                                write_json_atomic, write_text_atomic)
 from ppssa_envs.synthetic.paper_shapes import MAX_EXACT_BEHAVIORS, SyntheticTask
@@ -225,7 +225,12 @@ def run_instance(unit: tuple[int, str, int], args: argparse.Namespace, methods: 
     return {"instance": instance, "runs": runs, "snapshots": snapshots, "skipped": skipped}
 
 
+#: the options of ``synthetic`` as one frozen value (``main`` reads only it)
+SyntheticConfig = command_config("SyntheticConfig", add_arguments, __name__)
+
+
 def main(args: argparse.Namespace) -> int:
+    args = SyntheticConfig.from_args(args)
     out = Path(args.out)
     started = time.perf_counter()
     shapes = [s.strip() for s in args.shapes.split(",") if s.strip()]

@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.common import BenchmarkError, machine_info, prepare_out_dir, write_json_atomic, write_text_atomic
+from benchmarks.options import command_config
 
 HELP = "measure env-steps/s of the PettingZoo env and robot-steps/s of the batch simulator"
 DESCRIPTION = ("Measure env steps per second of the PettingZoo env and robot steps per second of the batch "
@@ -318,7 +319,12 @@ def _table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+#: the options of ``throughput`` as one frozen value (``main`` reads only it)
+ThroughputConfig = command_config("ThroughputConfig", add_arguments, __name__)
+
+
 def main(args: argparse.Namespace) -> int:
+    args = ThroughputConfig.from_args(args)
     for name in ("repeats", "env_steps"):
         if getattr(args, name) < 1:
             raise BenchmarkError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")

@@ -210,3 +210,12 @@ def test_help_is_short_and_in_the_clis_words(capsys):
         description = text.split("\n\n")[1]
         assert len(description.splitlines()) <= 6, (name, description)
         assert ":func:" not in text and ":mod:" not in text and "``" not in text, name
+
+
+def test_progress_bars_count_whole_units(capsys):
+    from benchmarks.executor import make_executor
+
+    with make_executor("local", progress=True) as executor:
+        list(executor.run(abs, [1, -2, 3], weight=lambda unit: 5, desc="units", bar_unit="ep"))
+    err = capsys.readouterr().err
+    assert "15/15" in err and "15.0" not in err
