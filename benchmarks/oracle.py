@@ -288,7 +288,8 @@ def _task_identity(task: Task) -> tuple[str, dict[str, Any], str]:
 
 def cache_paths(cache_dir: str | Path, task: Task, n_episodes: int, seed: int) -> tuple[Path, Path]:
     """``(npz, json)`` paths of the cache entry of ``task``'s ranking on these episodes."""
-    stem = f"oracle-{cache_key(*_task_identity(task)[:2], n_episodes, seed, _task_identity(task)[2])}"
+    name, params, simulator = _task_identity(task)
+    stem = f"oracle-{cache_key(name, params, n_episodes, seed, simulator)}"
     directory = Path(cache_dir)
     return directory / f"{stem}.npz", directory / f"{stem}.json"
 

@@ -178,7 +178,7 @@ def _shown_rows(ranking: Ranking, hand: int) -> list[int | None]:
 
 
 def _parameters_and_result(ranking: Ranking, best: dict[str, Any]) -> list[str]:
-    """The report's parameter table and result lines, down to the calibration heading."""
+    """The report's parameter table and result lines, down to the hand-designed ordering's heading."""
     return [
         "## Parameters",
         "",
@@ -194,7 +194,7 @@ def _parameters_and_result(ranking: Ranking, best: dict[str, Any]) -> list[str]:
         f"{_fmt(best['ci95'])}.",
         f"* Top-class size: **{ranking.top_class_size}** of {len(ranking.orderings)}.",
         "",
-        "## Calibration checks",
+        "## The hand-designed ordering and the calibration",
         "",
     ]
 

@@ -247,6 +247,7 @@ class RelabelledTask(Task):
         self.name = f"{task.name}[relabelled]"
         self.n_behaviors, self.n_robots = task.n_behaviors, task.n_robots
         self.behavior_names = tuple(task.behavior_names[j] for j in permutation)
+        # read with defaults: ``task`` may be a duck-typed task that does not subclass Task
         hand = getattr(task, "hand_designed", None)
         self.hand_designed = None if hand is None else tuple(int(self.inverse[b]) for b in hand)
         for name in ("oracle_episodes", "benchmark_runs", "benchmark_budgets", "controlling_sequence_reward"):
