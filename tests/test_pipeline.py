@@ -32,13 +32,13 @@ def cartpole(horizon: int = 20, **kwargs) -> BehaviorTask:
 
 
 def _builtin_tasks() -> list[Task]:
-    built = [LiftingTask(horizon=15), SyntheticTask(shape="zo"), SyntheticTask(shape="fo", robots=2), cartpole()]
-    try:
-        from ppssa_envs.worlds.lunar_lander import LunarLanderTask
-
-        built.append(LunarLanderTask(horizon=15))
-    except ImportError:
-        pass
+    """Every registered task that can be built here (with a short horizon), and a user's."""
+    built = [SyntheticTask(shape="fo", robots=2), cartpole()]
+    for name in tasks.TASKS.names():
+        try:
+            built.append(tasks.make_task(name, horizon=15))
+        except ImportError:  # an optional extra (box2d, mpe2) is not installed
+            pass
     return built
 
 

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ppssa_envs.core.task import Task
 from ppssa_envs.core.orderings import all_orderings, n_orderings
 from ppssa_envs.core.seeding import episode_uniforms
 from ppssa_envs.core.validation import check_int, check_number
@@ -30,7 +31,7 @@ MAX_ENUMERATED = 362_880
 _CHUNK = 8192
 
 
-class EnumeratedSyntheticTask:
+class EnumeratedSyntheticTask(Task):
     """Common arguments and machinery (module docstring); subclasses draw the instance in
     :meth:`_draw_instance` and implement :meth:`run` and :meth:`value`.
 
