@@ -261,8 +261,6 @@ class Executor:
             weights = [int(w) for w in weights]
         if any(not w >= 0 for w in weights):
             raise ValueError(f"weight(unit) must be a number >= 0, got {min(weights)!r}")
-        if all(w.is_integer() for w in weights):  # whole counts show as integers in the bar
-            weights = [int(w) for w in weights]
         return self._stream(function, units, tuple(common), weights, desc, bar_unit)
 
     def _stream(self, function, units, common, weights, desc, bar_unit):

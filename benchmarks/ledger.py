@@ -23,7 +23,7 @@ import numpy as np
 from benchmarks.common import BenchmarkError, write_text_atomic
 
 __all__ = ["RUNS_FIELDS", "RUNS_HEADER", "LEDGER", "run_lines", "sha256_text", "append_synced", "read_runs",
-           "load_ledger", "start_fresh", "recover", "parse_lines"]
+           "load_ledger", "start_fresh", "recover", "parse_lines", "read_text"]
 
 RUNS_FIELDS = ("method", "seed", "run_budget", "episode", "ordering", "reward", "greedy", "greedy_value")
 RUNS_HEADER = ",".join(RUNS_FIELDS) + "\n"
@@ -58,7 +58,7 @@ def append_synced(path: Path, text: str) -> None:
         os.fsync(handle.fileno())
 
 
-def _read_text(path: Path) -> str:
+def read_text(path: Path) -> str:
     """A ledger or CSV file's text; what cannot be read is one line naming the file."""
     try:
         return path.read_text(encoding="utf-8")
@@ -73,7 +73,7 @@ def read_runs(path: Path) -> dict[tuple[str, int, int], list[str]]:
     groups: dict[tuple[str, int, int], list[str]] = {}
     if not path.exists():
         return groups
-    text = _read_text(path)
+    text = read_text(path)
     lines = text.splitlines(keepends=True)
     if lines and lines[0] == RUNS_HEADER:
         lines = lines[1:]
@@ -97,7 +97,7 @@ def load_ledger(out: Path, identity: dict[str, Any]) -> dict[Key, dict[str, Any]
     path = out / LEDGER
     if not path.exists():
         return None
-    lines = _read_text(path).splitlines(keepends=True)
+    lines = read_text(path).splitlines(keepends=True)
     try:
         header = json.loads(lines[0]) if lines else None
     except json.JSONDecodeError:

@@ -49,7 +49,8 @@ import numpy as np
 import ppssa_learners
 from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, positive_int, prepare_out_dir,
                                write_text_atomic)
-from benchmarks.compare import _append, _read_text, check_extras, learner_seed, parse_budgets
+from benchmarks.compare import check_extras, learner_seed, parse_budgets
+from benchmarks.ledger import append_synced, read_text
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from ppssa_envs.core.orderings import all_orderings, n_orderings
 from ppssa_envs.core.task import TASKS, make_task
@@ -513,7 +514,7 @@ def _load_ledger(out: Path, identity: dict[str, Any]) -> dict[tuple[str, str, in
     path = out / LEDGER
     if not path.exists():
         return None
-    lines = _read_text(path).splitlines(keepends=True)
+    lines = read_text(path).splitlines(keepends=True)
     try:
         header = json.loads(lines[0]) if lines else None
     except json.JSONDecodeError:
@@ -591,7 +592,7 @@ def run_suite(config: SuiteConfig, on_unit: Callable[[Unit], None] | None = None
             if not result.ok:
                 continue
             line = _ledger_line(result.value)
-            _append(out / LEDGER, line)
+            append_synced(out / LEDGER, line)
             kept[result.unit.key] = line
             if on_unit is not None:
                 on_unit(result.unit)

@@ -115,7 +115,7 @@ def run_record(greedy_value: np.ndarray, greedy_top: np.ndarray, played_value: n
 
 # --------------------------------------------------------------------------- per world
 def _bootstrap(samples: np.ndarray, seed: int) -> tuple[float | None, float | None]:
-    from benchmarks.compare import bootstrap_ci
+    from benchmarks.metrics import bootstrap_ci
 
     if np.ptp(samples) == 0:  # a constant sample: its mean, exactly (scipy warns on degenerate samples)
         return (float(samples[0]), float(samples[0])) if samples.size > 1 else (None, None)
