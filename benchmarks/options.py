@@ -98,10 +98,10 @@ class TaskChoice:
     def build(self) -> Any:
         """The task, made by :func:`ppssa_envs.core.task.make_task`; a bad name or argument is one
         :class:`BenchmarkError` line."""
-        from ppssa_envs.core.task import TASKS, make_task
+        from ppssa_envs.core.task import TASKS, is_task_reference, make_task, unknown_task_message
 
-        if ":" not in self.name and self.name not in TASKS:
-            raise BenchmarkError(f"unknown task {self.name!r}; known tasks: {', '.join(TASKS.names())}")
+        if not is_task_reference(self.name) and self.name not in TASKS:
+            raise BenchmarkError(unknown_task_message(self.name))
         try:
             return make_task(self.name, **self.kwargs)
         except ImportError as error:
