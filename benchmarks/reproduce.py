@@ -28,8 +28,9 @@ import numpy as np
 import ppssa_learners
 from benchmarks.common import (add_params_arguments, at_least_two, machine_info, nonnegative_int, ordering_to_str, params_from_args,
                                positive_int, probability, write_json_atomic, write_text_atomic)
+from benchmarks.options import command_config
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
-from benchmarks.oracle import exhaustive_ranking
+from benchmarks.oracle import add_cache_arguments, cache_dir_from_args, exhaustive_ranking
 from benchmarks.stats import mean_and_ci, mean_ci
 from ppssa_envs import HAND_DESIGNED
 from ppssa_envs.lifting import simulator as lifting_task
@@ -37,6 +38,9 @@ from ppssa_learners.common.loop import episode_seed_table, evaluate_orderings, r
 from ppssa_envs.lifting.task import LiftingTask
 
 HELP = "reproduce the paper's experiment (Fig. 3-5): ZO and FO vs the hand-designed ordering"
+DESCRIPTION = ("Run ZO and FO on the lifting task for --runs runs of --episodes episodes, each at the paper's δz "
+               "(and its variants), against the hand-designed ordering and the oracle; writes the figures, report.md and "
+               "summary.json into --out. Details: docs/design.md, section 6.")
 
 PAPER_DELTA_Z = {"zo": 0.2, "fo": 0.05}
 CURVE_FIELDS = ["method", "learner", "variant", "delta_z", "run", "episode", "performance",
@@ -97,7 +101,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fresh episodes per run to evaluate the final greedy ordering (default 20)")
     parser.add_argument("--oracle-episodes", type=at_least_two, default=500,
                         help="episodes per ordering of the exhaustive ranking (default 500)")
-    parser.add_argument("--cache-dir", default="results/cache", help="where the exhaustive ranking is cached")
+    add_cache_arguments(parser)
     parser.add_argument("--chunk", type=positive_int, default=50,
                         help="runs per batch; curves.csv is appended after each (default 50)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -131,7 +135,12 @@ def _append(path: Path, text: str) -> None:
         handle.flush()
 
 
+#: the options of ``reproduce`` as one frozen value (``main`` reads only it)
+ReproduceConfig = command_config("ReproduceConfig", add_arguments, __name__)
+
+
 def main(args: argparse.Namespace) -> int:
+    args = ReproduceConfig.from_args(args)
     out = Path(args.out)
     started = time.perf_counter()
     methods = _methods(not args.no_sensitivity, args.delta_z)
@@ -143,7 +152,7 @@ def main(args: argparse.Namespace) -> int:
     base = params_from_args(args)  # the methods set δz themselves
     tasks = {dz: LiftingTask(params=base.replace(delta_z=dz)) for dz in delta_zs}
     rankings = {dz: exhaustive_ranking(tasks[dz].params, n_episodes=args.oracle_episodes, seed=args.seed,
-                                       cache_dir=args.cache_dir, progress=not args.no_progress)
+                                       cache_dir=cache_dir_from_args(args), progress=not args.no_progress)
                 for dz in delta_zs}
     hand = {dz: evaluate_orderings(tasks[dz], np.array([HAND_DESIGNED] * n_runs), seeds) for dz in delta_zs}
     hand_eval = {dz: evaluate_orderings(tasks[dz], np.array([HAND_DESIGNED] * n_runs), eval_seeds) for dz in delta_zs}
