@@ -11,22 +11,41 @@ Adding a command is one name in :data:`COMMANDS` plus its module ``benchmarks.<n
 running a command imports only that command's module; ``--help`` imports all of them to list
 them (a module that fails to import is listed with the reason and refuses to run).
 
-When the parsed options have an ``out`` attribute, the output folder is created and checked
-for writability (a probe file) before the command runs; a failure is reported as one line that
-names the path, with exit status 2. A :class:`benchmarks.common.BenchmarkError` raised by a
-command is reported the same way.
+and optionally ``default_out(args) -> str``, the output folder when ``--out`` is not given
+(where it depends on other options), and ``LEDGER``, the file that ``--resume`` continues from.
+
+Before a command runs, every command gets the same guard (:func:`benchmarks.common.claim_out_dir`):
+its output folder is created, checked for writability, locked against a second run, and refused
+when it holds results (unless ``--force``, or ``--resume`` over the command's own ``LEDGER``); and
+the same argument checks (:func:`benchmarks.common.check_arguments`: finite float options,
+``--task-arg`` names, ``--cache-dir``). A failure is one line naming what was refused, exit
+status 2, as is a :class:`benchmarks.common.BenchmarkError` or ``ValueError`` raised by a
+command. Ctrl-C at any moment, start-up included, is one line and exit status 130 (with the
+``--resume`` hint where the command has it).
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
+import signal
 import sys
-from collections.abc import Sequence
-from types import ModuleType
 
-from benchmarks.common import BenchmarkError, claim_out_dir
-from ppssa_envs.core.registry import Registry
+
+def _interrupted_while_starting(signum, frame):  # noqa: ARG001 - a signal handler's signature
+    """Ctrl-C while the command is being loaded (imports take seconds): one line, exit 130."""
+    print("python -m benchmarks: interrupted while starting", file=sys.stderr)
+    raise SystemExit(130)
+
+
+if __name__ == "__main__":  # only when run as the CLI: importing this module installs nothing
+    signal.signal(signal.SIGINT, _interrupted_while_starting)
+
+import argparse  # noqa: E402 - after the handler, so that Ctrl-C during the imports is ours
+import importlib  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from types import ModuleType  # noqa: E402
+
+from benchmarks.common import BenchmarkError, check_arguments, claim_out_dir  # noqa: E402
+from ppssa_envs.core.registry import Registry  # noqa: E402
 
 #: name -> module path of every command (a registry like the tasks' and the learners': a taken
 #: name is refused)
@@ -83,29 +102,44 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    chosen = next((a for a in argv if not a.startswith("-")), None)
-    only = chosen if chosen in COMMANDS and not {"-h", "--help"} & set(argv[: argv.index(chosen)]) else None
-    parser = build_parser(only)
-    args = parser.parse_args(argv)
+    args = None
+    try:
+        if signal.getsignal(signal.SIGINT) is _interrupted_while_starting:
+            signal.signal(signal.SIGINT, signal.default_int_handler)  # from here on, KeyboardInterrupt
+        argv = list(sys.argv[1:] if argv is None else argv)
+        chosen = next((a for a in argv if not a.startswith("-")), None)
+        only = chosen if chosen in COMMANDS and not {"-h", "--help"} & set(argv[: argv.index(chosen)]) else None
+        parser = build_parser(only)
+        args = parser.parse_args(argv)
+        return _run(args)
+    except KeyboardInterrupt:
+        command = f" {args.command}" if args is not None else ""
+        hint = ("; rerun with --resume (same options) to continue without redoing finished runs"
+                if args is not None and hasattr(args, "resume") else "")
+        print(f"{PROG}{command}: interrupted{hint}", file=sys.stderr)
+        return 130
+
+
+def _run(args: argparse.Namespace) -> int:
     module = getattr(args, "_module", None)
     if module is None:
         error = getattr(args, "_import_error", None)
         print(f"{PROG} {args.command}: error: the command cannot be loaded: {error}", file=sys.stderr)
         return 2
     try:
-        if getattr(args, "out", None) is not None:
-            with claim_out_dir(args.out, force=getattr(args, "force", False), resume=getattr(args, "resume", False)):
-                result = module.main(args)
-        else:
-            result = module.main(args)
+        check_arguments(args)
+        if hasattr(args, "out"):
+            if args.out is None and callable(getattr(module, "default_out", None)):
+                args.out = module.default_out(args)
+            if args.out is not None:
+                with claim_out_dir(args.out, force=getattr(args, "force", False),
+                                   resume=getattr(args, "resume", False), ledger=getattr(module, "LEDGER", None),
+                                   command=args.command):
+                    return int(module.main(args) or 0)
+        return int(module.main(args) or 0)
     except (BenchmarkError, ValueError) as error:  # bad input, named by the check that refused it
         print(f"{PROG} {args.command}: error: {error}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
-        return 130
-    return int(result or 0)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ from typing import IO, Any
 import numpy as np
 
 from ppssa_envs import BEHAVIOR_NAMES, LiftingParams, validate_ordering
-from ppssa_envs.core.validation import SEED_MAX
+from ppssa_envs.core.validation import SEED_MAX, is_number
 
 __all__ = [
     "BenchmarkError",
@@ -53,6 +53,11 @@ __all__ = [
     "machine_info",
     "positive_int",
     "probability",
+    "claim_out_dir",
+    "check_arguments",
+    "check_finite_options",
+    "check_task_args",
+    "check_cache_dir",
 ]
 
 ORDERING_SEPARATOR = ">"
@@ -119,58 +124,81 @@ def existing_results(out: Path) -> list[str]:
     return sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
 
 
-@contextlib.contextmanager
-def claim_out_dir(path: str | os.PathLike, *, force: bool = False, resume: bool = False) -> Iterator[Path]:
-    """Prepare ``path`` (:func:`prepare_out_dir`), refuse to write over results, and hold a lock.
+def _shown(names: Sequence[str]) -> str:
+    return ", ".join(names[:5]) + (" ..." if len(names) > 5 else "")
 
-    * A folder that already holds results is refused unless ``resume`` (continue an interrupted
-      run: the command checks that it is one) or ``force`` (overwrite) is given; the error names
-      both and suggests a new folder.
-    * A lock file (``.lock``, with this process's id) is created atomically; a second run into
-      the same folder stops at once with an error naming the running one. A lock whose process
-      no longer exists (a crashed run) is taken over. The lock is removed on the way out.
+
+@contextlib.contextmanager
+def claim_out_dir(path: str | os.PathLike, *, force: bool = False, resume: bool = False,
+                  ledger: str | None = None, command: str | None = None) -> Iterator[Path]:
+    """Prepare ``path`` (:func:`prepare_out_dir`), hold its lock, and refuse to write over results.
+
+    * The lock is an ``fcntl`` lock on ``.lock`` (which holds the owner's process id). Taking it
+      is atomic: of any number of runs started at once exactly one gets in, and the others stop at
+      once with an error naming the running one. The kernel drops the lock of a run that dies
+      (killed, crashed), so a ``.lock`` left behind is simply taken over.
+    * A folder that already holds results is refused unless ``force`` (overwrite) or ``resume``
+      (continue an interrupted run) is given; the error names both and suggests a new folder.
+    * ``resume`` needs the command's own ledger (the file named ``ledger``) among those results:
+      a folder holding anything else (another command's results) is refused, naming what is there.
     """
     out = prepare_out_dir(path)
-    lock = out / LOCK_NAME
-    for _ in range(2):
-        try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            break
-        except FileExistsError:
-            try:
-                owner = int(lock.read_text(encoding="utf-8").strip() or "0")
-            except (OSError, ValueError):
-                owner = 0
-            if owner and _process_alive(owner):
-                raise OutputDirError(f"another run (process {owner}) is writing into {str(out)!r}; wait for it "
-                                     "to finish or choose another --out") from None
-            with contextlib.suppress(FileNotFoundError):
-                lock.unlink()  # a stale lock, left by a run that no longer exists
-    else:  # pragma: no cover - a race with another run taking the stale lock at the same moment
-        raise OutputDirError(f"could not lock {str(out)!r}; another run may be starting there")
+    handle = _take_lock(out / LOCK_NAME, out)
     try:
-        os.write(fd, str(os.getpid()).encode())
-        os.close(fd)
         found = existing_results(out)
+        who = f"{command} " if command else ""
         if found and not (force or resume):
-            shown = ", ".join(found[:5]) + (" ..." if len(found) > 5 else "")
             raise OutputDirError(
-                f"output folder {str(out)!r} already holds results ({shown}); pass --resume to continue an "
+                f"output folder {str(out)!r} already holds results ({_shown(found)}); pass --resume to continue an "
                 "interrupted run (where the command supports it), --force to overwrite, or choose a new --out")
+        if found and resume and not force and (ledger is None or ledger not in found):
+            what = f"no {ledger}" if ledger else "no ledger"
+            raise OutputDirError(
+                f"--resume: output folder {str(out)!r} holds {what} of a {who}run to continue, but other results "
+                f"({_shown(found)}); choose another --out, or pass --force to overwrite them")
         yield out
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            lock.unlink()
+        with contextlib.suppress(OSError):
+            os.unlink(out / LOCK_NAME)
+        handle.close()  # closing the file drops the lock
 
 
-def _process_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+def _take_lock(lock: Path, out: Path) -> IO:
+    """Open ``lock`` and hold an exclusive ``fcntl`` lock on it, or raise :class:`OutputDirError`.
+
+    The lock file is unlinked when a run ends, so a run that opened it just before may lock an
+    inode no longer in the folder: the lock counts only when ``lock`` still names the locked file.
+    """
+    import fcntl
+
+    for _ in range(100):
+        try:
+            handle = open(lock, "a+", encoding="utf-8")
+        except IsADirectoryError:
+            raise OutputDirError(f"lock file {str(lock)!r} is a folder, not a lock this command wrote; "
+                                 "remove it and rerun") from None
+        except OSError as error:
+            raise OutputDirError(f"cannot create lock file {str(lock)!r}: {error.strerror or error}") from None
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            owner = handle.read().strip()
+            handle.close()
+            running = f" (process {owner})" if owner.isdigit() else ""
+            raise OutputDirError(f"another run{running} is writing into {str(out)!r}; wait for it "
+                                 "to finish or choose another --out") from None
+        try:
+            same = os.stat(lock).st_ino == os.fstat(handle.fileno()).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            handle.truncate(0)
+            handle.write(str(os.getpid()))
+            handle.flush()
+            return handle
+        handle.close()  # the run before us removed it as we locked it: lock the new one
+    raise OutputDirError(f"could not lock {str(out)!r}; other runs keep starting there")  # pragma: no cover
 
 
 # --------------------------------------------------------------------------- atomic writes
@@ -418,6 +446,81 @@ def parse_task_arg(text: str) -> tuple[str, Any]:
         return name, json.loads(raw)
     except json.JSONDecodeError:
         return name, raw
+
+
+# --------------------------------------------------------------------------- checks before work
+def _option(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def check_finite_options(args: argparse.Namespace) -> None:
+    """Every float option (alone or in a list) is a finite number: ``nan`` and ``inf`` parse as
+    floats, and a time limit of ``nan`` never ends. Raises :class:`BenchmarkError` naming it."""
+    for name, value in vars(args).items():
+        values = value if isinstance(value, (list, tuple)) else [value]
+        for item in values:
+            if isinstance(item, float) and not math.isfinite(item):
+                raise BenchmarkError(f"{_option(name)} must be a finite number, got {item!r}")
+
+
+def check_task_args(args: argparse.Namespace) -> None:
+    """Every ``--task-arg NAME=VALUE`` is a keyword argument the chosen task takes, checked before
+    any work: lifting's parameters are set with ``--param``/``--horizon``/``--delta-z`` (a
+    ``--task-arg`` for lifting would otherwise be dropped), and another task's names are checked
+    against its constructor. Raises :class:`BenchmarkError` naming the argument."""
+    task_args = list(getattr(args, "task_arg", None) or [])
+    if not task_args:
+        return
+    task = getattr(args, "task", "lifting")
+    names = [name for name, _ in task_args]
+    if task == "lifting":
+        raise BenchmarkError(f"--task-arg {', '.join(names)}: --task-arg is for tasks other than lifting; "
+                             "set lifting parameters with --param NAME=VALUE (or --horizon, --delta-z)")
+    import inspect
+
+    from ppssa_envs.core.task import TASKS
+
+    if task not in TASKS:
+        return  # the command names the unknown task with the known ones
+    try:
+        parameters = inspect.signature(TASKS.get(task)).parameters
+    except (TypeError, ValueError):  # a factory without a signature: the task checks its arguments
+        return
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return  # the task names the arguments it does not take (e.g. a params dataclass's fields)
+    accepted = [n for n, p in parameters.items() if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    unknown = [n for n in names if n not in accepted]
+    if unknown:
+        raise BenchmarkError(f"--task-arg {', '.join(unknown)}: task {task!r} takes no such argument; "
+                             f"it takes {', '.join(accepted)}")
+
+
+def check_cache_dir(args: argparse.Namespace) -> None:
+    """A ``--cache-dir`` that is a file, cannot be created (a name too long, no permission) or is
+    not writable is one error naming it, before any work."""
+    cache_dir = getattr(args, "cache_dir", None)
+    if cache_dir is None or getattr(args, "no_cache", False):
+        return
+    try:
+        prepare_out_dir(cache_dir)
+    except OutputDirError as error:
+        raise BenchmarkError(f"--cache-dir: {str(error).replace('output folder', 'folder')}") from None
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """The checks every command gets before it starts working (:func:`check_finite_options`,
+    :func:`check_task_args`, :func:`check_cache_dir`)."""
+    check_finite_options(args)
+    check_task_args(args)
+    check_cache_dir(args)
+
+
+def is_wall_time_table(wall_s: Any, budgets: Iterable[int], length: int) -> bool:
+    """Whether a ledger's ``wall_s`` is what a run of ``length`` episodes records: a finite,
+    non-negative number of seconds for every budget up to ``length`` (keys as strings)."""
+    if not isinstance(wall_s, dict) or set(wall_s) != {str(b) for b in budgets if b <= length}:
+        return False
+    return all(is_number(v) and math.isfinite(v) and v >= 0 for v in wall_s.values())
 
 
 # --------------------------------------------------------------------------- machine

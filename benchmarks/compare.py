@@ -72,7 +72,7 @@ from typing import Any
 import numpy as np
 
 import ppssa_learners
-from benchmarks.common import (BenchmarkError, add_params_arguments, machine_info, parse_task_arg,
+from benchmarks.common import (BenchmarkError, add_params_arguments, is_wall_time_table, machine_info, parse_task_arg,
                                nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.executor import add_executor_arguments, balanced_batches, make_executor, raise_for_failures
@@ -446,7 +446,7 @@ def _load_ledger(out: Path, config: CompareConfig) -> dict[tuple[str, int, int],
         header = json.loads(lines[0]) if lines else None
     except json.JSONDecodeError:
         header = None
-    if not isinstance(header, dict) or "config" not in header:
+    if not isinstance(header, dict) or not isinstance(header.get("config"), dict):
         raise BenchmarkError(f"{path} has no readable configuration line; rerun with --force to start afresh")
     expected = json.loads(json.dumps(config.identity()))
     if header["config"] != expected:
@@ -461,7 +461,8 @@ def _load_ledger(out: Path, config: CompareConfig) -> dict[tuple[str, int, int],
             entry = json.loads(line)
             key = (entry["method"], int(entry["seed"]), int(entry["run_budget"]))
             if not (isinstance(entry["rows"], int) and isinstance(entry["sha256"], str)
-                    and isinstance(entry["wall_s"], dict) and isinstance(entry["learner_s"], (int, float))):
+                    and is_wall_time_table(entry["wall_s"], config.budgets, key[2])
+                    and isinstance(entry["learner_s"], (int, float))):
                 raise TypeError("a field of the wrong type")
             done[key] = entry
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
@@ -597,7 +598,7 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
                 if on_unit is not None:
                     on_unit(unit)
         execution = executor.report()
-    raise_for_failures(results, "batches of runs")
+    raise_for_failures(results, "batches of runs", resumable=True)
 
     # the final runs.csv: every run in the canonical order (identical after a resume)
     groups = _read_runs(out / "runs.csv")

@@ -175,15 +175,18 @@ def _label(unit: Any) -> str:
     return repr(unit) if key is None else repr(key)
 
 
-def raise_for_failures(results: Sequence[UnitResult], what: str = "units") -> None:
-    """Raise one :class:`UnitsFailedError` naming every failed unit (none failed: return)."""
+def raise_for_failures(results: Sequence[UnitResult], what: str = "units", resumable: bool = False) -> None:
+    """Raise one :class:`UnitsFailedError` naming every failed unit (none failed: return).
+
+    ``resumable``: the command has a ledger and ``--resume`` (the message then says so)."""
     failures = [r for r in results if not r.ok]
     if not failures:
         return
     shown = "; ".join(f"{_label(r.unit)}: {r.error}" for r in failures[:10])
     more = f"; and {len(failures) - 10} more" if len(failures) > 10 else ""
-    raise UnitsFailedError(f"{len(failures)} of the {what} failed ({shown}{more}); the others were recorded "
-                           f"and --resume reruns only the failed ones", failures)
+    after = ("the others were recorded and --resume reruns only the failed ones" if resumable else
+             "fix the cause and rerun")
+    raise UnitsFailedError(f"{len(failures)} of the {what} failed ({shown}{more}); {after}", failures)
 
 
 def _one_line(error: BaseException) -> str:
@@ -377,7 +380,10 @@ class RayExecutor(Executor):
         elif self.address is None:
             cpus = self._requested_workers or os.cpu_count() or 1
             # "local" starts a new instance even when RAY_ADDRESS is set (it was resolved above)
-            ray.init(address="local", num_cpus=cpus, **quiet)
+            try:
+                ray.init(address="local", num_cpus=cpus, **quiet)
+            except Exception as error:  # a local start-up failure (ports, /tmp, memory): one line of ours
+                raise ExecutorError(f"cannot start a local Ray instance: {_one_line(error)}") from None
             self._owns_connection = self._started_instance = True
         else:
             try:

@@ -91,6 +91,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_executor_arguments(parser)
 
 
+def default_out(args: argparse.Namespace) -> str:
+    """The output folder without ``--out`` (the CLI locks and guards it like any other)."""
+    return "results/rank" if getattr(args, "task", "lifting") == "lifting" else f"results/rank_{args.task}"
+
+
 # --------------------------------------------------------------------------- checks
 def _position(orderings: np.ndarray, behavior: int) -> np.ndarray:
     return np.argmax(orderings == behavior, axis=1)
@@ -107,7 +112,7 @@ def group_masks(orderings: np.ndarray) -> dict[str, np.ndarray]:
 
 def _row(ranking: Ranking, index: int) -> dict[str, Any]:
     return {
-        "ordering": ordering_to_str(ranking.orderings[index]),
+        "ordering": ordering_to_str(ranking.orderings[index], ranking.behavior_names),
         "index": int(index),
         "rank": ranking.rank_of(int(index)),
         "value": float(ranking.mean[index]),

@@ -33,6 +33,7 @@ from benchmarks.oracle import exhaustive_ranking
 from benchmarks.stats import mean_and_ci, mean_ci
 from ppssa_envs import HAND_DESIGNED
 from ppssa_envs.lifting import simulator as lifting_task
+from ppssa_envs.core.seeding import derived_seed
 from ppssa_learners.common.loop import episode_seed_table, evaluate_orderings, run_learning
 from ppssa_envs.lifting.task import LiftingTask
 
@@ -137,7 +138,7 @@ def main(args: argparse.Namespace) -> int:
     methods = _methods(not args.no_sensitivity, args.delta_z)
     n_runs, n_episodes = args.runs, args.episodes
     seeds = episode_seed_table(args.seed, n_runs, n_episodes)
-    eval_seeds = episode_seed_table(args.seed + 1_000_003, n_runs, args.eval_episodes)
+    eval_seeds = episode_seed_table(derived_seed(args.seed, 1, 1_000_003), n_runs, args.eval_episodes)
     delta_zs = sorted({m.delta_z for m in methods})
 
     base = params_from_args(args)  # the methods set δz themselves
@@ -225,7 +226,7 @@ def run_chunk(unit: tuple[float, int], methods: list[Method], tasks: dict[float,
     runs = range(start, min(start + args.chunk, n_runs))
     group = [m for m in methods if m.delta_z == dz]
     learners = [ppssa_learners.make(m.learner, n_behaviors=lifting_task.N_BEHAVIORS,
-                                    seed=args.seed * 100_003 + r, **m.options(args.explore))
+                                    seed=derived_seed(args.seed, 100_003, r), **m.options(args.explore))
                 for m in group for r in runs]
     result = run_learning(tasks[dz], learners, np.tile(seeds[start:runs.stop], (len(group), 1)))
     rewards, greedy, lines = {}, {}, []
@@ -403,7 +404,7 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
     params = tasks[zo.delta_z].params
     # the shown episode: the first of a fixed list of fresh seeds in which the team succeeded and
     # the tilt passed τ0 (so the tilt behaviours had to act); else the first success; else the first
-    candidates = episode_seed_table(args.seed + 7, 1, 200)[0]
+    candidates = episode_seed_table(derived_seed(args.seed, 1, 7), 1, 200)[0]
     runs = lifting_task.simulate(ordering, candidates, params, record="none")
     interesting = np.flatnonzero(runs.success & (runs.max_tilt > params.tau0))
     pick = interesting[0] if interesting.size else (np.flatnonzero(runs.success)[:1].tolist() or [0])[0]

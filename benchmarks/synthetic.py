@@ -47,6 +47,7 @@ from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, po
                                write_json_atomic, write_text_atomic)
 from ppssa_envs.synthetic.paper_shapes import MAX_EXACT_BEHAVIORS, SyntheticTask
 from ppssa_learners.common.base import Learner
+from ppssa_envs.core.seeding import derived_seed
 from ppssa_learners.common.loop import episode_seed_table
 from ppssa_learners.common.search import ENUMERATION_LIMIT, resolve_search, select
 
@@ -180,7 +181,7 @@ def run_instance(unit: tuple[int, str, int], args: argparse.Namespace, methods: 
     """One instance (n, shape, index): every method's runs on it, in lockstep. A function of its
     arguments only, so it gives the same runs in this process or on a Ray worker."""
     n, shape, inst = unit
-    instance_seed = args.seed * 1000 + inst
+    instance_seed = derived_seed(args.seed, 1000, inst)
     task = SyntheticTask(n_behaviors=n, shape=shape, instance_seed=instance_seed, horizon=args.horizon,
                          noise=args.noise, correlation=args.correlation)
     exact = n <= MAX_EXACT_BEHAVIORS
@@ -188,14 +189,14 @@ def run_instance(unit: tuple[int, str, int], args: argparse.Namespace, methods: 
     best, best_value = task.best() if exact else (None, np.nan)
     exact_s = time.perf_counter() - t0
     rand_value = task.random_value(seed=instance_seed)
-    seeds = episode_seed_table(args.seed * 7919 + n * 101 + inst * 13 + (shape == "fo"), args.seeds, args.episodes)
+    seeds = episode_seed_table(derived_seed(args.seed, 7919, n * 101 + inst * 13 + (shape == "fo")), args.seeds, args.episodes)
     learners: dict[str, list[Learner]] = {}
     skipped: dict[str, str] = {}
     for method in methods:
         group = []
         for r in range(args.seeds):
             try:
-                group.append(_make_learner(method, n, args.seed * 100_003 + r, args))
+                group.append(_make_learner(method, n, derived_seed(args.seed, 100_003, r), args))
             except (ValueError, MemoryError) as error:
                 skipped.setdefault(f"{method}@n={n}", str(error).split(";")[0])
                 group = []

@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.common import BenchmarkError, machine_info, prepare_out_dir, write_json_atomic, write_text_atomic
+from ppssa_envs.core.validation import check_number
 
 HELP = "measure env-steps/s of the PettingZoo env and robot-steps/s of the batch simulator"
 
@@ -70,6 +71,8 @@ TARGET_SINGLE_ENV = 30_000  # env-steps/s (the first round asked for 10,000)
 TARGET_BATCH = 20_000_000  # robot-steps/s at batch 4096, numpy core
 TARGET_COMPILED = 50_000_000  # robot-steps/s at batch 4096, compiled core
 STRETCH_COMPILED = 100_000_000
+#: the most seconds a repeat may be asked to last (an hour: a measurement, not a soak test)
+MAX_MIN_TIME_S = 3600.0
 TARGET_CARTPOLE_RATIO = 2.0  # compiled core env-steps/s over CartPoleVectorEnv's, same batch
 
 
@@ -169,6 +172,7 @@ def _batch_inputs(batch: int, seed: int = 0, workload: str = "random") -> tuple[
 def _repeat_rate(call: Any, work: int, repeats: int, min_time: float) -> tuple[list[float], list[float], list[int]]:
     """Per repeat, ``work`` units per call × calls / seconds, calling until ``min_time`` passed:
     ``(rates by the wall clock, rates by this process's CPU time, calls)``."""
+    check_number("min_time", min_time, 0, MAX_MIN_TIME_S)
     rates, cpu_rates, calls = [], [], []
     for _ in range(repeats):
         n_calls, started, cpu_started = 0, time.perf_counter(), time.process_time()
@@ -324,6 +328,8 @@ def main(args: argparse.Namespace) -> int:
         raise BenchmarkError(f"--batch-sizes must be positive, got {args.batch_sizes}")
     if args.cartpole_batch < 1:
         raise BenchmarkError(f"--cartpole-batch must be positive, got {args.cartpole_batch}")
+    # nan compares False with every elapsed time, and inf is never reached: the loop would not end
+    check_number("--min-time (seconds per repeat)", args.min_time, 0, MAX_MIN_TIME_S)
     out = prepare_out_dir(args.out)
     started = time.perf_counter()
     with pinned_to_one_core(not args.no_pin) as core:

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["episode_uniforms"]
+from ppssa_envs.core.validation import SEED_MAX, check_seed
+
+__all__ = ["episode_uniforms", "derived_seed"]
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -30,3 +32,16 @@ def episode_uniforms(seeds: np.ndarray, count: int) -> np.ndarray:
         x = (x ^ (x >> np.uint64(27))) * _MIX2
         x = x ^ (x >> np.uint64(31))
     return (x >> np.uint64(11)).astype(np.float64) * 2.0**-53
+
+
+def derived_seed(seed: int, scale: int = 1, offset: int = 0) -> int:
+    """The seed ``seed * scale + offset`` taken modulo ``2**63``: always a valid seed (in
+    ``[0, SEED_MAX]``), whatever seed in that range the user gave.
+
+    Plain arithmetic on a large ``--seed`` leaves the range (and the error then names a seed the
+    user never typed); the modulus keeps it in. Where the arithmetic stays in range the result is
+    the plain one, so derived seeds of the seeds used so far are unchanged. With an odd ``scale``
+    the map is a bijection of the range: distinct seeds derive distinct seeds.
+    """
+    check_seed("seed", seed, allow_none=False)
+    return (int(seed) * int(scale) + int(offset)) % (SEED_MAX + 1)

@@ -122,6 +122,9 @@ def make_storage(storage: Any) -> Any:
             raise ValueError(f"storage {storage!r}: folder {str(folder)!r} of the SQLite file does not exist")
     try:
         return optuna.storages.RDBStorage(storage)
+    except ImportError as error:  # a known database whose driver is not installed (mysql:// without MySQLdb)
+        raise ValueError(f"storage {storage!r}: the driver of database '{url.drivername}' is not installed "
+                         f"({error}); install it, or use e.g. 'sqlite:///path.db'") from None
     except NoSuchModuleError:
         raise ValueError(f"storage {storage!r}: unknown database '{url.drivername}' (or its driver is not "
                          f"installed); expected e.g. 'sqlite:///path.db' or 'postgresql://user@host/db'") from None
