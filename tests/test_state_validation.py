@@ -97,3 +97,133 @@ def test_a_good_state_still_loads(trained, name):
     fresh = ppssa_learners.make(name, n_behaviors=5, seed=99)
     fresh.load_state_dict(trained[name].state_dict())
     assert fresh.greedy() == trained[name].greedy() and fresh.episodes == trained[name].episodes
+
+
+# --------------------------------------------------------------------------- every registered learner
+# The same checks for every learner in the registry: a learner registered tomorrow is tested here
+# without a new test. Each field of its state_dict() (nested mappings included, the generator's
+# state as a whole) is damaged in every way that does not leave it equal: removed, of the wrong
+# kind (a float or a string for a count, an int for a flag), NaN or negative, reshaped.
+#: learners whose state holds other fields under other options (the trace learner beyond enumeration)
+VARIANTS = {"trace": [{}, {"search": "local"}]}
+
+
+def _variants():
+    for name in ppssa_learners.available():
+        for options in VARIANTS.get(name, [{}]):
+            yield pytest.param(name, options, id=name + "".join(f"-{k}={v}" for k, v in options.items()))
+
+
+@pytest.fixture(scope="module")
+def every_learner():
+    task = LiftingTask(horizon=30)
+    made = {}
+    for name in ppssa_learners.available():
+        for options in VARIANTS.get(name, [{}]):
+            spec = ppssa_learners.spec(name)
+            extra = {"budget": 8} if spec.needs_budget else {}
+            learner = ppssa_learners.make(name, n_behaviors=5, seed=3, **extra, **options)
+            if spec.needs_budget:
+                made[name, tuple(options.items())] = learner  # SB3: no state to save (see below)
+                continue
+            run_learning(task, [learner], episode_seed_table(0, 1, 8))
+            made[name, tuple(options.items())] = learner
+    return made
+
+
+def _damages(value, path=()):
+    """(path, damaged value) pairs for every field under ``value``."""
+    if isinstance(value, dict) and path != ("rng",):
+        for key, item in value.items():
+            yield (*path, key), KeyError
+            yield from _damages(item, (*path, key))
+        return
+    # other values of the right kind (another valid option, a None that is allowed) are no damage
+    if isinstance(value, bool):
+        bad = ["garbage", 1, None, 0.5]
+    elif isinstance(value, int):
+        bad = ["3", True, 1.5, -1, None, [0]]
+    elif isinstance(value, float):
+        bad = ["garbage", True, float("nan"), float("inf"), None, [0.0]]
+    elif isinstance(value, (str, bytes)):
+        bad = ["not-a-value" if isinstance(value, str) else b"garbage", 1, None]
+    else:
+        bad = ["garbage", 1.5, True, {"x": 1}, [0, 0]]
+    if isinstance(value, np.ndarray):
+        bad = [value.astype(object).astype(str), np.stack([value, value])]
+        if value.dtype.kind == "f":
+            bad += [np.full_like(value, np.nan), value.astype(complex)]
+        if value.dtype.kind in "iu":
+            bad += [value - 10**6, value + 0.5]
+        if value.dtype.kind == "b":
+            bad += [value.astype(np.int64) + 2]
+    elif isinstance(value, list):
+        bad += [[*value, 0], [0] * len(value), ["a"] * len(value)]
+        if value and all(isinstance(v, list) for v in value):
+            bad += [[value[0]] * (len(value) + 1), [v + [99] for v in value]]
+    for item in bad:
+        if not _same(item, value):
+            yield path, item
+
+
+def _same(a, b) -> bool:
+    try:
+        return type(a) is type(b) and pickle.dumps(a) == pickle.dumps(b)
+    except Exception:
+        return False
+
+
+def _damaged(state, path, value):
+    bad = copy.deepcopy(state)
+    target = bad
+    for key in path[:-1]:
+        target = target[key]
+    if value is KeyError:
+        del target[path[-1]]
+    else:
+        target[path[-1]] = value
+    return bad
+
+
+@pytest.mark.parametrize("name, options", list(_variants()))
+def test_every_learner_rejects_every_damaged_field_and_changes_nothing(every_learner, name, options):
+    learner = every_learner[name, tuple(options.items())]
+    try:
+        state = learner.state_dict()
+    except NotImplementedError:  # SB3: documented as not savable; loading must refuse just as clearly
+        with pytest.raises(NotImplementedError):
+            learner.load_state_dict({})
+        return
+    before = snapshot(learner)
+    accepted = []
+    damages = list(_damages(state))
+    assert len(damages) > 10
+    for path, value in damages:
+        try:
+            learner.load_state_dict(_damaged(state, path, value))
+        except ValueError:
+            assert snapshot(learner) == before, f"{path} = {value!r} was rejected but changed the learner"
+            continue
+        accepted.append((path, value))
+        learner.load_state_dict(state)
+    assert not accepted, f"{name} accepted damaged states: {accepted[:60]}"
+    for bad in (None, [], "state", {**state, "name": "other"}):
+        with pytest.raises(ValueError):
+            learner.load_state_dict(bad)
+    assert snapshot(learner) == before
+
+
+@pytest.mark.parametrize("name, options", list(_variants()))
+def test_every_learner_continues_identically_from_its_state(every_learner, name, options):
+    learner = every_learner[name, tuple(options.items())]
+    if ppssa_learners.spec(name).needs_budget:
+        pytest.skip("SB3 learners cannot be saved halfway through model.learn() (documented)")
+    fresh = ppssa_learners.make(name, n_behaviors=5, seed=99, **options)
+    fresh.load_state_dict(copy.deepcopy(learner.state_dict()))
+    original = copy.deepcopy(learner)
+    assert fresh.greedy() == original.greedy() and fresh.episodes == original.episodes
+    task = LiftingTask(horizon=30)
+    seeds = episode_seed_table(1, 2, 4)
+    run_learning(task, [original, fresh], seeds[[0, 0]])
+    assert [original.propose() for _ in range(3)] == [fresh.propose() for _ in range(3)]
+    assert original.greedy() == fresh.greedy()

@@ -89,6 +89,7 @@ from gymnasium import spaces
 from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.ppssa import NO_LAYER, arbitrate
 from ppssa_envs.core.task import EpisodeBatch
+from ppssa_envs.core.validation import EPISODE_SEED_MAX, check_int, check_number, check_seeds
 
 __all__ = ["Behavior", "BehaviorError", "BehaviorTask", "as_behavior"]
 
@@ -212,17 +213,12 @@ class BehaviorTask:
         if not isinstance(name, str) or not name:
             raise TypeError(f"name must be a non-empty string, got {name!r}")
         self.name = name
-        lost = float(lost_step_reward)
-        if not np.isfinite(lost):
-            raise ValueError(f"lost_step_reward must be a finite number, got {lost_step_reward!r}")
-        self.lost_step_reward = lost
+        self.lost_step_reward = check_number("lost_step_reward", lost_step_reward)
         if outcomes is not None and not callable(outcomes):
             raise TypeError(f"outcomes must be callable or None, got {outcomes!r}")
         self._outcomes = outcomes
         self._config_extra = dict(config_extra or {})
-        if isinstance(max_envs, bool) or not isinstance(max_envs, (int, np.integer)) or max_envs < 1:
-            raise ValueError(f"max_envs must be an integer >= 1, got {max_envs!r}")
-        self.max_envs = int(max_envs)
+        self.max_envs = check_int("max_envs", max_envs, 1)
 
         probe = self._new_env()  # also the first instance of the pool
         self._envs: list[Any] = [probe]
@@ -249,9 +245,7 @@ class BehaviorTask:
             if limit is None:
                 raise ValueError(f"env {self.env_name!r} has no max_episode_steps; pass horizon=")
             horizon = limit
-        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
-            raise ValueError(f"horizon must be an integer >= 1, got {horizon!r}")
-        self.horizon = int(horizon)
+        self.horizon = check_int("horizon", horizon, 1)
 
         if default_action is not None and not self.action_space.contains(self._as_action(default_action)):
             raise ValueError(f"default_action {default_action!r} is not in the env's action space {self.action_space}")
@@ -318,8 +312,13 @@ class BehaviorTask:
         """
         if record not in ("trace", "full", "none"):
             raise ValueError(f"record must be 'trace', 'full' or 'none', got {record!r}")
-        orderings = np.asarray(orderings, dtype=np.int64)
-        seeds = np.asarray(seeds, dtype=np.int64).reshape(-1)
+        given = np.asarray(orderings)
+        if given.size and not np.issubdtype(given.dtype, np.integer):  # 0.7 would become behaviour 0
+            raise ValueError(f"orderings must hold behaviour indices (integers), got an array of {given.dtype}")
+        orderings = given.astype(np.int64)
+        # the range of episode seeds everywhere (the meta-env's), checked before any conversion:
+        # a seed >= 2**63 stays itself, never a negative int64
+        seeds = check_seeds("episode seeds", np.asarray(seeds).reshape(-1), EPISODE_SEED_MAX)
         if orderings.ndim == 2:
             orderings = np.repeat(orderings[:, None, :], self.n_robots, axis=1)
         if orderings.ndim != 3 or orderings.shape[:2] != (seeds.size, self.n_robots):
@@ -327,8 +326,12 @@ class BehaviorTask:
         m = orderings.shape[2]
         if not 1 <= m <= self.n_behaviors or (orderings < 0).any() or (orderings >= self.n_behaviors).any():
             raise ValueError(f"orderings must hold 1..{self.n_behaviors} behaviour indices in [0, {self.n_behaviors})")
-        if (seeds < 0).any():
-            raise ValueError(f"episode seeds must be >= 0, got {seeds[seeds < 0][0]}")
+        ranked = np.sort(orderings, axis=2)
+        repeats = (ranked[..., 1:] == ranked[..., :-1]).any(axis=2)
+        if repeats.any():
+            b, r = (int(i) for i in np.argwhere(repeats)[0])
+            raise ValueError(f"an ordering names each behaviour at most once, got {tuple(int(x) for x in orderings[b, r])} "
+                             f"(episode {b})")
         if seeds.size > self.max_envs:
             parts = [self._run(orderings[i:i + self.max_envs], seeds[i:i + self.max_envs], record)
                      for i in range(0, seeds.size, self.max_envs)]
@@ -384,6 +387,12 @@ class BehaviorTask:
                 next_active[rows_b, t, rows_r] = nxt
             self._step(envs, rows_b, rows_r, actions, obs, alive, reward[:, t], last_reward, terminated,
                        truncated)
+            bad = np.flatnonzero(~np.isfinite(reward[rows_b, t, rows_r]))
+            if bad.size:  # the user's env: a NaN would pass silently into every mean and every learner
+                step, seed, where = context(int(bad[0]))
+                value = reward[rows_b[bad[0]], t, rows_r[bad[0]]]
+                raise BehaviorError(f"the env returned a reward of {value} at step {step} ({where}); rewards must "
+                                    "be finite numbers", None, step, seed)
             n_steps[np.unique(rows_b)] = t + 1
 
         lost_steps = H - n_steps

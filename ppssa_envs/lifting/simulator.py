@@ -48,7 +48,7 @@ import numpy as np
 
 from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.seeding import episode_uniforms
-from ppssa_envs.core.validation import is_number
+from ppssa_envs.core.validation import check_int, is_number
 from ppssa_envs.core.ppssa import NO_LAYER, Behavior, arbitration_tables
 
 __all__ = [
@@ -81,6 +81,9 @@ __all__ = [
 ]
 
 N_ROBOTS = 3
+#: the longest episode LiftingParams accepts: 500 times the paper's 200 steps (a trace of a batch
+#: of episodes is (B, horizon, robots, behaviours): 10**12 steps fail later with a MemoryError)
+MAX_HORIZON = 100_000
 BEHAVIOR_NAMES = ("push_more", "dont_go_fast", "stop_at_goal", "hurry_up", "slow_down")
 PUSH_MORE, DONT_GO_FAST, STOP_AT_GOAL, HURRY_UP, SLOW_DOWN = range(5)
 N_BEHAVIORS = len(BEHAVIOR_NAMES)
@@ -150,14 +153,13 @@ class LiftingParams:
                 raise ValueError(f"LiftingParams.{name} must be a finite number >= 0, got {value!r}")
         if not isinstance(self.hurry_up_literal, (bool, np.bool_)):
             raise ValueError(f"LiftingParams.hurry_up_literal must be True or False, got {self.hurry_up_literal!r}")
-        try:
-            lo, hi = (float(x) for x in self.mass_range)
-        except (TypeError, ValueError):
-            raise ValueError(f"LiftingParams.mass_range must be a pair (lo, hi), got {self.mass_range!r}") from None
+        pair = self.mass_range if isinstance(self.mass_range, (tuple, list)) else ()
+        if len(pair) != 2 or not all(is_number(x) for x in pair):  # no "1" or True for a mass
+            raise ValueError(f"LiftingParams.mass_range must be a pair of numbers (lo, hi), got {self.mass_range!r}")
+        lo, hi = (float(x) for x in pair)
         # frozen dataclass: normalise a list (e.g. from JSON) to a hashable tuple
         object.__setattr__(self, "mass_range", (lo, hi))
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) or self.horizon < 1:
-            raise ValueError(f"LiftingParams.horizon must be an integer >= 1 step, got {self.horizon!r}")
+        object.__setattr__(self, "horizon", check_int("LiftingParams.horizon (steps)", self.horizon, 1, MAX_HORIZON))
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi):
             raise ValueError(f"LiftingParams.mass_range must be (lo, hi) with 0 <= lo <= hi, got {self.mass_range!r}")
         if not (is_number(self.cg_spread) and math.isfinite(self.cg_spread) and 0 <= self.cg_spread <= 1):

@@ -29,7 +29,7 @@ class LiftingTask:
     def __init__(self, params: lifting_task.LiftingParams | None = None, **overrides: Any) -> None:
         params = lifting_task.LiftingParams() if params is None else params
         if not isinstance(params, lifting_task.LiftingParams):
-            raise ValueError(f"params must be a LiftingParams (or pass its fields as keywords, e.g. "
+            raise TypeError(f"params must be a LiftingParams (or pass its fields as keywords, e.g. "
                              f"delta_z=0.05), got {type(params).__name__}")
         self.params = params.replace(**overrides) if overrides else params
 

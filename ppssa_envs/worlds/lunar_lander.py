@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.behavior_task import Behavior, BehaviorTask
+from ppssa_envs.core.validation import check_int, check_number
 
 __all__ = ["LunarLanderParams", "BEHAVIOR_NAMES", "HAND_DESIGNED", "make_behaviors", "LunarLanderTask",
            "landing_outcome", "require_box2d"]
@@ -68,17 +69,16 @@ class LunarLanderParams:
     pad_half_width: float = 0.2
 
     def __post_init__(self) -> None:
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) or not 1 <= self.horizon <= 1000:
-            raise ValueError(f"horizon must be an integer in [1, 1000] (LunarLander-v3 ends at 1000), got {self.horizon!r}")
+        check_int("horizon", self.horizon, 1, 1000)  # LunarLander-v3 ends at step 1000
         for name, value in asdict(self).items():
-            if name != "horizon" and (not isinstance(value, (int, float)) or isinstance(value, bool)
-                                      or not np.isfinite(value) or value < 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            if name != "horizon":
+                check_number(name, value, 0)
 
     def replace(self, **changes: Any) -> "LunarLanderParams":
         unknown = set(changes) - set(asdict(self))
         if unknown:
-            raise ValueError(f"unknown LunarLander parameter(s) {sorted(unknown)}; known: {sorted(asdict(self))}")
+            # TypeError, as for LiftingParams.replace and any unknown keyword argument
+            raise TypeError(f"unknown LunarLander parameter(s) {sorted(unknown)}; known: {sorted(asdict(self))}")
         return replace(self, **changes)
 
 

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import all_orderings, encode
-from ppssa_envs.core.validation import check_number
+from ppssa_envs.core.validation import check_number, is_integer
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.registry import register
 
@@ -147,10 +147,13 @@ class OrderingBandit(Learner):
         return state
 
     def _load(self, state) -> None:
-        options = state.get("options", {})
+        if "options" not in state:
+            raise ValueError("the learner state lacks ['options']")
+        options = state["options"]
         if not isinstance(options, dict):
             raise ValueError(f"state['options'] must be a dict of the bandit's options, got {options!r}")
         super()._load(state)
+        self._check_option_names(options)
         try:
             self._set_options(**options)
         except TypeError as error:
@@ -318,6 +321,19 @@ class RandomOrderingSearch(Learner):
             self.best, self.best_reward = ordering, float(reward)
         self.episodes += 1
 
-    def _arrays(self) -> dict[str, Any]:
-        # the greedy ordering is part of the state (state_dict() lacked it: a loaded learner forgot it)
-        return {"best": self.best, "best_reward": self.best_reward}
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "best": list(self.best),
+                "best_reward": None if self.best_reward == -np.inf else self.best_reward}
+
+    def _load(self, state) -> None:
+        missing = [k for k in ("best", "best_reward") if k not in state]
+        if missing:
+            raise ValueError(f"the learner state lacks {missing}")
+        super()._load(state)
+        best, reward = state["best"], state["best_reward"]
+        if not isinstance(best, (list, tuple)) or not all(is_integer(b) for b in best):
+            raise ValueError(f"state['best'] must be a list of behaviour indices, got {best!r}")
+        self.best = self.check_ordering(best)
+        if reward is None and self.episodes:
+            raise ValueError("state['best_reward'] is None (no episode yet) but state['episodes'] is not 0")
+        self.best_reward = -np.inf if reward is None else check_number("state['best_reward']", reward)

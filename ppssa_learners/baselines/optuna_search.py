@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import decode, encode
+from ppssa_envs.core.validation import check_bool, check_int
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.registry import register
 
@@ -166,11 +167,8 @@ class OptunaLearner(Learner):
         optuna = require_optuna()
         if space not in SPACES:
             raise ValueError(f"space must be one of {SPACES}, got {space!r}")
-        if (isinstance(n_startup_trials, bool) or not isinstance(n_startup_trials, (int, np.integer))
-                or n_startup_trials < 1):
-            raise ValueError(f"n_startup_trials must be an integer >= 1, got {n_startup_trials!r}")
-        if not isinstance(multivariate, bool):
-            raise ValueError(f"multivariate must be True or False, got {multivariate!r}")
+        check_int("n_startup_trials", n_startup_trials, 1)
+        check_bool("multivariate", multivariate)
         if study_name is not None and (not isinstance(study_name, str) or not study_name.strip()):
             raise ValueError(f"study_name must be None or a non-empty string, got {study_name!r}")
         if if_exists not in IF_EXISTS:
@@ -290,10 +288,25 @@ class OptunaLearner(Learner):
 
     def _load(self, state) -> None:
         """Load a state from :meth:`state_dict` (it unpickles the study: load only your own states)."""
+        missing = [k for k in ("options", "study") if k not in state]
+        if missing:
+            raise ValueError(f"the learner state lacks {missing}")
         super()._load(state)
         if state["options"] != {"space": self.space, "n_startup_trials": self.n_startup_trials,
                                 "multivariate": self.multivariate}:
             raise ValueError(f"state has options {state['options']}, this learner has "
                              f"space={self.space!r}, n_startup_trials={self.n_startup_trials}, "
                              f"multivariate={self.multivariate}")
-        self.study, self._trial, self._proposal = pickle.loads(state["study"])
+        if not isinstance(state["study"], bytes):
+            raise ValueError(f"state['study'] must be the pickled study (bytes), got {type(state['study']).__name__}")
+        try:
+            study, trial, proposal = pickle.loads(state["study"])
+        except Exception as error:  # any unpickling failure: not a state this learner wrote
+            raise ValueError(f"state['study'] is not a pickled study of this learner: {type(error).__name__}") from None
+        import optuna
+
+        if not isinstance(study, optuna.Study) or not (trial is None or isinstance(trial, optuna.Trial)):
+            raise ValueError("state['study'] does not hold an optuna study (and its trial in progress)")
+        if proposal is not None:
+            self.check_ordering(proposal)
+        self.study, self._trial, self._proposal = study, trial, proposal

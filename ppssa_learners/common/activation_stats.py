@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from ppssa_envs.core.ppssa import activation_patterns
+from ppssa_envs.core.validation import check_array
 
 __all__ = ["ActivationStats"]
 
@@ -59,12 +61,13 @@ class ActivationStats:
     def load(self, state: dict[str, Any]) -> None:
         """Adopt ``state`` (from :meth:`state`), validated: counts non-negative, layer counts one
         per layer, pattern keys sorted, distinct and within the ``2^n`` patterns."""
-        try:
-            layer_counts = np.array(state["layer_counts"], dtype=np.int64)
-            keys = np.array(state["pattern_keys"], dtype=np.int64)
-            counts = np.array(state["pattern_counts"], dtype=np.int64)
-        except (KeyError, TypeError, ValueError, OverflowError) as error:
-            raise ValueError(f"state['stats'] is not activation statistics: {error!r}") from None
+        if not isinstance(state, Mapping) or not {"layer_counts", "pattern_keys", "pattern_counts"} <= set(state):
+            raise ValueError(f"state['stats'] is not activation statistics (layer_counts, pattern_keys, "
+                             f"pattern_counts), got {state!r}")
+        # integers only: 1.5 patterns or True counts are refused, not truncated
+        layer_counts = check_array("state['stats']['layer_counts']", state["layer_counts"], np.int64)
+        keys = check_array("state['stats']['pattern_keys']", state["pattern_keys"], np.int64)
+        counts = check_array("state['stats']['pattern_counts']", state["pattern_counts"], np.int64)
         if layer_counts.shape != (self.n_layers,) or (layer_counts < 0).any():
             raise ValueError(f"state['stats']['layer_counts'] must be {self.n_layers} counts >= 0, got {layer_counts}")
         if keys.ndim != 1 or counts.shape != keys.shape or (counts < 0).any():

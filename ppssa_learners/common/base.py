@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import n_orderings, validate_ordering
-from ppssa_envs.core.validation import check_int, check_number
+from ppssa_envs.core.validation import check_array, check_int, check_number, check_seed, is_integer
 
 __all__ = ["Learner"]
 
@@ -37,10 +37,12 @@ class Learner(ABC):
     uses_trace: bool = False
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None) -> None:
-        self.n_behaviors = int(n_behaviors)
+        self.n_behaviors = check_int("n_behaviors", n_behaviors, 1)  # 5.7 behaviours is refused, not 5
         self.n_layers = self.n_behaviors if n_layers is None else n_layers
-        self.n_orderings = n_orderings(self.n_behaviors, self.n_layers)  # validates n, m
+        self.n_orderings = n_orderings(self.n_behaviors, self.n_layers)  # validates m
         self.n_layers = int(self.n_layers)
+        if seed is None or is_integer(seed) or isinstance(seed, (bool, np.bool_, float, str)):
+            check_seed("seed", seed)  # a sequence of ints (per-robot streams) is numpy's to check
         self.seed = seed
         self.rng = np.random.default_rng(seed)  # an int, None, or a sequence of them (per-robot streams)
         self.episodes = 0  # learn() calls so far
@@ -106,17 +108,30 @@ class Learner(ABC):
     def _checked_options(self, state: Mapping[str, Any], keys: tuple[str, ...] = ()) -> dict[str, Any]:
         """``state["options"]``, validated as ``__init__`` validates them (a learner is built with
         them and dropped), after checking that ``state`` has ``keys`` and ``"options"``."""
+        if "name" in state and state["name"] != self.name:
+            raise ValueError(f"state is for learner {state['name']!r}, not {self.name!r}")
         missing = [k for k in ("options", *keys) if k not in state]
         if missing:
             raise ValueError(f"the learner state lacks {missing}")
         options = state["options"]
         if not isinstance(options, dict):
             raise ValueError(f"state['options'] must be a dict of the learner's options, got {options!r}")
+        self._check_option_names(options)
         try:
             type(self)(self.n_behaviors, self.n_layers, **options)
         except TypeError as error:
             raise ValueError(f"state['options'] is not this learner's: {error}") from None
         return options
+
+    def _check_option_names(self, options: Mapping[str, Any]) -> None:
+        """A saved state names every option the learner has (``options()``), and no other: a
+        missing one would silently fall back to its default."""
+        own = getattr(self, "options", None)
+        if not callable(own):
+            return
+        missing, unknown = sorted(set(own()) - set(options)), sorted(set(options) - set(own()))
+        if missing or unknown:
+            raise ValueError(f"state['options'] is not this learner's: missing {missing}, unknown {unknown}")
 
     def _load(self, state: Mapping[str, Any]) -> None:
         """Validate and apply ``state`` (override: call ``super()._load(state)`` first)."""
@@ -125,21 +140,26 @@ class Learner(ABC):
             raise ValueError(f"the learner state lacks {missing}")
         if state["name"] != self.name:
             raise ValueError(f"state is for learner {state['name']!r}, not {self.name!r}")
-        if (state["n_behaviors"], state["n_layers"]) != (self.n_behaviors, self.n_layers):
+        sizes = (state["n_behaviors"], state["n_layers"])
+        if not all(is_integer(x) for x in sizes) or sizes != (self.n_behaviors, self.n_layers):
             raise ValueError(
                 f"state is for n={state['n_behaviors']}, m={state['n_layers']}; this learner has "
                 f"n={self.n_behaviors}, m={self.n_layers}"
             )
         self.episodes = check_int("state['episodes']", state["episodes"], 0)
         try:
+            if not isinstance(state["rng"], Mapping):
+                raise TypeError(f"a generator state is a mapping, got {state['rng']!r}")
             self.rng.bit_generator.state = state["rng"]
-        except (TypeError, ValueError, KeyError) as error:
+        except (TypeError, ValueError, KeyError, OverflowError) as error:
             raise ValueError(f"state['rng'] is not a state of this learner's generator: {error}") from None
         for key, value in self._arrays().items():
             if isinstance(value, np.ndarray):
                 setattr(self, key, _checked_array(key, state[key], value))
-            else:
-                setattr(self, key, type(value)(state[key]))
+            elif type(state[key]) is type(value):
+                setattr(self, key, state[key])
+            else:  # no coercion: a str or a float is not a count
+                raise ValueError(f"state[{key!r}] must be a {type(value).__name__}, got {state[key]!r}")
 
     def _arrays(self) -> dict[str, Any]:
         """The learner's own state, by attribute name (override)."""
@@ -168,16 +188,8 @@ class Learner(ABC):
 
 
 def _checked_array(key: str, loaded: Any, current: np.ndarray) -> np.ndarray:
-    """``loaded`` as an array shaped and typed like ``current``: finite, and (integer arrays:
-    counts, visits) non-negative; a ``ValueError`` naming ``key`` otherwise."""
-    try:
-        array = np.array(loaded, dtype=current.dtype)
-    except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"state[{key!r}] is not an array of {current.dtype}") from None
-    if array.shape != current.shape:
-        raise ValueError(f"state[{key!r}] has shape {array.shape}, expected {current.shape}")
-    if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
-        raise ValueError(f"state[{key!r}] contains NaN or infinite values")
-    if np.issubdtype(array.dtype, np.integer) and (array < 0).any():
-        raise ValueError(f"state[{key!r}] contains negative entries")
-    return array
+    """``loaded`` as an array shaped and typed like ``current``, without coercion
+    (:func:`~ppssa_envs.core.validation.check_array`): finite, and (integer arrays: counts,
+    visits) non-negative; a ``ValueError`` naming ``key`` otherwise."""
+    integer = np.issubdtype(current.dtype, np.integer)
+    return check_array(f"state[{key!r}]", loaded, current.dtype, current.shape, minimum=0 if integer else None)

@@ -9,6 +9,8 @@ with ``(batch, robots, m)`` orderings.
 
 from __future__ import annotations
 
+import copy
+
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -71,8 +73,16 @@ class PerRobotLearners:
         return {agent: learner.state_dict() for agent, learner in self.learners.items()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        for agent, learner in self.learners.items():
+        """Every robot's learner from :meth:`state_dict`, all or nothing: a state rejected for one
+        robot (``ValueError``) leaves every learner as it was."""
+        if not isinstance(state, Mapping) or set(state) != set(self.agents):
+            got = sorted(state) if isinstance(state, Mapping) else type(state).__name__
+            raise ValueError(f"a team state maps each of the agents {list(self.agents)} to its learner's state, "
+                             f"got {got}")
+        staged = {agent: copy.deepcopy(learner) for agent, learner in self.learners.items()}
+        for agent, learner in staged.items():
             learner.load_state_dict(state[agent])
+        self.learners.update(staged)
 
 
 def run_per_robot_episode(env: Any, team: PerRobotLearners, seed: int | None = None,

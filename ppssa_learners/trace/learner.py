@@ -100,7 +100,7 @@ import numpy as np
 from ppssa_envs.core.orderings import all_orderings, encode
 from ppssa_envs.core.ppssa import activation_patterns, arbitrate
 from ppssa_envs.core.trace import Trace
-from ppssa_envs.core.validation import check_number
+from ppssa_envs.core.validation import check_array, check_bool, check_number, is_integer
 from ppssa_learners.common.activation_stats import ActivationStats
 from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
@@ -221,9 +221,7 @@ class TraceLearner(Learner):
             raise ValueError(f"form must be one of {FORMS}, got {form!r}")
         if search not in SEARCHES:
             raise ValueError(f"search must be one of {SEARCHES}, got {search!r}")
-        if not isinstance(guard, (bool, np.bool_)):
-            raise TypeError(f"guard must be a bool, got {guard!r}")
-        self.form, self.search, self.guard = form, search, bool(guard)
+        self.form, self.search, self.guard = form, search, check_bool("guard", guard)
         self.thompson_scale = check_number("thompson_scale", thompson_scale, 0)
         self.uniform0 = check_number("uniform0", uniform0, 0, 1)
         self.confidence = check_number("confidence", confidence, 0, low_open=True)
@@ -486,13 +484,52 @@ class TraceLearner(Learner):
             self.seen_behaviours = np.concatenate([self.seen_behaviours, behaviours])
             self.seen_groups = np.concatenate([self.seen_groups, np.full(len(behaviours), g)])
 
+    def _load_returns(self, state) -> None:
+        """Validate and adopt the returns of part 3: the groups (distinct valid orderings, their
+        reward moments) and which orderings agree with them (or the stored episodes' patterns)."""
+        keys = state["group_keys"]
+        if not isinstance(keys, (list, tuple)):
+            raise ValueError(f"state['group_keys'] must be a list of orderings, got {keys!r}")
+        group_keys = [self.check_ordering(_ordering_list(f"state['group_keys'][{g}]", k)) for g, k in enumerate(keys)]
+        if len(set(group_keys)) != len(group_keys):
+            raise ValueError("state['group_keys'] repeats an ordering (one group per ordering played)")
+        groups = len(group_keys)
+        moments = check_array("state['group_moments']", state["group_moments"], float, (groups, 3))
+        _check_moments("state['group_moments']", moments)
+        _check_moments("state['episode_moments']", self.episode_moments[None, :])
+        _check_moments("state['reward_moments']", self.reward_moments[None, :])
+        if not np.array_equal(self.record_count > 0, self.episode_count > 0) or (self.episode_count > self.record_count).any():
+            raise ValueError("state['episode_count'] does not match state['record_count'] (an entry credited in "
+                             "k episodes has at least k records)")
+        if self.candidates is not None:
+            missing = [k for k in ("group_agrees",) if k not in state]
+            if missing:
+                raise ValueError(f"the learner state lacks {missing}")
+            agrees = check_array("state['group_agrees']", state["group_agrees"], bool,
+                                 (groups, self.candidates.shape[0]))
+            self.group_agrees = agrees
+        else:
+            missing = [k for k in ("seen_patterns", "seen_behaviours", "seen_groups") if k not in state]
+            if missing:
+                raise ValueError(f"the learner state lacks {missing}")
+            patterns = check_array("state['seen_patterns']", state["seen_patterns"], bool, (None, self.n_behaviors))
+            count = patterns.shape[0]
+            self.seen_patterns = patterns
+            self.seen_behaviours = check_array("state['seen_behaviours']", state["seen_behaviours"], np.int64,
+                                               (count,), minimum=-1, maximum=self.n_behaviors - 1)
+            self.seen_groups = check_array("state['seen_groups']", state["seen_groups"], np.int64, (count,),
+                                           minimum=0, maximum=groups - 1)
+        self.group_keys, self.group_moments = group_keys, moments
+
     # ------------------------------------------------------------------ state
+    def options(self) -> dict[str, Any]:
+        return {"form": self.form, "thompson_scale": self.thompson_scale, "uniform0": self.uniform0,
+                "confidence": self.confidence, "sd_floor": self.sd_floor, "search": self.search, "guard": self.guard}
+
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
         state.update({
-            "options": {"form": self.form, "thompson_scale": self.thompson_scale, "uniform0": self.uniform0,
-                        "confidence": self.confidence, "sd_floor": self.sd_floor, "search": self.search,
-                        "guard": self.guard},
+            "options": self.options(),
             "record_sum": self.record_sum.copy(), "record_count": self.record_count.copy(),
             "episode_mean_sum": self.episode_mean_sum.copy(), "episode_mean_sq": self.episode_mean_sq.copy(),
             "episode_count": self.episode_count.copy(), "reward_moments": self.reward_moments.copy(),
@@ -523,15 +560,26 @@ class TraceLearner(Learner):
                     "record_count", "episode_count"):
             setattr(self, key, _checked_array(key, state[key], getattr(self, key)))
         self.stats.load(state["stats"])
-        self.group_keys = [tuple(int(b) for b in k) for k in state["group_keys"]]
-        self.group_moments = np.array(state["group_moments"], dtype=float).reshape(-1, 3)
-        if self.candidates is not None:
-            self.group_agrees = np.array(state["group_agrees"], dtype=bool).reshape(len(self.group_keys), -1)
-        else:
-            self.seen_patterns = np.array(state["seen_patterns"], dtype=bool).reshape(-1, self.n_behaviors)
-            self.seen_behaviours = np.array(state["seen_behaviours"], dtype=np.int64)
-            self.seen_groups = np.array(state["seen_groups"], dtype=np.int64)
-        self._greedy = None if state["greedy"] is None else tuple(int(b) for b in state["greedy"])
+        self._load_returns(state)
+        greedy = state["greedy"]
+        self._greedy = None if greedy is None else self.check_ordering(_ordering_list("state['greedy']", greedy))
         # a greedy ordering computed before saving stays: recomputing it could draw a tie again
-        self._greedy_valid = bool(state["greedy_valid"]) and self._greedy is not None
+        self._greedy_valid = check_bool("state['greedy_valid']", state["greedy_valid"]) and self._greedy is not None
         self._weights = None
+
+
+def _ordering_list(name: str, value: Any) -> list[int]:
+    """A saved ordering: a list or tuple of integers (no strings, floats or bools)."""
+    if not isinstance(value, (list, tuple, np.ndarray)) or not all(is_integer(b) for b in value):
+        raise ValueError(f"{name} must be a list of behaviour indices, got {value!r}")
+    return [int(b) for b in value]
+
+
+def _check_moments(name: str, moments: np.ndarray) -> None:
+    """Rows of (count, sum, sum of squares): a whole count >= 0, and squares that can be a sum's
+    (``count·Σx² >= (Σx)²``, up to rounding)."""
+    count, total, squares = moments.T
+    if (count < 0).any() or (count != np.round(count)).any() or (squares < 0).any():
+        raise ValueError(f"{name} must be rows of (count, sum, sum of squares) with a whole count >= 0")
+    if (count * squares < total**2 * (1 - 1e-9) - 1e-9).any() or ((count == 0) & ((total != 0) | (squares != 0))).any():
+        raise ValueError(f"{name}: a sum of squares smaller than the sum allows (not moments of any rewards)")
