@@ -98,7 +98,7 @@ def test_bad_parameters():
         ll.LunarLanderParams(horizon=2000)
     with pytest.raises(ValueError, match="brake_gain must be a finite number >= 0"):
         ll.LunarLanderParams(brake_gain=-1.0)
-    with pytest.raises(TypeError, match=r"unknown LunarLander parameter\(s\) \['gravity'\]"):
+    with pytest.raises(ValueError, match=r"unknown LunarLander parameter\(s\) \['gravity'\]"):
         ll.LunarLanderTask(gravity=-5)
 
 

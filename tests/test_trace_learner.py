@@ -77,7 +77,7 @@ def test_registered_and_made_by_name():
 
 
 @pytest.mark.parametrize("option, value, error", [
-    ("form", "pooled", ValueError), ("search", "dp", ValueError), ("guard", 1, ValueError),
+    ("form", "pooled", ValueError), ("search", "dp", ValueError), ("guard", 1, TypeError),
     ("thompson_scale", -1.0, ValueError), ("uniform0", 1.5, ValueError), ("confidence", 0.0, ValueError),
     ("sd_floor", float("nan"), ValueError),
 ])

@@ -19,6 +19,8 @@ from itertools import permutations
 
 import numpy as np
 
+from ppssa_envs.core.validation import check_int, is_integer
+
 __all__ = [
     "n_orderings",
     "validate_ordering",
@@ -29,12 +31,9 @@ __all__ = [
 
 
 def _check_sizes(n_behaviors: int, n_layers: int) -> None:
-    if isinstance(n_behaviors, bool) or not isinstance(n_behaviors, (int, np.integer)) or n_behaviors < 1:
-        raise ValueError(f"n_behaviors must be an integer >= 1, got {n_behaviors!r}")
-    if isinstance(n_layers, bool) or not isinstance(n_layers, (int, np.integer)) or not 1 <= n_layers <= n_behaviors:
-        raise ValueError(
-            f"n_layers must be an integer in [1, n_behaviors={n_behaviors}], got {n_layers!r}"
-        )
+    check_int("n_behaviors", n_behaviors, 1)
+    if not is_integer(n_layers) or not 1 <= n_layers <= n_behaviors:
+        raise ValueError(f"n_layers must be an integer in [1, n_behaviors={n_behaviors}], got {n_layers!r}")
 
 
 def n_orderings(n_behaviors: int, n_layers: int | None = None) -> int:
@@ -79,13 +78,8 @@ def validate_ordering(
                 raise ValueError(f"unknown behaviour name {item!r}; known behaviours: {known}")
             result.append(list(names).index(item))
             continue
-        if isinstance(item, (bool, np.bool_)) or not isinstance(item, (int, np.integer)):
-            if isinstance(item, (float, np.floating)) and float(item).is_integer():
-                item = int(item)
-            else:
-                raise ValueError(
-                    f"behaviour index {item!r} in ordering {tuple(items)!r} is not an integer"
-                )
+        if not is_integer(item):  # 2.0 is refused too: an index is never a float (no coercion)
+            raise ValueError(f"behaviour index {item!r} in ordering {tuple(items)!r} is not an integer")
         if not 0 <= int(item) < n_behaviors:
             raise ValueError(
                 f"behaviour index {int(item)} in ordering {tuple(items)!r} is out of range "
@@ -120,7 +114,7 @@ def decode(index: int, n_behaviors: int, n_layers: int | None = None) -> tuple[i
     """The ordering with the given lexicographic index (inverse of :func:`encode`)."""
     n_layers = n_behaviors if n_layers is None else n_layers
     total = n_orderings(n_behaviors, n_layers)
-    if isinstance(index, (bool, np.bool_)) or not isinstance(index, (int, np.integer)) or not 0 <= index < total:
+    if not is_integer(index) or not 0 <= index < total:
         raise ValueError(
             f"ordering index {index!r} is out of range [0, {total}) for n={n_behaviors}, m={n_layers}"
         )

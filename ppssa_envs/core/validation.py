@@ -16,13 +16,20 @@ from typing import Any
 import numpy as np
 
 __all__ = ["is_integer", "is_number", "check_int", "check_number", "check_choice", "check_seed", "check_bool",
-           "check_seeds", "check_type", "check_array", "SEED_MAX", "EPISODE_SEED_MAX"]
+           "check_seeds", "check_type", "check_array", "ArgumentError", "SEED_MAX", "EPISODE_SEED_MAX"]
 
 #: seeds and episode seeds are integers in ``[0, SEED_MAX]`` everywhere (what numpy's generators
 #: and the per-episode SplitMix64 streams accept without wrapping)
 SEED_MAX = 2**63 - 1
 #: an episode seed names one episode (per-episode SplitMix64 streams take any 64-bit value)
 EPISODE_SEED_MAX = 2**64 - 1
+
+
+class ArgumentError(TypeError, ValueError):
+    """An argument of the wrong type (a dict for a params object, ``1`` for a flag) or an unknown
+    keyword argument. Both a ``TypeError`` (Python's convention for these) and a ``ValueError``
+    (this project's for every bad argument), so the same mistake is caught by the same ``except``
+    wherever it is made."""
 
 
 def is_integer(value: Any) -> bool:
@@ -56,17 +63,16 @@ def check_int(name: str, value: Any, minimum: int | None = None, maximum: int | 
 def check_bool(name: str, value: Any) -> bool:
     """``True`` or ``False`` (a Python or numpy bool; ``0``/``1`` and strings are refused)."""
     if not isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
+        raise ArgumentError(f"{name} must be True or False, got {value!r}")
     return bool(value)
 
 
 def check_type(name: str, value: Any, expected: type | tuple[type, ...], what: str | None = None) -> Any:
-    """An instance of ``expected``; otherwise a ``ValueError`` naming the type given (the project
-    raises ``ValueError`` for every bad argument, a wrong type included)."""
+    """An instance of ``expected``; otherwise an :class:`ArgumentError` naming the type given."""
     if not isinstance(value, expected):
         wanted = what or (expected.__name__ if isinstance(expected, type) else
                           " or ".join(t.__name__ for t in expected))
-        raise ValueError(f"{name} must be {wanted}, got {type(value).__name__} {value!r}")
+        raise ArgumentError(f"{name} must be {wanted}, got {type(value).__name__} {value!r}")
     return value
 
 

@@ -235,6 +235,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrapper
 
+from ppssa_envs.core.validation import ArgumentError
 from ppssa_envs.lifting import simulator as task
 from ppssa_envs.lifting.rendering import LiftingWindow, draw_lifting_frame
 
@@ -317,7 +318,7 @@ class LiftingParallelEnv(ParallelEnv):
                 f"render_mode {render_mode!r} is not supported; use one of {self.metadata['render_modes']} or None"
             )
         if params is not None and not isinstance(params, task.LiftingParams):
-            raise TypeError(
+            raise ArgumentError(
                 f"params must be a ppssa_envs.lifting.simulator.LiftingParams (or None), got {type(params).__name__}; "
                 "pass single fields as keyword overrides, e.g. parallel_env(horizon=100)"
             )

@@ -48,7 +48,7 @@ import numpy as np
 
 from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.seeding import episode_uniforms
-from ppssa_envs.core.validation import check_int, is_number
+from ppssa_envs.core.validation import ArgumentError, check_int, is_number
 from ppssa_envs.core.ppssa import NO_LAYER, Behavior, arbitration_tables
 
 __all__ = [
@@ -181,7 +181,7 @@ class LiftingParams:
         """A copy with some fields changed (validated again)."""
         unknown = set(changes) - {f.name for f in fields(self)}
         if unknown:
-            raise TypeError(
+            raise ArgumentError(
                 f"unknown lifting parameter(s) {sorted(unknown)}; known: {[f.name for f in fields(self)]}"
             )
         return LiftingParams(**{**asdict(self), **changes})

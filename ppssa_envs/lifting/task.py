@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from ppssa_envs.core.validation import ArgumentError
 from ppssa_envs.lifting import simulator as lifting_task
 from ppssa_envs.lifting.rendering import draw_lifting_frame
 from ppssa_envs.core.task import EpisodeBatch
@@ -29,7 +30,7 @@ class LiftingTask:
     def __init__(self, params: lifting_task.LiftingParams | None = None, **overrides: Any) -> None:
         params = lifting_task.LiftingParams() if params is None else params
         if not isinstance(params, lifting_task.LiftingParams):
-            raise TypeError(f"params must be a LiftingParams (or pass its fields as keywords, e.g. "
+            raise ArgumentError(f"params must be a LiftingParams (or pass its fields as keywords, e.g. "
                              f"delta_z=0.05), got {type(params).__name__}")
         self.params = params.replace(**overrides) if overrides else params
 

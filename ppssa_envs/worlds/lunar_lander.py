@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.behavior_task import Behavior, BehaviorTask
-from ppssa_envs.core.validation import check_int, check_number
+from ppssa_envs.core.validation import ArgumentError, check_int, check_number
 
 __all__ = ["LunarLanderParams", "BEHAVIOR_NAMES", "HAND_DESIGNED", "make_behaviors", "LunarLanderTask",
            "landing_outcome", "require_box2d"]
@@ -77,8 +77,7 @@ class LunarLanderParams:
     def replace(self, **changes: Any) -> "LunarLanderParams":
         unknown = set(changes) - set(asdict(self))
         if unknown:
-            # TypeError, as for LiftingParams.replace and any unknown keyword argument
-            raise TypeError(f"unknown LunarLander parameter(s) {sorted(unknown)}; known: {sorted(asdict(self))}")
+            raise ArgumentError(f"unknown LunarLander parameter(s) {sorted(unknown)}; known: {sorted(asdict(self))}")
         return replace(self, **changes)
 
 
@@ -153,7 +152,7 @@ class LunarLanderTask(BehaviorTask):
         require_box2d()
         params = LunarLanderParams() if params is None else params
         if not isinstance(params, LunarLanderParams):
-            raise TypeError(f"params must be a LunarLanderParams, got {type(params).__name__}")
+            raise ArgumentError(f"params must be a LunarLanderParams, got {type(params).__name__}")
         self.params = params.replace(**overrides) if overrides else params
         pad = self.params.pad_half_width
 
