@@ -76,7 +76,18 @@ def test_resume_into_an_empty_folder_still_starts_afresh(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- 3. an atomic lock
-def _contend(out: str, barrier, entered, stale: bool) -> None:
+def _contend(out: str, barrier, entered, widen: bool) -> None:
+    if widen:  # a slow file system or a preempted run: removing a file takes a while
+        import pathlib
+
+        def slow(unlink):
+            def wrapper(*args, **kwargs):
+                time.sleep(0.05)
+                return unlink(*args, **kwargs)
+            return wrapper
+
+        pathlib.Path.unlink = slow(pathlib.Path.unlink)
+        os.unlink = slow(os.unlink)
     barrier.wait()
     try:
         with claim_out_dir(out, force=True):
@@ -99,7 +110,7 @@ def test_of_many_runs_started_at_once_exactly_one_gets_in(tmp_path, leftover):
             dead.wait()
             (out / LOCK_NAME).write_text(str(dead.pid))
         barrier, entered = context.Barrier(12), context.Queue()
-        runs = [context.Process(target=_contend, args=(str(out), barrier, entered, leftover == "stale"))
+        runs = [context.Process(target=_contend, args=(str(out), barrier, entered, leftover != "none"))
                 for _ in range(12)]
         for process in runs:
             process.start()
