@@ -48,7 +48,7 @@ import numpy as np
 
 from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.seeding import episode_uniforms
-from ppssa_envs.core.validation import ArgumentError, check_int, is_number
+from ppssa_envs.core.validation import ArgumentError, check_bool, check_int, is_number
 from ppssa_envs.core.ppssa import NO_LAYER, Behavior, arbitration_tables
 
 __all__ = [
@@ -151,8 +151,7 @@ class LiftingParams:
             value = getattr(self, name)
             if not (is_number(value) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"LiftingParams.{name} must be a finite number >= 0, got {value!r}")
-        if not isinstance(self.hurry_up_literal, (bool, np.bool_)):
-            raise ValueError(f"LiftingParams.hurry_up_literal must be True or False, got {self.hurry_up_literal!r}")
+        check_bool("LiftingParams.hurry_up_literal", self.hurry_up_literal)
         pair = self.mass_range if isinstance(self.mass_range, (tuple, list)) else ()
         if len(pair) != 2 or not all(is_number(x) for x in pair):  # no "1" or True for a mass
             raise ValueError(f"LiftingParams.mass_range must be a pair of numbers (lo, hi), got {self.mass_range!r}")

@@ -112,7 +112,7 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ppssa_envs.core.validation import ArgumentError
+from ppssa_envs.core.validation import ArgumentError, check_int
 from ppssa_envs.lifting import simulator as task
 from ppssa_envs.lifting.lifting import INFO_KEYS, N_OBS, observation_bounds
 from ppssa_envs.core.seeding import episode_uniforms
@@ -142,8 +142,7 @@ class LiftingBatch:
     """
 
     def __init__(self, num_copies: int, params: task.LiftingParams | None = None, **overrides: Any) -> None:
-        if isinstance(num_copies, (bool, np.bool_)) or not isinstance(num_copies, (int, np.integer)) or num_copies < 1:
-            raise ValueError(f"num_copies must be an integer >= 1, got {num_copies!r}")
+        check_int("num_copies", num_copies, 1)
         if params is not None and not isinstance(params, task.LiftingParams):
             raise ArgumentError(
                 f"params must be a ppssa_envs.lifting.simulator.LiftingParams (or None), got {type(params).__name__}; "

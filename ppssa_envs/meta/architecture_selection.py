@@ -123,7 +123,7 @@ from gymnasium.vector.utils import batch_space
 from ppssa_envs.core.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
 from ppssa_envs.core.task import EpisodeBatch, Task, make_task
 from ppssa_envs.core.trace import Trace
-from ppssa_envs.core.validation import EPISODE_SEED_MAX, check_int, check_seed
+from ppssa_envs.core.validation import EPISODE_SEED_MAX, check_bool, check_int, check_seed
 
 __all__ = ["ArchitectureSelectionEnv", "ArchitectureSelectionVectorEnv"]
 
@@ -154,9 +154,7 @@ class _Selection:
         if repeats not in ("reject", "collapse"):
             raise ValueError(f"repeats must be 'reject' or 'collapse', got {repeats!r}")
         self.repeats = repeats
-        if not isinstance(record_trace, (bool, np.bool_)):
-            raise ValueError(f"record_trace must be True or False, got {record_trace!r}")
-        self.record = "trace" if record_trace else "none"
+        self.record = "trace" if check_bool("record_trace", record_trace) else "none"
         self._single_action_space = (
             spaces.Discrete(self.n_orderings) if action_encoding == "discrete"
             else spaces.MultiDiscrete([n] * self.n_layers)

@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import all_orderings
+from ppssa_envs.core.validation import check_int
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.registry import register
 
@@ -117,9 +118,7 @@ def _check_algorithm(algorithm: str) -> str:
 
 
 def _check_budget(budget: Any) -> int:
-    if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 1:
-        raise ValueError(f"budget must be an integer >= 1 (episodes), got {budget!r}")
-    return int(budget)
+    return check_int("budget (episodes)", budget, 1)
 
 
 def _sb3_seed(seed: int | None) -> int | None:
