@@ -26,14 +26,18 @@ command. Ctrl-C at any moment, start-up included, is one line and exit status 13
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 
 
 def _interrupted_while_starting(signum, frame):  # noqa: ARG001 - a signal handler's signature
-    """Ctrl-C while the command is being loaded (imports take seconds): one line, exit 130."""
-    print("python -m benchmarks: interrupted while starting", file=sys.stderr)
-    raise SystemExit(130)
+    """Ctrl-C while the command is being loaded (imports take seconds): one line, exit 130.
+
+    Nothing has been written yet, and an exception raised here could surface inside a C
+    extension's import as an ImportError with two tracebacks: end the process at once."""
+    print("python -m benchmarks: interrupted while starting", file=sys.stderr, flush=True)
+    os._exit(130)
 
 
 if __name__ == "__main__":  # only when run as the CLI: importing this module installs nothing
@@ -142,5 +146,19 @@ def _run(args: argparse.Namespace) -> int:
         return 2
 
 
+def _exit(code: int) -> None:
+    """Exit with ``code``. After a Ctrl-C, CPython may still end the process by SIGINT (status
+    -2, not 130) when the interrupt passed through an embedded interpreter call while a library
+    was being imported; so the exit handlers are run here and the process ends with 130 itself."""
+    if code != 130:
+        sys.exit(code)
+    import atexit
+
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(130)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit(main())

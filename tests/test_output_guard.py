@@ -216,8 +216,21 @@ def test_a_failed_unit_of_a_command_without_resume_does_not_recommend_it():
 
 
 # --------------------------------------------------------------------------- 13. interrupts, start-up failures
-@pytest.mark.parametrize("delay", [0.3, 0.8, 1.5, 3.0])
-def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(tmp_path, delay):
+@pytest.fixture(scope="module")
+def interpreter_start_s() -> float:
+    """How long Python itself takes to start here (site and .pth files): a Ctrl-C before that
+    is the interpreter's, before any code of ours runs."""
+    times = []
+    for _ in range(3):
+        started = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "pass"], check=True)
+        times.append(time.perf_counter() - started)
+    return max(times)
+
+
+@pytest.mark.parametrize("delay", [0.1, 0.6, 1.5, 3.0])
+def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(tmp_path, delay, interpreter_start_s):
+    delay += 1.5 * interpreter_start_s  # from the imports of the command on (they take seconds)
     process = subprocess.Popen([sys.executable, "-m", "benchmarks", *COMPARE, "--seeds", "40", "--out",
                                 str(tmp_path / "o"), "--cache-dir", str(tmp_path / "c")],
                                cwd=ROOT, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})

@@ -148,7 +148,7 @@ def test_instances_are_reproducible_and_differ_by_seed():
 
 
 @pytest.mark.parametrize("kwargs,message", [
-    ({"n_behaviors": 0}, "n_behaviors must be an integer in \\[1, inf\\]"),
+    ({"n_behaviors": 0}, "n_behaviors must be an integer >= 1"),
     ({"n_behaviors": 3, "n_layers": 4}, "m <= n"),
     ({"n_behaviors": 3, "activation_probs": [0.5, 1.2, 0.1]}, "probabilities in \\[0, 1\\]"),
     ({"n_behaviors": 3, "activation_probs": [0.5, 0.1]}, "shape"),
