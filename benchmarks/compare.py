@@ -72,8 +72,8 @@ from typing import Any
 import numpy as np
 
 import ppssa_learners
-from benchmarks.common import (BenchmarkError, add_params_arguments, is_wall_time_table, machine_info, parse_task_arg,
-                               nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
+from benchmarks.common import (BenchmarkError, add_params_arguments, is_wall_time_table, machine_info,
+                               parse_task_arg, nonnegative_int, params_from_args, params_to_dict, positive_int, prepare_out_dir,
                                write_bytes_atomic, write_json_atomic, write_text_atomic)
 from benchmarks.executor import add_executor_arguments, balanced_batches, make_executor, raise_for_failures
 from benchmarks.oracle import Ranking, exhaustive_ranking

@@ -330,8 +330,8 @@ class BehaviorTask:
         repeats = (ranked[..., 1:] == ranked[..., :-1]).any(axis=2)
         if repeats.any():
             b, r = (int(i) for i in np.argwhere(repeats)[0])
-            raise ValueError(f"an ordering names each behaviour at most once, got {tuple(int(x) for x in orderings[b, r])} "
-                             f"(episode {b})")
+            repeated = tuple(int(x) for x in orderings[b, r])
+            raise ValueError(f"an ordering names each behaviour at most once, got {repeated} (episode {b})")
         if seeds.size > self.max_envs:
             parts = [self._run(orderings[i:i + self.max_envs], seeds[i:i + self.max_envs], record)
                      for i in range(0, seeds.size, self.max_envs)]

@@ -498,7 +498,8 @@ class TraceLearner(Learner):
         _check_moments("state['group_moments']", moments)
         _check_moments("state['episode_moments']", self.episode_moments[None, :])
         _check_moments("state['reward_moments']", self.reward_moments[None, :])
-        if not np.array_equal(self.record_count > 0, self.episode_count > 0) or (self.episode_count > self.record_count).any():
+        credited, count = self.record_count, self.episode_count
+        if not np.array_equal(credited > 0, count > 0) or (count > credited).any():
             raise ValueError("state['episode_count'] does not match state['record_count'] (an entry credited in "
                              "k episodes has at least k records)")
         if self.candidates is not None:
