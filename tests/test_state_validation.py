@@ -166,6 +166,18 @@ def _damages(value, path=()):
             yield path, item
 
 
+def _valid_option(name: str, path: tuple, value) -> bool:
+    """Whether ``value`` is one the learner takes for the option at ``path`` (another valid option
+    value, e.g. None for a default, is no damage)."""
+    if len(path) != 2 or path[0] != "options" or value is KeyError:
+        return False
+    try:
+        ppssa_learners.make(name, n_behaviors=5, seed=0, **{path[1]: value})
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
 def _same(a, b) -> bool:
     try:
         return type(a) is type(b) and pickle.dumps(a) == pickle.dumps(b)
@@ -196,7 +208,7 @@ def test_every_learner_rejects_every_damaged_field_and_changes_nothing(every_lea
         return
     before = snapshot(learner)
     accepted = []
-    damages = list(_damages(state))
+    damages = [(path, value) for path, value in _damages(state) if not _valid_option(name, path, value)]
     assert len(damages) > 10
     for path, value in damages:
         try:

@@ -116,11 +116,11 @@ class Learner(ABC):
         options = state["options"]
         if not isinstance(options, dict):
             raise ValueError(f"state['options'] must be a dict of the learner's options, got {options!r}")
-        self._check_option_names(options)
         try:
             type(self)(self.n_behaviors, self.n_layers, **options)
         except TypeError as error:
             raise ValueError(f"state['options'] is not this learner's: {error}") from None
+        self._check_option_names(options)
         return options
 
     def _check_option_names(self, options: Mapping[str, Any]) -> None:
