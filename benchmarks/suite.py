@@ -596,7 +596,7 @@ def run_suite(config: SuiteConfig, on_unit: Callable[[Unit], None] | None = None
             if on_unit is not None:
                 on_unit(result.unit)
         execution = executor.report()
-    raise_for_failures(results, "units (world, method)")
+    raise_for_failures(results, "units (world, method)", resumable=True)
     # the ledger in the planned order (units finish in any order on Ray), and the results from its
     # text, so that they are byte-identical after a resume and whichever executor ran the units
     write_text_atomic(out / LEDGER, json.dumps({"config": identity}) + "\n" + "".join(kept[u.key] for u in units))

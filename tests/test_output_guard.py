@@ -76,7 +76,7 @@ def test_resume_into_an_empty_folder_still_starts_afresh(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- 3. an atomic lock
-def _contend(out: str, barrier, entered, widen: bool) -> None:
+def _contend(out: str, barrier, entered, tried, widen: bool) -> None:
     if widen:  # a slow file system or a preempted run: removing a file takes a while
         import pathlib
 
@@ -92,9 +92,14 @@ def _contend(out: str, barrier, entered, widen: bool) -> None:
     try:
         with claim_out_dir(out, force=True):
             entered.put(os.getpid())
-            time.sleep(0.3)
+            with tried.get_lock():
+                tried.value += 1
+            deadline = time.monotonic() + 30
+            while tried.value < barrier.parties and time.monotonic() < deadline:
+                time.sleep(0.01)  # hold the folder until every other run has tried
     except OutputDirError:
-        pass
+        with tried.get_lock():
+            tried.value += 1
 
 
 @pytest.mark.parametrize("leftover", ["none", "empty", "stale"])
@@ -109,8 +114,8 @@ def test_of_many_runs_started_at_once_exactly_one_gets_in(tmp_path, leftover):
             dead = subprocess.Popen([sys.executable, "-c", "pass"])
             dead.wait()
             (out / LOCK_NAME).write_text(str(dead.pid))
-        barrier, entered = context.Barrier(12), context.Queue()
-        runs = [context.Process(target=_contend, args=(str(out), barrier, entered, leftover != "none"))
+        barrier, entered, tried = context.Barrier(12), context.Queue(), context.Value("i", 0)
+        runs = [context.Process(target=_contend, args=(str(out), barrier, entered, tried, leftover != "none"))
                 for _ in range(12)]
         for process in runs:
             process.start()
