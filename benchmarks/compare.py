@@ -238,16 +238,6 @@ def plan_units(config: CompareConfig) -> list[Unit]:
     units = []
     for method in config.methods:
         run_budgets = config.budgets if ppssa_learners.spec(method).budget_dependent else (max(config.budgets),)
-        for s in range(config.n_seeds(method)):
-            units += [Unit(method, s, b) for b in run_budgets]
-    return units
-
-
-def plan_units(config: CompareConfig) -> list[Unit]:
-    """Every run of the comparison, in the canonical order of ``runs.csv``."""
-    units = []
-    for method in config.methods:
-        run_budgets = config.budgets if ppssa_learners.spec(method).budget_dependent else (max(config.budgets),)
         for s in range(config.n_runs(method)):
             units += [Unit(method, s, b) for b in run_budgets]
     return units
@@ -422,7 +412,7 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
                 if on_unit is not None:
                     on_unit(unit)
         execution = executor.report()
-    raise_for_failures(results, "batches of runs")
+    raise_for_failures(results, "batches of runs", resumable=True)
 
     # the final runs.csv: every run in the canonical order (identical after a resume)
     groups = read_runs(out / "runs.csv")

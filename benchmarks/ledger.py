@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.common import BenchmarkError, write_text_atomic
+from benchmarks.common import BenchmarkError, is_wall_time_table, write_text_atomic
 
 __all__ = ["RUNS_FIELDS", "RUNS_HEADER", "LEDGER", "run_lines", "sha256_text", "append_synced", "read_runs",
            "load_ledger", "start_fresh", "recover", "parse_lines", "read_text"]
@@ -102,7 +102,7 @@ def load_ledger(out: Path, identity: dict[str, Any]) -> dict[Key, dict[str, Any]
         header = json.loads(lines[0]) if lines else None
     except json.JSONDecodeError:
         header = None
-    if not isinstance(header, dict) or "config" not in header:
+    if not isinstance(header, dict) or not isinstance(header.get("config"), dict):
         raise BenchmarkError(f"{path} has no readable configuration line; rerun with --force to start afresh")
     expected = json.loads(json.dumps(identity))
     if header["config"] != expected:
@@ -117,7 +117,9 @@ def load_ledger(out: Path, identity: dict[str, Any]) -> dict[Key, dict[str, Any]
             entry = json.loads(line)
             key = (entry["method"], int(entry["seed"]), int(entry["run_budget"]))
             if not (isinstance(entry["rows"], int) and isinstance(entry["sha256"], str)
-                    and isinstance(entry["wall_s"], dict) and isinstance(entry["learner_s"], (int, float))):
+                    and (is_wall_time_table(entry["wall_s"], identity["budgets"], key[2]) if "budgets" in identity
+                         else isinstance(entry["wall_s"], dict))
+                    and isinstance(entry["learner_s"], (int, float))):
                 raise TypeError("a field of the wrong type")
             done[key] = entry
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):

@@ -72,6 +72,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_executor_arguments(parser)
 
 
+def default_out(args: argparse.Namespace) -> str:
+    """The output folder without ``--out`` (the CLI locks and guards it like any other)."""
+    return "results/rank"
+
+
 # --------------------------------------------------------------------------- checks
 def _row(ranking: Ranking, index: int) -> dict[str, Any]:
     """One ordering's line of rank.csv (and of the checks): value, CI, top class, outcome means."""

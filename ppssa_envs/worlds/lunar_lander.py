@@ -41,6 +41,7 @@ import numpy as np
 
 from ppssa_envs.core.behavior_task import Behavior, BehaviorTask
 from ppssa_envs.core.task import OutcomeField
+from ppssa_envs.core.validation import ArgumentError, check_int, check_number
 
 __all__ = ["LunarLanderParams", "BEHAVIOR_NAMES", "HAND_DESIGNED", "make_behaviors", "LunarLanderTask",
            "landing_outcome", "require_box2d"]
@@ -69,17 +70,15 @@ class LunarLanderParams:
     pad_half_width: float = 0.2
 
     def __post_init__(self) -> None:
-        if isinstance(self.horizon, bool) or not isinstance(self.horizon, (int, np.integer)) or not 1 <= self.horizon <= 1000:
-            raise ValueError(f"horizon must be an integer in [1, 1000] (LunarLander-v3 ends at 1000), got {self.horizon!r}")
+        check_int("horizon", self.horizon, 1, 1000)  # LunarLander-v3 ends at step 1000
         for name, value in asdict(self).items():
-            if name != "horizon" and (not isinstance(value, (int, float)) or isinstance(value, bool)
-                                      or not np.isfinite(value) or value < 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            if name != "horizon":
+                check_number(name, value, 0)
 
     def replace(self, **changes: Any) -> "LunarLanderParams":
         unknown = set(changes) - set(asdict(self))
         if unknown:
-            raise ValueError(f"unknown LunarLander parameter(s) {sorted(unknown)}; known: {sorted(asdict(self))}")
+            raise ArgumentError(f"unknown LunarLander parameter(s) {sorted(unknown)}; known: {sorted(asdict(self))}")
         return replace(self, **changes)
 
 
@@ -154,7 +153,7 @@ class LunarLanderTask(BehaviorTask):
         require_box2d()
         params = LunarLanderParams() if params is None else params
         if not isinstance(params, LunarLanderParams):
-            raise TypeError(f"params must be a LunarLanderParams, got {type(params).__name__}")
+            raise ArgumentError(f"params must be a LunarLanderParams, got {type(params).__name__}")
         self.params = params.replace(**overrides) if overrides else params
         pad = self.params.pad_half_width
 

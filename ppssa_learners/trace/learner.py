@@ -95,7 +95,7 @@ import numpy as np
 from ppssa_envs.core.orderings import all_orderings, encode
 from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
 from ppssa_envs.core.trace import Trace
-from ppssa_envs.core.validation import check_number
+from ppssa_envs.core.validation import check_array, check_bool, check_number, is_integer
 from ppssa_learners.common.activation_stats import ActivationStats
 from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
@@ -411,13 +411,54 @@ class TraceLearner(Learner):
             self.seen_behaviours = np.concatenate([self.seen_behaviours, behaviours])
             self.seen_groups = np.concatenate([self.seen_groups, np.full(len(behaviours), g)])
 
+    def _load_returns(self, state) -> None:
+        """Validate and adopt the returns of part 3: the groups (distinct valid orderings, their
+        reward moments) and which orderings agree with them (or the stored episodes' patterns)."""
+        keys = state["group_keys"]
+        if not isinstance(keys, (list, tuple)):
+            raise ValueError(f"state['group_keys'] must be a list of orderings, got {keys!r}")
+        group_keys = [self.check_ordering(_ordering_list(f"state['group_keys'][{g}]", k)) for g, k in enumerate(keys)]
+        if len(set(group_keys)) != len(group_keys):
+            raise ValueError("state['group_keys'] repeats an ordering (one group per ordering played)")
+        groups = len(group_keys)
+        moments = check_array("state['group_moments']", state["group_moments"], float, (groups, 3))
+        _check_moments("state['group_moments']", moments)
+        _check_moments("state['episode_moments']", self.episode_moments[None, :])
+        _check_moments("state['reward_moments']", self.reward_moments[None, :])
+        credited, count = self.record_count, self.episode_count
+        if not np.array_equal(credited > 0, count > 0) or (count > credited).any():
+            raise ValueError("state['episode_count'] does not match state['record_count'] (an entry credited in "
+                             "k episodes has at least k records)")
+        if self.candidates is not None:
+            missing = [k for k in ("group_agrees",) if k not in state]
+            if missing:
+                raise ValueError(f"the learner state lacks {missing}")
+            agrees = check_array("state['group_agrees']", state["group_agrees"], bool,
+                                 (groups, self.candidates.shape[0]))
+            self.group_agrees = agrees
+        else:
+            missing = [k for k in ("seen_patterns", "seen_behaviours", "seen_groups") if k not in state]
+            if missing:
+                raise ValueError(f"the learner state lacks {missing}")
+            patterns = check_array("state['seen_patterns']", state["seen_patterns"], bool, (None, self.n_behaviors))
+            count = patterns.shape[0]
+            self.seen_patterns = patterns
+            self.seen_behaviours = check_array("state['seen_behaviours']", state["seen_behaviours"], np.int64,
+                                               (count,), minimum=-1, maximum=self.n_behaviors - 1)
+            self.seen_groups = check_array("state['seen_groups']", state["seen_groups"], np.int64, (count,),
+                                           minimum=0, maximum=groups - 1)
+        self.group_keys, self.group_moments = group_keys, moments
+
     # ------------------------------------------------------------------ state
+    def options(self) -> dict[str, Any]:
+        return {"selection": self.selection, "table": self.table, "thompson_scale": self.thompson_scale,
+                "uniform0": self.uniform0, "confidence": self.confidence, "sd_floor": self.sd_floor,
+                "search": self.search, "guard": self.guard}
+
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
         state.update({
-            "options": {"selection": self.selection, "table": self.table, "thompson_scale": self.thompson_scale, "uniform0": self.uniform0,
-                        "confidence": self.confidence, "sd_floor": self.sd_floor, "search": self.search,
-                        "guard": self.guard},
+            "options": self.options(),
             "record_sum": self.record_sum.copy(), "record_count": self.record_count.copy(),
             "episode_mean_sum": self.episode_mean_sum.copy(), "episode_mean_sq": self.episode_mean_sq.copy(),
             "episode_count": self.episode_count.copy(), "reward_moments": self.reward_moments.copy(),
@@ -434,6 +475,14 @@ class TraceLearner(Learner):
         return state
 
     def _load(self, state) -> None:
+        saved = state.get("options") if isinstance(state, dict) else None
+        if isinstance(saved, dict) and "form" in saved and saved.get("form") in _FORMS:
+            # a state saved before form= was split into table= and selection=: read it in the new names
+            table, selection = _FORMS[saved["form"]]
+            warnings.warn(f"a trace learner state saved with form={saved['form']!r}: read as table={table!r}, "
+                          f"selection={selection!r} (form= is deprecated)", DeprecationWarning, stacklevel=3)
+            state = {**state, "options": {**{k: v for k, v in saved.items() if k != "form"},
+                                          "table": table, "selection": selection}}
         options = self._checked_options(state, (
             "record_sum", "record_count", "episode_mean_sum", "episode_mean_sq", "episode_count", "reward_moments",
             "episode_moments", "stats", "group_keys", "group_moments", "greedy", "greedy_valid"))
@@ -452,15 +501,26 @@ class TraceLearner(Learner):
                     "record_count", "episode_count"):
             setattr(self, key, _checked_array(key, state[key], getattr(self, key)))
         self.stats.load(state["stats"])
-        self.group_keys = [tuple(int(b) for b in k) for k in state["group_keys"]]
-        self.group_moments = np.array(state["group_moments"], dtype=float).reshape(-1, 3)
-        if self.candidates is not None:
-            self.group_agrees = np.array(state["group_agrees"], dtype=bool).reshape(len(self.group_keys), -1)
-        else:
-            self.seen_patterns = np.array(state["seen_patterns"], dtype=bool).reshape(-1, self.n_behaviors)
-            self.seen_behaviours = np.array(state["seen_behaviours"], dtype=np.int64)
-            self.seen_groups = np.array(state["seen_groups"], dtype=np.int64)
-        self._greedy = None if state["greedy"] is None else tuple(int(b) for b in state["greedy"])
+        self._load_returns(state)
+        greedy = state["greedy"]
+        self._greedy = None if greedy is None else self.check_ordering(_ordering_list("state['greedy']", greedy))
         # a greedy ordering computed before saving stays: recomputing it could draw a tie again
-        self._greedy_valid = bool(state["greedy_valid"]) and self._greedy is not None
+        self._greedy_valid = check_bool("state['greedy_valid']", state["greedy_valid"]) and self._greedy is not None
         self._weights = None
+
+
+def _ordering_list(name: str, value: Any) -> list[int]:
+    """A saved ordering: a list or tuple of integers (no strings, floats or bools)."""
+    if not isinstance(value, (list, tuple, np.ndarray)) or not all(is_integer(b) for b in value):
+        raise ValueError(f"{name} must be a list of behaviour indices, got {value!r}")
+    return [int(b) for b in value]
+
+
+def _check_moments(name: str, moments: np.ndarray) -> None:
+    """Rows of (count, sum, sum of squares): a whole count >= 0, and squares that can be a sum's
+    (``count·Σx² >= (Σx)²``, up to rounding)."""
+    count, total, squares = moments.T
+    if (count < 0).any() or (count != np.round(count)).any() or (squares < 0).any():
+        raise ValueError(f"{name} must be rows of (count, sum, sum of squares) with a whole count >= 0")
+    if (count * squares < total**2 * (1 - 1e-9) - 1e-9).any() or ((count == 0) & ((total != 0) | (squares != 0))).any():
+        raise ValueError(f"{name}: a sum of squares smaller than the sum allows (not moments of any rewards)")
