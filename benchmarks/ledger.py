@@ -91,9 +91,9 @@ def read_runs(path: Path) -> dict[tuple[str, int, int], list[str]]:
     return groups
 
 
-def load_ledger(out: Path, identity: dict[str, Any]) -> dict[Key, dict[str, Any]] | None:
-    """Finished runs recorded in the ledger of ``out`` (None when there is none); a ledger
-    started with another ``identity`` is an error."""
+def ledger_lines(out: Path, identity: dict[str, Any], what: str = "comparison") -> list[str] | None:
+    """The lines of the ledger of ``out`` (None when there is none), its configuration line
+    checked: unreadable, or started with another ``identity``, is an error naming the ``what``."""
     path = out / LEDGER
     if not path.exists():
         return None
@@ -109,8 +109,18 @@ def load_ledger(out: Path, identity: dict[str, Any]) -> dict[Key, dict[str, Any]
         differ = sorted(k for k in set(expected) | set(header["config"])
                         if header["config"].get(k) != expected.get(k))
         raise BenchmarkError(
-            f"the comparison in {out} was started with other options (they differ in {', '.join(differ)}: "
+            f"the {what} in {out} was started with other options (they differ in {', '.join(differ)}: "
             f"{ {k: header['config'].get(k) for k in differ} }); resume with the same options or use another --out")
+    return lines
+
+
+def load_ledger(out: Path, identity: dict[str, Any]) -> dict[Key, dict[str, Any]] | None:
+    """Finished runs recorded in the ledger of ``out`` (None when there is none); a ledger
+    started with another ``identity`` is an error."""
+    lines = ledger_lines(out, identity)
+    if lines is None:
+        return None
+    path = out / LEDGER
     done = {}
     for number, line in enumerate(lines[1:], start=2):
         try:

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import zlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -50,7 +49,7 @@ import ppssa_learners
 from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, positive_int, prepare_out_dir,
                                write_text_atomic)
 from benchmarks.compare import check_extras, learner_seed, parse_budgets
-from benchmarks.ledger import append_synced, read_text
+from benchmarks.ledger import append_synced, ledger_lines
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from ppssa_envs.core.orderings import all_orderings, n_orderings
 from ppssa_envs.core.task import TASKS, make_task
@@ -511,21 +510,10 @@ def run_unit(unit: Unit, config: SuiteConfig, oracles: dict[str, Oracle]) -> dic
 # --------------------------------------------------------------------------- the ledger
 def _load_ledger(out: Path, identity: dict[str, Any]) -> dict[tuple[str, str, int], str] | None:
     """Finished units' ledger lines by key (None: no ledger); other options are an error."""
-    path = out / LEDGER
-    if not path.exists():
+    lines = ledger_lines(out, identity, what="suite")
+    if lines is None:
         return None
-    lines = read_text(path).splitlines(keepends=True)
-    try:
-        header = json.loads(lines[0]) if lines else None
-    except json.JSONDecodeError:
-        header = None
-    if not isinstance(header, dict) or "config" not in header:
-        raise BenchmarkError(f"{path} has no readable configuration line; rerun with --force to start afresh")
-    expected = json.loads(json.dumps(identity))
-    if header["config"] != expected:
-        differ = sorted(k for k in set(expected) | set(header["config"]) if header["config"].get(k) != expected.get(k))
-        raise BenchmarkError(f"the suite in {out} was started with other options (they differ in "
-                             f"{', '.join(differ)}); resume with the same options or use another --out")
+    path = out / LEDGER
     done = {}
     for number, line in enumerate(lines[1:], start=2):
         try:

@@ -99,6 +99,16 @@ def test_resume_with_other_options_is_refused(tmp_path):
                               resume=True))
 
 
+
+def test_a_ledger_whose_configuration_line_is_not_a_table_is_one_error(tmp_path):
+    """The ledger's header is read by the same function as compare's (``{"config": [1]}`` was a
+    traceback in the suite's own copy)."""
+    out = tmp_path / "a"
+    out.mkdir()
+    (out / "progress.jsonl").write_text('{"config": [1]}\n', encoding="utf-8")
+    with pytest.raises(BenchmarkError, match="no readable configuration line"):
+        suite.run_suite(small(tmp_path, "a", methods=("ucb1",), worlds=("synthetic-zo-n5-noise0.5",), resume=True))
+
 @needs_ray
 def test_ray_executor_gives_the_local_results(tmp_path):
     config = dict(worlds=("synthetic-fo-n5-noise0.5",), methods=("fo", "ucb1", "thompson"))
