@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import n_orderings, validate_ordering
+from ppssa_envs.core.trace import Trace
 from ppssa_envs.core.validation import check_array, check_int, check_number, check_seed, is_integer
 
 __all__ = ["Learner"]
@@ -182,6 +183,17 @@ class Learner(ABC):
                     "the trace belongs to another ordering"
                 )
         return ordering
+
+    def episode_trace(self, ordering: tuple[int, ...], info: Any) -> Trace:
+        """The :class:`~ppssa_envs.core.trace.Trace` in ``info`` of an episode played under
+        ``ordering`` (a checked :meth:`check_episode` ordering), for a learner that reads it; an
+        info without one, or a trace of another number of behaviours, is a ``ValueError``."""
+        if not isinstance(info, dict) or "trace" not in info:
+            raise ValueError("this learner needs info['trace'] (run the meta-env with record_trace=True)")
+        trace = Trace.from_mapping(ordering, info["trace"])
+        if trace.n_behaviors != self.n_behaviors:
+            raise ValueError(f"the trace has {trace.n_behaviors} behaviours, this learner {self.n_behaviors}")
+        return trace
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_behaviors={self.n_behaviors}, n_layers={self.n_layers}, seed={self.seed})"

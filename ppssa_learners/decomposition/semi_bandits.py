@@ -73,7 +73,7 @@ from ppssa_learners.common.base import Learner
 from ppssa_learners.common.objectives import DP_MAX_BEHAVIORS, DP_MAX_STATES
 from ppssa_learners.common.registry import register
 from ppssa_learners.decomposition.first_order import FirstOrderLearner
-from ppssa_learners.decomposition.value_learner import LOST_STEPS, TIES, DecompositionLearner
+from ppssa_learners.decomposition.value_learner import TIES, DecompositionLearner
 from ppssa_learners.decomposition.zero_order import ZeroOrderLearner
 
 #: the oracle enumerates the orderings up to this many (6! = 720), then uses the exact DP
@@ -320,11 +320,7 @@ class CascadeKLUCB(Learner):
 
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         ordering = self.check_episode(ordering, reward, info)
-        if not isinstance(info, dict) or "trace" not in info:
-            raise ValueError("this learner needs info['trace'] (run the meta-env with record_trace=True)")
-        trace = Trace.from_mapping(ordering, info["trace"])
-        if trace.n_behaviors != self.n_behaviors:
-            raise ValueError(f"the trace has {trace.n_behaviors} behaviours, this learner {self.n_behaviors}")
+        trace = self.episode_trace(ordering, info)
         ctrl = trace.controlling.ravel()
         seen = np.where(ctrl >= 0, ctrl + 1, self.n_layers)  # layers observed per step: down to the click
         layers = np.arange(self.n_layers)

@@ -173,11 +173,7 @@ class DecompositionLearner(Learner):
 
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         ordering = self.check_episode(ordering, reward, info)
-        if not isinstance(info, dict) or "trace" not in info:
-            raise ValueError("this learner needs info['trace'] (run the meta-env with record_trace=True)")
-        trace = Trace.from_mapping(ordering, info["trace"])
-        if trace.n_behaviors != self.n_behaviors:
-            raise ValueError(f"the trace has {trace.n_behaviors} behaviours, this learner {self.n_behaviors}")
+        trace = self.episode_trace(ordering, info)
         step_entries = self._entries(ordering, trace)  # (steps, robots)
         entries = step_entries.ravel()  # records in time order, then robot
         rewards = trace.reward.ravel()
