@@ -21,7 +21,7 @@ from ppssa_envs.core.task import Task
 from ppssa_envs.core.orderings import all_orderings, n_orderings
 from ppssa_envs.core.seeding import episode_uniforms
 from ppssa_envs.core.validation import check_int, check_number
-from ppssa_envs.synthetic.paper_shapes import SyntheticTask
+from ppssa_envs.synthetic.paper_shapes import SyntheticTask, instance_sizes
 
 __all__ = ["EnumeratedSyntheticTask", "MAX_ENUMERATED"]
 
@@ -61,12 +61,8 @@ class EnumeratedSyntheticTask(Task):
                  noise: float = 0.5, p_low: float = 0.1, p_high: float = 0.6, reward_scale: float = 1.0,
                  idle_reward: float = 0.0, horizon: int = 20, robots: int = 1) -> None:
         # the same checks as SyntheticTask's, in its words
-        n = check_int("n_behaviors", n_behaviors, 1)
-        self.n_behaviors = n
-        if n_layers is not None:
-            check_int(f"n_layers (m <= n_behaviors = {n})", n_layers, 1, n)
-        self.n_layers = n if n_layers is None else int(n_layers)
-        self.instance_seed = check_int("instance_seed", instance_seed, 0)
+        self.n_behaviors, self.n_layers, self.instance_seed = instance_sizes(n_behaviors, n_layers, instance_seed)
+        n = self.n_behaviors
         self.noise = check_number("noise (a standard deviation)", noise, 0.0)
         self.p_low = check_number("p_low (a probability)", p_low, 0.0, 1.0)
         self.p_high = check_number("p_high (a probability)", p_high, 0.0, 1.0)

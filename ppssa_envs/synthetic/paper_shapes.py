@@ -72,7 +72,7 @@ from ppssa_envs.core.orderings import n_orderings
 from ppssa_envs.core.ppssa import NO_LAYER, arbitrate
 from ppssa_envs.core.task import EpisodeBatch, OutcomeField, Task
 
-__all__ = ["SHAPES", "SyntheticInstance", "SyntheticTask"]
+__all__ = ["SHAPES", "SyntheticInstance", "SyntheticTask", "instance_sizes"]
 
 SHAPES = ("zo", "fo")
 #: the largest n for which value_by_patterns / pattern_distribution enumerate 2^n patterns
@@ -101,6 +101,16 @@ class SyntheticInstance:
     loadings: np.ndarray
     means: np.ndarray
     idle_reward: float
+
+
+
+def instance_sizes(n_behaviors: Any, n_layers: Any, instance_seed: Any) -> tuple[int, int, int]:
+    """``(n, m, instance_seed)`` of a synthetic instance, checked in the words every synthetic
+    shape uses (``m`` defaults to ``n``)."""
+    n = check_int("n_behaviors", n_behaviors, 1)
+    if n_layers is not None:
+        check_int(f"n_layers (m <= n_behaviors = {n})", n_layers, 1, n)
+    return n, n if n_layers is None else int(n_layers), check_int("instance_seed", instance_seed, 0)
 
 
 class SyntheticTask(Task):
@@ -134,12 +144,8 @@ class SyntheticTask(Task):
                  activation_probs: Any = None, correlation: float = 0.0, means: Any = None,
                  reward_scale: float = 1.0, idle_reward: float = 0.0, horizon: int = 20,
                  robots: int = 1) -> None:
-        n = check_int("n_behaviors", n_behaviors, 1)
-        self.n_behaviors = n
-        if n_layers is not None:
-            check_int(f"n_layers (m <= n_behaviors = {n})", n_layers, 1, n)
-        self.n_layers = n if n_layers is None else int(n_layers)
-        self.instance_seed = check_int("instance_seed", instance_seed, 0)
+        self.n_behaviors, self.n_layers, self.instance_seed = instance_sizes(n_behaviors, n_layers, instance_seed)
+        n = self.n_behaviors
         if shape not in SHAPES:
             raise ValueError(f"shape must be one of {SHAPES}, got {shape!r}")
         self.shape = shape
