@@ -240,6 +240,7 @@ from pettingzoo.utils.conversions import parallel_to_aec, parallel_to_aec_wrappe
 from ppssa_envs.core.validation import ArgumentError
 from ppssa_envs.lifting import simulator as task
 from ppssa_envs.lifting.rendering import LiftingWindow, draw_lifting_frame
+from ppssa_envs.lifting.single_step import SingleEpisode
 from ppssa_envs.lifting.spec import AGENTS, INFO_KEYS, N_OBS, _float32_at_least, height_limit, observation_bounds  # noqa: F401
 
 __all__ = ["parallel_env", "env", "raw_env", "LiftingParallelEnv", "AGENTS", "height_limit",
@@ -274,7 +275,12 @@ def env(render_mode: str | None = None, params: task.LiftingParams | None = None
 
 
 class LiftingParallelEnv(ParallelEnv):
-    """Three robots lifting an object; the PettingZoo spec is the module docstring."""
+    """Three robots lifting an object; the PettingZoo spec is the module docstring.
+
+    The episode runs in :class:`~ppssa_envs.lifting.single_step.SingleEpisode` (one episode in
+    Python floats, the batch model's operations in its order: the same bits, without numpy's
+    per-call cost on arrays of three).
+    """
 
     metadata = {"name": "lifting_v1", "render_modes": ["human", "rgb_array"], "render_fps": 100,
                 "is_parallelizable": True}
@@ -298,7 +304,7 @@ class LiftingParallelEnv(ParallelEnv):
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
         self._rng: np.random.Generator | None = None  # None until reset(seed=...): fresh entropy
-        self._state: task.LiftingState | None = None
+        self._episode: SingleEpisode | None = None  # the running episode (Python floats)
         self.lost_tail_table = task.lost_tail_table(self.params)
         self.episode_seed: int | None = None
         self._window: LiftingWindow | None = None
@@ -306,6 +312,9 @@ class LiftingParallelEnv(ParallelEnv):
         limit = self.params.v_command_limit
         low, high = observation_bounds(self.params)
         self._action_high = float(_float32_at_least(limit))  # what a float32 sample can reach
+        self._command_limit = float(limit)
+        self._agent_order = tuple(self.possible_agents)  # what step() reads actions by
+        self._agent_set = frozenset(self.possible_agents)
         # one space object per agent, held in dicts (the same object on every call, as PettingZoo
         # requires, without an lru_cache on the method that would keep every env alive)
         self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
@@ -351,11 +360,10 @@ class LiftingParallelEnv(ParallelEnv):
             self.episode_seed = _fresh_episode_seed()
         else:
             self.episode_seed = int(self._rng.integers(2**63 - 1))
-        config = task.sample_episodes(np.array([self.episode_seed], dtype=np.uint64), self.params)
-        self._state = task.initial_state(config, self.params)
+        self._episode = SingleEpisode(self.episode_seed, self.params)
         self.agents = list(self.possible_agents)
         observations = self._observations()
-        info = {"episode_seed": self.episode_seed, "step": 0, "tilt": float(self._state.tilt[0]),
+        info = {"episode_seed": self.episode_seed, "step": 0, "tilt": self._episode.tilt,
                 "failed": False, "success": False, "step_reward": 0.0, "lost_steps": 0, "lost_reward": 0.0}
         infos = {agent: dict(info) for agent in self.agents}
         if self.render_mode == "human":
@@ -363,36 +371,59 @@ class LiftingParallelEnv(ParallelEnv):
         return observations, infos
 
     def step(self, actions: dict[str, Any]):
-        if self._state is None or not self.agents:
+        episode = self._episode
+        if episode is None or not self.agents:
             raise RuntimeError("step() called on an env that is not running; call reset() first")
-        command = self._command_from(actions)
-        step_reward, slipped = task.advance(self._state, command[None, :], self.params, self.lost_tail_table,
-                                            include_lost=False)
-        failed = bool(slipped[0])
-        steps = int(self._state.step[0])
-        # the lost rest of the horizon is paid on the slip step, so reward sums span the horizon
-        lost = float(self.lost_tail_table[steps]) if failed else 0.0
-        lost_steps = self.params.horizon - steps if failed else 0
-        reward = step_reward + lost if failed else step_reward
-        truncated_now = not failed and steps >= self.params.horizon
-        observations = self._observations()
-        rewards = {agent: float(reward[0, i]) for i, agent in enumerate(self.agents)}
-        terminations = {agent: failed for agent in self.agents}
-        truncations = {agent: truncated_now for agent in self.agents}
+        v0, v1, v2 = self._commands(actions)
+        r0, r1, r2, failed = episode.advance(v0, v1, v2)
+        steps = episode.step
+        agents = self.agents  # every possible agent while the episode runs (all end together)
+        if failed:  # the lost rest of the horizon is paid on the slip step, so reward sums span the horizon
+            lost = float(self.lost_tail_table[steps])
+            lost_steps = self.params.horizon - steps
+            rewards = dict(zip(agents, (r0 + lost, r1 + lost, r2 + lost)))
+            truncated_now = False
+        else:
+            lost, lost_steps = 0.0, 0
+            rewards = dict(zip(agents, (r0, r1, r2)))
+            truncated_now = steps >= self.params.horizon
+        # a new table every step: callers may keep the observations they were given
+        table = np.array(episode.observation_rows(), dtype=np.float32)
+        observations = dict(zip(agents, table))
+        terminations = dict.fromkeys(agents, failed)
+        truncations = dict.fromkeys(agents, truncated_now)
         done = failed or truncated_now
-        success = done and not failed and self._at_goal()
-        tilt = float(self._state.tilt[0])
+        success = done and not failed and episode.at_goal()
+        tilt, seed = episode.tilt, self.episode_seed
         infos = {
-            agent: {"episode_seed": self.episode_seed, "step": steps, "tilt": tilt, "failed": failed,
-                    "success": success, "step_reward": float(step_reward[0, i]), "lost_steps": lost_steps,
-                    "lost_reward": lost}
-            for i, agent in enumerate(self.agents)
+            agent: {"episode_seed": seed, "step": steps, "tilt": tilt, "failed": failed, "success": success,
+                    "step_reward": own, "lost_steps": lost_steps, "lost_reward": lost}
+            for agent, own in zip(agents, (r0, r1, r2))
         }
         if done:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return observations, rewards, terminations, truncations, infos
+
+    def _commands(self, actions: dict[str, Any]) -> list[float]:
+        """Every robot's command, float: a dict of float arrays ``(1,)`` inside the box is read
+        here with one type, shape and range check each; anything else (plain numbers, 0-d
+        arrays, bad actions and their errors) goes through :meth:`_command_from`."""
+        if type(actions) is dict and actions.keys() == self._agent_set:
+            accepted, limit = self._action_high, self._command_limit
+            command = []
+            for agent in self._agent_order:
+                value = actions[agent]
+                if type(value) is np.ndarray and value.shape == (1,) and value.dtype.char in "fd":  # float32/64
+                    v = value.item()
+                    if 0.0 <= v <= accepted:  # (False for NaN)
+                        command.append(v if v <= limit else limit)  # min(v, limit)
+                        continue
+                break
+            else:
+                return command
+        return self._command_from(actions).tolist()
 
     def _command_from(self, actions: dict[str, Any]) -> np.ndarray:
         if not isinstance(actions, dict):
@@ -434,20 +465,12 @@ class LiftingParallelEnv(ParallelEnv):
             command[i] = min(v, limit)
         return command
 
-    def _at_goal(self) -> bool:
-        z = self._state.z[0]
-        return bool((np.abs(z - self.params.z_goal) < 0.5).all() and self._state.tilt[0] < self.params.tau0)
-
     def _observation_table(self) -> np.ndarray:
         """Every robot's observation row, float64 ``(3, 5)``."""
-        s = self._state
-        lowest, highest = task.extremes(s.z[0])
-        table = np.empty((task.N_ROBOTS, N_OBS))
-        table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4] = s.z[0], s.v[0], s.tilt[0], lowest, highest
-        return table
+        return np.array(self._episode.observation_rows())
 
     def _observations(self) -> dict[str, np.ndarray]:
-        table = self._observation_table().astype(np.float32)
+        table = np.array(self._episode.observation_rows(), dtype=np.float32)
         return {agent: table[i] for i, agent in enumerate(self.possible_agents) if agent in self.agents}
 
     def exact_observations(self) -> dict[str, np.ndarray]:
@@ -456,17 +479,16 @@ class LiftingParallelEnv(ParallelEnv):
         For policies that must reproduce the batch core bit for bit (the PPSSA controller);
         the rows of all ``possible_agents``, also after the episode ended.
         """
-        if self._state is None:
+        if self._episode is None:
             raise RuntimeError("exact_observations() called before reset()")
         table = self._observation_table()
         return {agent: table[i] for i, agent in enumerate(self.possible_agents)}
 
     def exact_state(self) -> np.ndarray:
         """``state()`` in float64 (heights, velocities, tilt), as the simulation holds it."""
-        if self._state is None:
+        if self._episode is None:
             raise RuntimeError("state() called before reset()")
-        s = self._state
-        return np.concatenate([s.z[0], s.v[0], s.tilt[:1]]).astype(np.float64)
+        return np.array(self._episode.state_row(), dtype=np.float64)
 
     def state(self) -> np.ndarray:
         return self.exact_state().astype(np.float32)
@@ -474,11 +496,11 @@ class LiftingParallelEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
             return None
-        if self._state is None:
+        if self._episode is None:
             raise RuntimeError("render() called before reset()")
-        s = self._state
-        frame = draw_lifting_frame(s.z[0], float(s.tilt[0]), self.params.z_goal, self.params.tau0,
-                                   self.params.tilt_limit, bool(s.failed[0]))
+        episode = self._episode
+        frame = draw_lifting_frame(np.array(episode.z), episode.tilt, self.params.z_goal, self.params.tau0,
+                                   self.params.tilt_limit, episode.failed)
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:
