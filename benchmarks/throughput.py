@@ -479,8 +479,8 @@ BUCKETS: dict[str, str] = {
     "learner_learn": "the learners' learn*()",
     "learner_greedy": "the learners' greedy*()",
     "sb3": "Stable-Baselines3 and torch (their own code; an SB3 learner's wrapper counts as its learner's)",
-    "io": "files and output: json, csv, pathlib, the output folder's guard and atomic writes, the ledger, "
-          "print and the io/posix built-ins",
+    "io": "files and output: json, csv, pathlib, tempfile, the atomic writes (the file, not the conversions before it) and the output folder's lock, "
+          "print and the io/posix/fcntl built-ins (what reads or writes, not what it is called for)",
     "plots": "matplotlib and PIL (the figures)",
     "imports": "importing modules: importlib's machinery and everything the modules' top-level code runs "
                "(numba's, torch's and matplotlib's imports included)",
@@ -488,9 +488,8 @@ BUCKETS: dict[str, str] = {
 }
 _LEARNER_METHOD = re.compile(r"^(propose|learn|greedy)(_|$)")
 _IO_FILES = ("/json/__init__.py", "/json/encoder.py", "/json/decoder.py", "/csv.py", "/pathlib.py", "/shutil.py",
-             "/tempfile.py", "/benchmarks/ledger.py")
-_IO_COMMON = re.compile(r"^(write_\w+|atomic_write|to_jsonable|prepare_out_dir|claim_out_dir|_take_lock|"
-                        r"existing_results)$")
+             "/tempfile.py")
+_IO_COMMON = re.compile(r"^(atomic_write|prepare_out_dir|_take_lock)$")
 _IO_BUILTIN = re.compile(r"(\b_?io\.|<method '\w+' of '_io\.|posix\.|fcntl\.|builtins\.print\b|marshal\.dump)")
 _IMPORT_BUILTIN = re.compile(r"(_imp\.|marshal\.loads|builtins\.__import__)")
 #: a thread waiting for a lock: SB3's worker thread and the main thread take turns, each waiting

@@ -149,7 +149,8 @@ def test_what_runs_during_an_import_stays_import_time_and_waits_are_left_out():
     (("/site-packages/stable_baselines3/common/base_class.py", 1, "learn"), "sb3"),
     (("/site-packages/matplotlib/figure.py", 1, "savefig"), "plots"),
     (("/usr/lib/python3.11/json/encoder.py", 1, "iterencode"), "io"),
-    (("/repo/benchmarks/common.py", 1, "write_json_atomic"), "io"),
+    (("/repo/benchmarks/common.py", 1, "atomic_write"), "io"),
+    (("/repo/benchmarks/common.py", 1, "write_csv_atomic"), None),  # its conversions are not I/O
     (("/repo/benchmarks/common.py", 1, "machine_info"), None),
     (("~", 0, "<built-in method posix.fsync>"), "io"),
     (("~", 0, "<built-in method marshal.loads>"), "imports"),
