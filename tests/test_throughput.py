@@ -216,3 +216,19 @@ def test_bad_arguments_are_one_line_errors_before_any_work(tmp_path, capsys, arg
     err = capsys.readouterr().err
     assert named in err and err.count("\n") == 1 and "Traceback" not in err
     assert not (out / "throughput.json").exists()
+
+
+def test_the_markdown_report_has_a_table_per_profiled_run(quick_result):
+    _, result = quick_result
+    profile = bucket_profile(_stats({
+        ROOT: (1, 0.5, 3.0, {}),
+        SIMULATE: (2, 2.5, 2.5, {ROOT: (2, 2, 2.5, 2.5)}),
+    }))
+    result = {**result, "profile": {"reproduce": {**profile, "command": "python -m benchmarks reproduce --runs 1",
+                                                  "wall_s": 3.5}}}
+    text = throughput.render_markdown(result)
+    section = text.split("### reproduce", 1)[1]
+    assert "`python -m benchmarks reproduce --runs 1`: 3.5 s wall" in section
+    assert "| simulator | 2.50 | 83.3% | `ppssa_envs/lifting/simulator.py:130(simulate)` 2.50 s |" in section
+    assert all(f"| {bucket} |" in section for bucket in BUCKETS)
+    assert "threads waiting" not in section  # no waits in this profile
