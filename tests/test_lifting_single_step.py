@@ -230,3 +230,22 @@ def test_a_copy_taken_mid_episode_continues_the_same_episode(clone):
     for _ in range(30):
         assert_same(twin.step(actions), env.step(actions))
     assert_same(twin.reset(), env.reset())  # the seeded generator travelled too
+
+
+@pytest.mark.parametrize("container", ["reversed", "ordered", "subclass"])
+def test_action_dicts_in_another_order_or_of_another_type_play_the_same_episode(container):
+    from collections import OrderedDict
+
+    class Actions(dict):
+        pass
+
+    rng = np.random.default_rng(4)
+    new_env, old_env = both()
+
+    def actions(env, observations, step):
+        items = [(a, rng.uniform(0.0, 9.0, size=1)) for a in env.possible_agents]
+        if container == "reversed":
+            return dict(reversed(items))
+        return (OrderedDict if container == "ordered" else Actions)(items)
+
+    play_side_by_side(new_env, old_env, actions, {"seed": 9})
