@@ -249,3 +249,29 @@ def test_action_dicts_in_another_order_or_of_another_type_play_the_same_episode(
         return (OrderedDict if container == "ordered" else Actions)(items)
 
     play_side_by_side(new_env, old_env, actions, {"seed": 9})
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**64 - 1),
+       commands=st.lists(st.tuples(*[st.one_of(st.floats(-5.0, 120.0), st.sampled_from([0.0, -0.0, 100.0]))] * 3),
+                         min_size=1, max_size=40))
+def test_single_episode_advance_is_model_advance_on_a_batch_of_one(seed, commands):
+    """The step itself, against the model's batch step, for any command (negative, above the
+    limit, signed zeros: the env never sends those, the class handles them as the model does)."""
+    from ppssa_envs.lifting import model
+    from ppssa_envs.lifting.single_step import SingleEpisode
+
+    params = LiftingParams()
+    episode = SingleEpisode(seed, params)
+    state = model.initial_state(model.sample_episodes(np.array([seed], dtype=np.uint64), params), params)
+    for command in commands:
+        if not episode.running:
+            break
+        reward, slipped = model.advance(state, np.array([command]), params, include_lost=False)
+        *own, failed = episode.advance(*command)
+        assert_same(own, reward[0].tolist(), "reward")
+        assert failed is bool(slipped[0])
+        assert_same(episode.z, state.z[0].tolist(), "z")
+        assert_same(episode.v, state.v[0].tolist(), "v")
+        assert_same(episode.tilt, float(state.tilt[0]), "tilt")
+        assert (episode.step, episode.failed) == (int(state.step[0]), bool(state.failed[0]))
