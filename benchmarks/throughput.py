@@ -57,8 +57,8 @@ has it; ``--no-pin`` to skip). The work is single-threaded: elementwise numpy on
 and the compiled kernel is one thread (no ``parallel=True``); the report records the pinning
 and the thread count. The profiled runs are not pinned (their own processes).
 
-``--quick`` is a smoke run for tests (seconds: one repeat, few steps, two pairs, tiny profiled
-runs without SB3); its figures are not measurements to quote. ``--profile`` adds
+``--quick`` is a smoke run for tests (seconds: one repeat, few steps, two pairs; the tiny profiled
+runs without SB3 add about ten seconds of start-up); its figures are not measurements to quote. ``--profile`` adds
 ``throughput-profile.txt``: a cProfile of one ``simulate`` call at batch 4096 (``record="none"``)
 for each backend, sorted by own time.
 """
@@ -153,7 +153,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-run-profile", action="store_true",
                         help="skip the profile of a small reproduce and compare run")
     parser.add_argument("--quick", action="store_true",
-                        help="a smoke run of a few seconds (for tests): the options left at their defaults "
+                        help="a smoke run for tests (seconds; the two tiny profiled runs add about ten more): "
+                             "the options left at their defaults "
                              "become 1 repeat, 300 env-steps, --min-time 0.01, 2 pairs, batch sizes 1 64, and "
                              "tiny profiled runs without SB3; not figures to quote")
     parser.add_argument("--cartpole-batch", type=int, default=FULL_RECORD_BATCH, metavar="N",
