@@ -202,6 +202,20 @@ def _timed_steps(run: Any, n_steps: int) -> tuple[float, float, int]:
     return n_steps / elapsed, (n_steps / cpu_elapsed if cpu_elapsed > 0 else float("nan")), episodes
 
 
+def _interleaved_pair(pair: int, name: str, ours: Any, yardstick: Any, count: str) -> dict[str, Any]:
+    """Pair ``pair`` of an interleaved measurement: ``ours()`` and ``yardstick()`` (each returns
+    ``(rate by the wall clock, rate by CPU time, a count)``), one after the other, ours first in
+    the even pairs; the row has both, their ratios and which ran first."""
+    order = [(name, ours), ("cartpole", yardstick)]
+    if pair % 2:
+        order.reverse()
+    measured = {label: measure() for label, measure in order}
+    (rate, cpu_rate, n), (cp_rate, cp_cpu_rate, cp_n) = measured[name], measured["cartpole"]
+    return {name: rate, f"{name}_cpu": cpu_rate, f"{name}_{count}": n,
+            "cartpole": cp_rate, "cartpole_cpu": cp_cpu_rate, f"cartpole_{count}": cp_n,
+            "ratio": rate / cp_rate, "ratio_cpu_time": cpu_rate / cp_cpu_rate, "first": order[0][0]}
+
+
 def measure_single_env(n_steps: int, repeats: int, action: float) -> dict[str, Any]:
     """Env-steps/s of the PettingZoo env and of Gymnasium's CartPole-v1 single env, in
     ``repeats`` interleaved pairs of ``n_steps`` each: ``{"single_env", "cartpole_single",
@@ -241,14 +255,8 @@ def measure_single_env(n_steps: int, repeats: int, action: float) -> dict[str, A
     for pair in range(repeats):
         env.reset(seed=pair)
         cartpole.reset(seed=pair)
-        measured = {}
-        for name in (("lifting", "cartpole") if pair % 2 == 0 else ("cartpole", "lifting")):
-            measured[name] = _timed_steps(run_lifting if name == "lifting" else run_cartpole, n_steps)
-        (rate, cpu_rate, episodes), (cp_rate, cp_cpu_rate, cp_episodes) = measured["lifting"], measured["cartpole"]
-        pairs.append({"single_env": rate, "single_env_cpu": cpu_rate, "single_env_episodes": episodes,
-                      "cartpole": cp_rate, "cartpole_cpu": cp_cpu_rate, "cartpole_episodes": cp_episodes,
-                      "ratio": rate / cp_rate, "ratio_cpu_time": cpu_rate / cp_cpu_rate,
-                      "first": "single_env" if pair % 2 == 0 else "cartpole"})
+        pairs.append(_interleaved_pair(pair, "single_env", lambda: _timed_steps(run_lifting, n_steps),
+                                       lambda: _timed_steps(run_cartpole, n_steps), "episodes"))
     env.close()
     cartpole.close()
     rates = [p["single_env"] for p in pairs]
@@ -346,9 +354,9 @@ def measure_batch(batch: int, repeats: int, min_time: float, record: str = "none
     }
 
 
-def measure_cartpole_vector(num_envs: int, repeats: int, min_time: float, seed: int = 0) -> dict[str, Any]:
-    """Env-steps/s of Gymnasium's ``CartPoleVectorEnv`` under pre-drawn random actions."""
-    import gymnasium
+def _cartpole_vector_stepper(num_envs: int, seed: int) -> tuple[Any, Any]:
+    """Gymnasium's ``CartPoleVectorEnv(num_envs)``, reset and warmed up, and a call that steps it
+    once with random actions drawn beforehand (it auto-resets inside, as it comes)."""
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
     env = CartPoleVectorEnv(num_envs=num_envs)
@@ -356,12 +364,20 @@ def measure_cartpole_vector(num_envs: int, repeats: int, min_time: float, seed: 
     actions = np.random.default_rng(seed).integers(0, 2, size=(256, num_envs))
     position = [0]
 
-    def call() -> None:
+    def step() -> None:
         env.step(actions[position[0] % len(actions)])
         position[0] += 1
 
     for _ in range(20):  # warm-up
-        call()
+        step()
+    return env, step
+
+
+def measure_cartpole_vector(num_envs: int, repeats: int, min_time: float, seed: int = 0) -> dict[str, Any]:
+    """Env-steps/s of Gymnasium's ``CartPoleVectorEnv`` under pre-drawn random actions."""
+    import gymnasium
+
+    env, call = _cartpole_vector_stepper(num_envs, seed)
     rates, cpu_rates, calls = _repeat_rate(call, num_envs, repeats, min_time)
     env.close()
     return {
@@ -421,7 +437,6 @@ def measure_compiled_vs_cartpole(batch: int, pairs: int, min_time: float, seed: 
     ``CartPoleVectorEnv`` at the same batch, in ``pairs`` interleaved pairs of one
     ``min_time`` repeat each; the ratio is the median of the pairs' ratios."""
     import gymnasium
-    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
     from ppssa_envs.lifting import simulator as lifting_task
 
@@ -431,29 +446,16 @@ def measure_compiled_vs_cartpole(batch: int, pairs: int, min_time: float, seed: 
         return lifting_task.simulate(orderings, seeds, record="none", backend="compiled")
 
     env_steps = int(simulate().n_steps.sum())  # warm-up; also fixes the work
-    env = CartPoleVectorEnv(num_envs=batch)
-    env.reset(seed=seed)
-    actions = np.random.default_rng(seed).integers(0, 2, size=(256, batch))
-    position = [0]
+    env, step_cartpole = _cartpole_vector_stepper(batch, seed)
 
-    def step_cartpole() -> None:
-        env.step(actions[position[0] % len(actions)])
-        position[0] += 1
+    def one_repeat(call: Any, work: int) -> tuple[float, float, int]:
+        rates, cpu_rates, calls = _repeat_rate(call, work, 1, min_time)
+        return rates[0], cpu_rates[0], calls[0]
 
-    for _ in range(20):  # warm-up
-        step_cartpole()
     rows = []
     for pair in range(pairs):
-        measured = {}
-        for name in (("compiled", "cartpole") if pair % 2 == 0 else ("cartpole", "compiled")):
-            call, work = (simulate, env_steps) if name == "compiled" else (step_cartpole, batch)
-            rates, cpu_rates, calls = _repeat_rate(call, work, 1, min_time)
-            measured[name] = (rates[0], cpu_rates[0], calls[0])
-        (rate, cpu_rate, calls), (cp_rate, cp_cpu_rate, cp_calls) = measured["compiled"], measured["cartpole"]
-        rows.append({"compiled": rate, "compiled_cpu": cpu_rate, "compiled_calls": calls,
-                     "cartpole": cp_rate, "cartpole_cpu": cp_cpu_rate, "cartpole_calls": cp_calls,
-                     "ratio": rate / cp_rate, "ratio_cpu_time": cpu_rate / cp_cpu_rate,
-                     "first": "compiled" if pair % 2 == 0 else "cartpole"})
+        rows.append(_interleaved_pair(pair, "compiled", lambda: one_repeat(simulate, env_steps),
+                                      lambda: one_repeat(step_cartpole, batch), "calls"))
     env.close()
     return {
         "batch": batch,
