@@ -100,6 +100,7 @@ from gymnasium import spaces
 
 from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.ppssa import controlling_behavior
+from ppssa_envs.core.validation import ArgumentError
 from ppssa_envs.lifting import model as task
 from ppssa_envs.lifting.spec import INFO_KEYS, N_OBS
 from ppssa_envs.lifting.vector import INFO_DTYPES, N_ROBOTS, LiftingBatch, LiftingVectorEnv
@@ -124,6 +125,10 @@ class ArbiterBatch(LiftingBatch):
     def __init__(self, num_copies: int, params: task.LiftingParams | None = None,
                  fallback: Any = task.HAND_DESIGNED, **overrides: Any) -> None:
         super().__init__(num_copies, params, **overrides)
+        if self.params.behaviors != task.BEHAVIOR_NAMES:  # its action space is the paper's five
+            raise ArgumentError(f"the arbiter env arbitrates the paper's five behaviours "
+                                f"({', '.join(task.BEHAVIOR_NAMES)}); got LiftingParams.behaviors="
+                                f"{self.params.behaviors}: use the batch simulator for other behaviours")
         try:  # all five layers, so that one (push_more) is always active
             self.fallback = validate_ordering(fallback, N_BEHAVIORS, n_layers=N_BEHAVIORS, names=task.BEHAVIOR_NAMES)
         except ValueError as error:

@@ -46,7 +46,7 @@ class PPSSAController:
             rows = [orderings[a] for a in self.agents]
         else:
             rows = [orderings] * len(self.agents)
-        checked = [validate_ordering(r, task.N_BEHAVIORS, names=task.BEHAVIOR_NAMES) for r in rows]
+        checked = [validate_ordering(r, self.params.n_behaviors, names=self.params.behaviors) for r in rows]
         if len({len(r) for r in checked}) != 1:
             raise ValueError(f"per-robot orderings must have the same number of layers, got {checked}")
         self.orderings = np.array(checked, dtype=np.int64)  # (robots, m)
@@ -95,7 +95,7 @@ class PPSSAController:
         ``controlling`` / ``next_active`` (t, r) int, ``reward`` (t, r), ``lost_reward`` (steps
         lost after a slip,). Its ``ordering`` is robot 0's (with per-robot orderings, take each
         robot's records with :meth:`Trace.robot`)."""
-        n_robots, n = len(self.agents), task.N_BEHAVIORS
+        n_robots, n = len(self.agents), self.params.n_behaviors
         return Trace.from_arrays(
             self.orderings[0],
             np.array(self._active, dtype=bool).reshape(-1, n_robots, n),

@@ -63,8 +63,13 @@ __all__ = ["LANES", "KernelParams", "KernelOutputs", "TiltLoops", "run_episodes"
 #: loops are vector code. 16 was the fastest of 16, 32 and 64 on the development machine.
 LANES = 16
 _NO_LAYER = -1  # ppssa.NO_LAYER (not imported: keeps this module free of the rest of the package)
-# behaviour indices, as in lifting_task
+# behaviour kinds: positions in lifting.model.KNOWN_BEHAVIOR_NAMES (the paper's five first, so
+# for the paper's task a behaviour's index is its kind)
 _PUSH_MORE, _DONT_GO_FAST, _STOP_AT_GOAL, _HURRY_UP, _SLOW_DOWN = range(5)
+_CATCH_UP, _WAIT_FOR_OTHERS, _EMERGENCY_STOP, _APPROACH_GOAL = range(5, 9)
+N_KINDS = 9
+_KIND_BITS = 15  # a rank's low bits: its kind (see run_episodes)
+_LAYER_STRIDE = 16
 _PAIRWISE_BLOCK = 128  # numpy's PW_BLOCKSIZE
 _DEGREES_PER_RADIAN = 180.0 / np.pi  # numpy's rad2deg: x * (180.0 / NPY_PI)
 _U1, _U2, _U3, _U4, _U5, _U6, _U7, _U8 = (np.uint64(k) for k in range(1, 9))
@@ -84,6 +89,9 @@ class KernelParams(NamedTuple):
     v_command_limit: float
     hurry_up_literal: bool
     horizon: int
+    gap: float  # catch_up / wait_for_others
+    emergency_tilt: float  # emergency_stop
+    approach_height: float  # approach_goal: z_goal - approach_margin, as the reference computes it
     # the plane's slope through the contacts: (gx0 z0 + gx1 z1 + gx2 z2, gy0 z0 + gy1 z1 + gy2 z2);
     # scalars, not an array: an array in the tuple would be reference-counted on every call
     gx0: float
@@ -111,7 +119,7 @@ class KernelOutputs(NamedTuple):
     tilt_sum: np.ndarray  # (B,)
     final_z: np.ndarray  # (B, 3)
     final_tilt: np.ndarray  # (B,)
-    active: np.ndarray  # (B, H, 3, 5) bool
+    active: np.ndarray  # (B, H, 3, n) bool
     controlling: np.ndarray  # (B, H, 3) int64
     next_active: np.ndarray  # (B, H, 3) int64
     z: np.ndarray  # (B, H+1, 3)
@@ -291,8 +299,9 @@ def _inline_hypot_is_numpys(n: int = 50_000) -> bool:
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _select_command(behavior: int, v: float, p: KernelParams) -> float:
-    """The commanded velocity of a behaviour, (26)-(30), as lifting_task.behaviors computes it.
+def _select_command(kind: int, v: float, p: KernelParams) -> float:
+    """The commanded velocity of a behaviour kind, (26)-(30) and the extra behaviours', as
+    lifting.model.behaviors computes it.
 
     Every candidate is computed and one selected by the bits of the behaviour index: with random
     orderings the behaviour changes from robot to robot, and a branch on it (or the jump table
@@ -305,23 +314,31 @@ def _select_command(behavior: int, v: float, p: KernelParams) -> float:
         hurried = faster if faster < p.v_max else p.v_max
     slower = v - p.delta_v
     slower = slower if slower > 0.0 else 0.0  # (30)
-    # behaviour 0..4 = push_more, dont_go_fast (27), stop_at_goal (28), hurry_up, slow_down
-    low_pair = p.v_max if behavior & 1 else faster  # 1 or 0
-    high_pair = hurried if behavior & 1 else 0.0  # 3 or 2
-    below_four = high_pair if behavior & 2 else low_pair
-    return slower if behavior & 4 else below_four
+    crawl = v if v < p.delta_v else p.delta_v  # approach_goal: np.minimum(v, Δv)
+    # kind 0..4 = push_more, dont_go_fast (27), stop_at_goal (28), hurry_up, slow_down;
+    # 5..8 = catch_up (v_max), wait_for_others (0), emergency_stop (0), approach_goal
+    low_pair = p.v_max if kind & 1 else faster  # 1 or 0
+    high_pair = hurried if kind & 1 else 0.0  # 3 or 2
+    below_four = high_pair if kind & 2 else low_pair
+    fifth_pair = p.v_max if kind & 1 else slower  # 5 or 4
+    below_eight = 0.0 if kind & 2 else fifth_pair  # 6, 7 (stop) or 4, 5
+    below_eight = below_eight if kind & 4 else below_four
+    return crawl if kind & 8 else below_eight
 
 
 @numba.njit(cache=True, error_model="numpy")
-def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_table, lost, sum_plan, p,
-                 keep_trace, keep_traj, loops, out):
+def run_episodes(z0, speed_cap, tilt0, orderings, kinds, table_base, ctrl_table, next_table, lost, sum_plan,
+                 p, keep_trace, keep_traj, loops, out):
     """Run every episode of the batch to its end; fills ``out`` (:class:`KernelOutputs`).
 
     Args:
         z0, speed_cap: (B, 3) from :func:`lifting_task.sample_episodes`; tilt0: (B,) their tilt.
         orderings: (B, 3, m) int64, each robot's ordering, top layer first.
-        table_base: (B, 3) int64 offset of each robot's arbitration table in the flat tables.
-        ctrl_table, next_table: flat int64 tables, 32 patterns per ordering: controlling and next
+        kinds: (n,) int64, each behaviour index's kind (its position in
+            ``lifting.model.KNOWN_BEHAVIOR_NAMES``); the paper's task: 0..4.
+        table_base: (B, 3) int64 offset of each robot's arbitration table in the flat tables
+            (read only with keep_trace).
+        ctrl_table, next_table: flat int64 tables, 2**n patterns per ordering: controlling and next
             active layer (read for the trace; the step finds its controlling behaviour itself).
         lost: (H,) reward of a lost step k = 1..H (:func:`lifting_task.lost_step_reward`).
         sum_plan: ``pairwise_plan(H * 3)``, how numpy sums an episode's rewards.
@@ -355,7 +372,16 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
     base = np.zeros((3, lanes), dtype=np.int64)
     # rank[j, i, lane]: 8 * (the layer of behaviour j in robot i's ordering) + j, or _NOT_IN_T:
     # the controlling behaviour is the active one of least rank, its index the rank's low bits
-    rank = np.full((5, 3, lanes), _NOT_IN_T, dtype=np.int64)
+    # (16 * layer + kind: a kind in the low bits, a layer above them)
+    rank = np.full((N_KINDS, 3, lanes), _NOT_IN_T, dtype=np.int64)
+    # pattern bit of each kind: 1 << its behaviour index, 0 for a kind the task does not have
+    n_behaviors = kinds.shape[0]
+    kind_bit = np.zeros(N_KINDS, dtype=np.int64)
+    for j in range(n_behaviors):
+        kind_bit[kinds[j]] = np.int64(1) << j
+    bit_push, bit_fast, bit_goal = kind_bit[_PUSH_MORE], kind_bit[_DONT_GO_FAST], kind_bit[_STOP_AT_GOAL]
+    bit_hurry, bit_slow, bit_catch = kind_bit[_HURRY_UP], kind_bit[_SLOW_DOWN], kind_bit[_CATCH_UP]
+    bit_wait, bit_emergency, bit_approach = kind_bit[_WAIT_FOR_OTHERS], kind_bit[_EMERGENCY_STOP], kind_bit[_APPROACH_GOAL]
     layers = orderings.shape[2]
     cap = np.zeros((3, lanes))
     patterns = np.zeros((3, lanes), dtype=np.int64)
@@ -366,7 +392,7 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
     # each lane's trace and trajectory so far, written to the episode's rows when it ends: 16
     # episodes' rows written a little at every step make the stores miss the cache, one after
     # another they stream (the reward, 3 values a step, is cheaper written in place)
-    pattern_buf = np.zeros((lanes if keep_trace else 0, horizon, 3), dtype=np.uint8)
+    pattern_buf = np.zeros((lanes if keep_trace else 0, horizon, 3), dtype=np.uint16)
     traj_buf = np.zeros((lanes if keep_traj else 0, horizon + 1, 7))  # z, v, tilt
     next_episode, running, n_idle = 0, 0, lanes
 
@@ -390,12 +416,13 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
             episode[lane], step[lane] = b, 0
             for i in range(3):
                 z[i, lane], v[i, lane] = z0[b, i], 0.0
-                base[i, lane], cap[i, lane] = table_base[b, i], speed_cap[b, i]
-                for j in range(5):
+                # (without a trace the tables are not read, and table_base may be empty)
+                base[i, lane], cap[i, lane] = table_base[b, i] if keep_trace else 0, speed_cap[b, i]
+                for j in range(N_KINDS):
                     rank[j, i, lane] = _NOT_IN_T
                 for layer in range(layers):
-                    behavior = orderings[b, i, layer]
-                    rank[behavior, i, lane] = 8 * layer + behavior
+                    kind = kinds[orderings[b, i, layer]]
+                    rank[kind, i, lane] = _LAYER_STRIDE * layer + kind
             tilt[lane], max_tilt[lane], tilt_sum[lane] = tilt0[b], tilt0[b], 0.0
             if keep_traj:
                 for i in range(3):
@@ -417,6 +444,12 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                 highest = (zi > z_a) & (zi > z_c)
                 dont_go_fast, stop_at_goal = vi > p.v_max, zi >= p.z_goal
                 hurry_up, slow_down = tilted & lowest, tilted & highest
+                # the extra behaviours (lifting.model._known_behaviors): the gap to the farthest
+                # other robot (max / min exact, as numpy's z.max / z.min of all three)
+                catch_up = lowest & ((z_a if z_a > z_c else z_c) - zi > p.gap)
+                wait_for_others = highest & (zi - (z_a if z_a < z_c else z_c) > p.gap)
+                emergency_stop = tilt[lane] > p.emergency_tilt
+                approach_goal = zi > p.approach_height
                 # the controlling layer: the highest whose behaviour is active (paper §II.A);
                 # push_more is always active
                 least = rank[_PUSH_MORE, i, lane]
@@ -424,12 +457,18 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                 least = min(least, rank[_STOP_AT_GOAL, i, lane] if stop_at_goal else _NOT_IN_T)
                 least = min(least, rank[_HURRY_UP, i, lane] if hurry_up else _NOT_IN_T)
                 least = min(least, rank[_SLOW_DOWN, i, lane] if slow_down else _NOT_IN_T)
-                command = _select_command(least & 7, vi, p)
+                least = min(least, rank[_CATCH_UP, i, lane] if catch_up else _NOT_IN_T)
+                least = min(least, rank[_WAIT_FOR_OTHERS, i, lane] if wait_for_others else _NOT_IN_T)
+                least = min(least, rank[_EMERGENCY_STOP, i, lane] if emergency_stop else _NOT_IN_T)
+                least = min(least, rank[_APPROACH_GOAL, i, lane] if approach_goal else _NOT_IN_T)
+                command = _select_command(least & _KIND_BITS, vi, p)
                 # nobody active (only when push_more is not in T): the previous command stays
                 command = command if least < _NOT_IN_T else vi
-                # bit j: behaviour j active, for the trace
-                pattern = (1 | (np.int64(dont_go_fast) << _DONT_GO_FAST) | (np.int64(stop_at_goal) << _STOP_AT_GOAL)
-                           | (np.int64(hurry_up) << _HURRY_UP) | (np.int64(slow_down) << _SLOW_DOWN))
+                # bit j: behaviour j active, for the trace (a kind the task lacks has bit 0)
+                pattern = (bit_push | (bit_fast if dont_go_fast else 0) | (bit_goal if stop_at_goal else 0)
+                           | (bit_hurry if hurry_up else 0) | (bit_slow if slow_down else 0)
+                           | (bit_catch if catch_up else 0) | (bit_wait if wait_for_others else 0)
+                           | (bit_emergency if emergency_stop else 0) | (bit_approach if approach_goal else 0))
                 clipped = command if command > 0.0 else 0.0
                 clipped = clipped if clipped < p.v_command_limit else p.v_command_limit
                 limit = cap[i, lane]
@@ -528,12 +567,12 @@ def run_episodes(z0, speed_cap, tilt0, orderings, table_base, ctrl_table, next_t
                         if k < n:
                             pattern = np.int64(pattern_buf[lane, k, i])
                             at = base[i, lane] + pattern
-                            for j in range(5):
+                            for j in range(n_behaviors):
                                 out.active[b, k, i, j] = (pattern >> j) & 1 == 1
                             out.controlling[b, k, i] = ctrl_table[at]
                             out.next_active[b, k, i] = next_table[at]
                         else:
-                            for j in range(5):
+                            for j in range(n_behaviors):
                                 out.active[b, k, i, j] = False
                             out.controlling[b, k, i] = out.next_active[b, k, i] = _NO_LAYER
             if keep_traj:  # an ended episode's trajectory stays at its last state

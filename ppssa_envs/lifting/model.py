@@ -24,9 +24,15 @@ Object model, in short (docs/design.md, "The object model"):
   horizon is scored as lost (see :func:`lost_step_reward`);
 * a **fixed horizon**, so that per-step average rewards compare architectures fairly.
 
-Behaviour indices, fixed for the whole project::
+Behaviour indices of the paper's task, fixed for the whole project::
 
     0 push_more   1 dont_go_fast   2 stop_at_goal   3 hurry_up   4 slow_down
+
+More behaviours (``LiftingParams(behaviors=...)``, docs/worlds.md "Lifting with eight
+behaviours"): :data:`EXTRA_BEHAVIOR_NAMES` are four more of the paper's kind (a condition on what
+one robot measures, a velocity command); a task's behaviour ``j`` is ``params.behaviors[j]``, any
+distinct names of :data:`KNOWN_BEHAVIOR_NAMES`; the default is the paper's five, in the order
+above, and every result for it is what it was before the option existed.
 """
 
 from __future__ import annotations
@@ -46,6 +52,11 @@ __all__ = [
     "N_ROBOTS",
     "N_BEHAVIORS",
     "BEHAVIOR_NAMES",
+    "EXTRA_BEHAVIOR_NAMES",
+    "KNOWN_BEHAVIOR_NAMES",
+    "LIFTING8_BEHAVIORS",
+    "LIFTING8_HAND_DESIGNED",
+    "HAND_DESIGNED_NAMES",
     "PUSH_MORE",
     "DONT_GO_FAST",
     "STOP_AT_GOAL",
@@ -76,10 +87,36 @@ MAX_HORIZON = 100_000
 BEHAVIOR_NAMES = ("push_more", "dont_go_fast", "stop_at_goal", "hurry_up", "slow_down")
 PUSH_MORE, DONT_GO_FAST, STOP_AT_GOAL, HURRY_UP, SLOW_DOWN = range(5)
 N_BEHAVIORS = len(BEHAVIOR_NAMES)
+#: Behaviours beyond the paper's five (docs/worlds.md, "Lifting with eight behaviours"):
+#: ``catch_up`` (the lowest robot, more than ``gap`` below the highest: v <- v_max),
+#: ``wait_for_others`` (the highest robot, more than ``gap`` above the lowest: v <- 0),
+#: ``emergency_stop`` (τ > ``emergency_tilt``: v <- 0) and ``approach_goal`` (within
+#: ``approach_margin`` of the goal: v <- min(v, Δv)).
+EXTRA_BEHAVIOR_NAMES = ("catch_up", "wait_for_others", "emergency_stop", "approach_goal")
+#: every behaviour the model implements; a behaviour's position here is its *kind* (what the
+#: compiled kernel computes), its position in ``params.behaviors`` its index in orderings
+KNOWN_BEHAVIOR_NAMES = BEHAVIOR_NAMES + EXTRA_BEHAVIOR_NAMES
+#: the eight-behaviour task of the suite's ``lifting8`` worlds: the paper's five and three more
+#: (of the four, the three under which the ordering matters most: docs/worlds.md)
+LIFTING8_BEHAVIORS = BEHAVIOR_NAMES + ("wait_for_others", "emergency_stop", "approach_goal")
+#: the parameters that only the extra behaviours read: left out of ``LiftingParams.to_dict`` while
+#: the task has none of them and they are at their defaults, so that the paper task's
+#: configuration (cache keys, written results) is what it was before they existed
+_EXTENSION_FIELDS = ("behaviors", "gap", "emergency_tilt", "approach_margin")
 
 #: The hand-designed ordering (reconstructed, docs/design.md), top layer first:
 #: stop_at_goal > slow_down > hurry_up > dont_go_fast > push_more.
 HAND_DESIGNED: tuple[int, ...] = (STOP_AT_GOAL, SLOW_DOWN, HURRY_UP, DONT_GO_FAST, PUSH_MORE)
+#: A designer's first guess at an ordering of every known behaviour, top layer first: the safety
+#: stop on top, then the paper's hand-designed order with each new behaviour above its milder
+#: twin (wait_for_others above slow_down, catch_up above hurry_up) and approach_goal, which only
+#: slows a robot down, above dont_go_fast. A task with fewer behaviours takes its own in this order.
+HAND_DESIGNED_NAMES = ("emergency_stop", "stop_at_goal", "wait_for_others", "slow_down", "catch_up", "hurry_up",
+                       "approach_goal", "dont_go_fast", "push_more")
+#: the guess for :data:`LIFTING8_BEHAVIORS` (indices into it): emergency_stop > stop_at_goal >
+#: wait_for_others > slow_down > hurry_up > approach_goal > dont_go_fast > push_more
+LIFTING8_HAND_DESIGNED: tuple[int, ...] = tuple(LIFTING8_BEHAVIORS.index(name) for name in HAND_DESIGNED_NAMES
+                                                if name in LIFTING8_BEHAVIORS)
 
 
 @dataclass(frozen=True)
@@ -108,6 +145,15 @@ class LiftingParams:
         initial_height_max: initial contact heights are drawn uniformly in ``[0, this]``.
         v_command_limit: the motors accept commands in ``[0, v_command_limit]``; commands are
             clipped to it (push_more on top would otherwise grow without bound).
+        behaviors: the task's behaviours, by name, in index order: distinct names of
+            :data:`KNOWN_BEHAVIOR_NAMES` (default: the paper's five, :data:`BEHAVIOR_NAMES`).
+        gap: height difference (same unit as ``z``) beyond which ``catch_up`` (the lowest robot
+            trails the highest by more) and ``wait_for_others`` (the highest leads the lowest by
+            more) are active.
+        emergency_tilt: tilt in degrees beyond which ``emergency_stop`` is active; between
+            ``tau0`` and ``tilt_limit``.
+        approach_margin: ``approach_goal`` is active within this distance below the goal
+            (``z > z_goal - approach_margin``).
     """
 
     dt: float = 0.01
@@ -126,6 +172,10 @@ class LiftingParams:
     cg_spread: float = 0.6
     initial_height_max: float = 0.3
     v_command_limit: float = 100.0
+    behaviors: tuple[str, ...] = BEHAVIOR_NAMES
+    gap: float = 0.05
+    emergency_tilt: float = 5.5
+    approach_margin: float = 0.3
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -133,8 +183,20 @@ class LiftingParams:
             if not (is_number(value) and math.isfinite(value) and value > 0):
                 raise ValueError(f"LiftingParams.{name} must be a finite number > 0, got {value!r}")
 
+        names = self.behaviors
+        if isinstance(names, str) or not isinstance(names, (tuple, list)) or not names:
+            raise ArgumentError(f"LiftingParams.behaviors must be a non-empty sequence of behaviour names "
+                                f"(known: {', '.join(KNOWN_BEHAVIOR_NAMES)}), got {names!r}")
+        for name in names:
+            if name not in KNOWN_BEHAVIOR_NAMES:
+                raise ArgumentError(f"LiftingParams.behaviors: unknown behaviour {name!r}; known behaviours: "
+                                    f"{', '.join(KNOWN_BEHAVIOR_NAMES)}")
+        if len(set(names)) != len(names):
+            repeated = sorted({n for n in names if names.count(n) > 1})
+            raise ArgumentError(f"LiftingParams.behaviors names {repeated} more than once; each behaviour once")
+        object.__setattr__(self, "behaviors", tuple(names))  # a JSON list back to a hashable tuple
         for name in ("dt", "delta_v", "v_max", "z_goal", "tau0", "contact_radius", "tilt_limit",
-                     "v_unloaded", "v_command_limit"):
+                     "v_unloaded", "v_command_limit", "gap", "emergency_tilt", "approach_margin"):
             positive(name)
         for name in ("delta_z", "load_slowdown", "initial_height_max"):
             value = getattr(self, name)
@@ -156,6 +218,9 @@ class LiftingParams:
             raise ValueError(
                 f"LiftingParams.tilt_limit ({self.tilt_limit}) must exceed tau0 ({self.tau0})"
             )
+        if "emergency_stop" in self.behaviors and not self.tau0 < self.emergency_tilt < self.tilt_limit:
+            raise ValueError(f"LiftingParams.emergency_tilt ({self.emergency_tilt}) must lie between tau0 "
+                             f"({self.tau0}) and tilt_limit ({self.tilt_limit})")
         max_share = (1 - self.cg_spread) / N_ROBOTS + self.cg_spread
         min_cap = self.v_unloaded * (1 - self.load_slowdown * hi * max_share)
         if min_cap <= 0:
@@ -174,18 +239,45 @@ class LiftingParams:
             )
         return LiftingParams(**{**asdict(self), **changes})
 
+    @property
+    def n_behaviors(self) -> int:
+        return len(self.behaviors)
+
+    @property
+    def behavior_kinds(self) -> tuple[int, ...]:
+        """Each behaviour's position in :data:`KNOWN_BEHAVIOR_NAMES` (what the kernel computes)."""
+        return tuple(KNOWN_BEHAVIOR_NAMES.index(name) for name in self.behaviors)
+
     def to_dict(self) -> dict[str, Any]:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+        """JSON-ready fields; the extra behaviours' fields only where they matter (see
+        ``_EXTENSION_FIELDS``), so the paper task's dict is what it always was."""
+        data = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
+        if self.behaviors == BEHAVIOR_NAMES:
+            defaults = _DEFAULT_EXTENSION
+            for name in _EXTENSION_FIELDS:
+                if getattr(self, name) == defaults[name]:
+                    del data[name]
+        return data
+
+
+_DEFAULT_EXTENSION = {f.name: f.default for f in fields(LiftingParams) if f.name in _EXTENSION_FIELDS}
 
 
 # --------------------------------------------------------------------------- behaviours (26)-(30)
 @lru_cache(maxsize=64)
 def behaviors(params: LiftingParams) -> tuple[Behavior, ...]:
-    """The five behaviours of the lifting task, in index order.
+    """The task's behaviours (``params.behaviors``; default the paper's five), in index order.
 
     Each predicate and action takes keyword arrays ``z, v, tilt, lowest, highest`` (any
     broadcastable shapes; ``vectorized``); ``v`` is the robot's current commanded velocity.
+    ``catch_up`` and ``wait_for_others`` read every robot's height: their ``z`` is ``(..., 3)``.
     """
+    every = _known_behaviors(params)
+    return tuple(every[name] for name in params.behaviors)
+
+
+def _known_behaviors(params: LiftingParams) -> dict[str, Behavior]:
+    """Every behaviour of :data:`KNOWN_BEHAVIOR_NAMES` under ``params``, by name."""
     p = params
 
     def hurry(v, **_):
@@ -193,7 +285,7 @@ def behaviors(params: LiftingParams) -> tuple[Behavior, ...]:
             return np.maximum(v + p.delta_v, p.v_max)  # (29) as printed
         return np.minimum(v + p.delta_v, p.v_max)  # (29) read as min (docs/design.md)
 
-    return (
+    every = (
         Behavior("push_more", lambda v, **_: np.ones_like(v, dtype=bool),
                  lambda v, **_: v + p.delta_v, True, "(26) always active; v <- v + Δv"),
         Behavior("dont_go_fast", lambda v, **_: v > p.v_max,
@@ -204,7 +296,18 @@ def behaviors(params: LiftingParams) -> tuple[Behavior, ...]:
                  hurry, True, "(29) τ > τ0 and lowest; v <- min(v + Δv, v_max)"),
         Behavior("slow_down", lambda tilt, highest, **_: (tilt > p.tau0) & highest,
                  lambda v, **_: np.maximum(v - p.delta_v, 0.0), True, "(30) τ > τ0 and highest; v <- max(v - Δv, 0)"),
+        # the extra behaviours (not the paper's; docs/worlds.md): a gap is measured between the
+        # robot and the farthest other robot, as the kernel computes it (max / min are exact)
+        Behavior("catch_up", lambda z, lowest, **_: lowest & (z.max(axis=-1, keepdims=True) - z > p.gap),
+                 lambda v, **_: np.full_like(v, p.v_max), True, "lowest and more than gap below the highest; v <- v_max"),
+        Behavior("wait_for_others", lambda z, highest, **_: highest & (z - z.min(axis=-1, keepdims=True) > p.gap),
+                 lambda v, **_: np.zeros_like(v), True, "highest and more than gap above the lowest; v <- 0"),
+        Behavior("emergency_stop", lambda tilt, v, **_: np.broadcast_to(tilt > p.emergency_tilt, v.shape),
+                 lambda v, **_: np.zeros_like(v), True, "τ > emergency_tilt; v <- 0"),
+        Behavior("approach_goal", lambda z, **_: z > p.z_goal - p.approach_margin,
+                 lambda v, **_: np.minimum(v, p.delta_v), True, "z > z_goal - approach_margin; v <- min(v, Δv)"),
     )
+    return {b.name: b for b in every}
 
 
 # --------------------------------------------------------------------------- geometry
@@ -343,13 +446,13 @@ def observe(state: LiftingState) -> dict[str, np.ndarray]:
 
 
 def activations(obs: dict[str, np.ndarray], params: LiftingParams) -> np.ndarray:
-    """Every behaviour's activation, bool ``(..., 5)`` in behaviour-index order."""
+    """Every behaviour's activation, bool ``(..., n)`` in behaviour-index order."""
     # every observation field has the robots' shape, so every predicate returns that shape
     return np.stack([b.is_active(**obs) for b in behaviors(params)], axis=-1)
 
 
 def commands(obs: dict[str, np.ndarray], params: LiftingParams) -> np.ndarray:
-    """Every behaviour's commanded velocity, ``(..., 5)`` in behaviour-index order ((26)-(30))."""
+    """Every behaviour's commanded velocity, ``(..., n)`` in behaviour-index order ((26)-(30))."""
     return np.stack([b.act(**obs) for b in behaviors(params)], axis=-1)
 
 

@@ -34,7 +34,8 @@ from ppssa_envs.core.orderings import validate_ordering
 from ppssa_envs.core.ppssa import NO_LAYER, arbitration_tables
 from ppssa_envs.core.task import EpisodeBatch
 from ppssa_envs.lifting.model import (  # noqa: F401  (re-exported: the model's public names)
-    BEHAVIOR_NAMES, DONT_GO_FAST, HAND_DESIGNED, HURRY_UP, N_BEHAVIORS, N_ROBOTS, PUSH_MORE, SLOW_DOWN,
+    BEHAVIOR_NAMES, DONT_GO_FAST, EXTRA_BEHAVIOR_NAMES, HAND_DESIGNED, HURRY_UP, KNOWN_BEHAVIOR_NAMES,
+    HAND_DESIGNED_NAMES, LIFTING8_BEHAVIORS, LIFTING8_HAND_DESIGNED, N_BEHAVIORS, N_ROBOTS, PUSH_MORE, SLOW_DOWN,
     STOP_AT_GOAL, EpisodeConfig, LiftingParams, LiftingState, _episode_seeds, _gradient_matrix, activations,
     advance, behaviors, commands, extremes, initial_state, lost_step_reward, lost_tail_table, observe,
     sample_episodes, step_reward, tilt_degrees,
@@ -101,8 +102,10 @@ class LiftingEpisodes(EpisodeBatch):
 RESULT_FIELDS = tuple(f.name for f in fields(LiftingEpisodes) if f.name != "outcome")
 
 
-def _validated_orderings(orderings: Any, batch: int) -> np.ndarray:
-    """Orderings as a ``(batch, robots, m)`` int array (one per robot of every episode)."""
+def _validated_orderings(orderings: Any, batch: int, params: LiftingParams | None = None) -> np.ndarray:
+    """Orderings as a ``(batch, robots, m)`` int array (one per robot of every episode), of the
+    behaviours of ``params`` (default: the paper's five)."""
+    n, names = (N_BEHAVIORS, BEHAVIOR_NAMES) if params is None else (params.n_behaviors, params.behaviors)
     array = np.asarray(orderings)
     if array.ndim == 1:
         array = array[None, None, :]
@@ -114,19 +117,19 @@ def _validated_orderings(orderings: Any, batch: int) -> np.ndarray:
             f"({batch}, {N_ROBOTS}, m); got shape {array.shape}"
         )
     if not np.issubdtype(array.dtype, np.integer):  # names (or floats): validate and convert
-        rows = [validate_ordering(row.tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
-                for row in array.reshape(-1, array.shape[-1])]
+        rows = [validate_ordering(row.tolist(), n, names=names) for row in array.reshape(-1, array.shape[-1])]
         array = np.array(rows, dtype=np.int64).reshape(array.shape)
     array = np.broadcast_to(array, (batch, N_ROBOTS, array.shape[2])).astype(np.int64)
     flat = array.reshape(-1, array.shape[2])
-    if not 1 <= flat.shape[1] <= N_BEHAVIORS:  # no layers, or more than behaviours: invalid
-        validate_ordering(flat[0].tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
-    if flat.min() < 0 or flat.max() >= N_BEHAVIORS:
-        bad = flat[((flat < 0) | (flat >= N_BEHAVIORS)).any(axis=1)][0]
-        validate_ordering(bad.tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
-    valid = _ordering_tables(flat.shape[1]).row_of_key[_ordering_keys(flat)] >= 0
-    if not valid.all():  # repeated behaviours: validate_ordering says what is wrong
-        validate_ordering(flat[~valid][0].tolist(), N_BEHAVIORS, names=BEHAVIOR_NAMES)
+    if not 1 <= flat.shape[1] <= n:  # no layers, or more than behaviours: invalid
+        validate_ordering(flat[0].tolist(), n, names=names)
+    if flat.min() < 0 or flat.max() >= n:
+        bad = flat[((flat < 0) | (flat >= n)).any(axis=1)][0]
+        validate_ordering(bad.tolist(), n, names=names)
+    ordered = np.sort(flat, axis=1)
+    repeated = (ordered[:, 1:] == ordered[:, :-1]).any(axis=1)
+    if repeated.any():  # repeated behaviours: validate_ordering says what is wrong
+        validate_ordering(flat[repeated][0].tolist(), n, names=names)
     return np.ascontiguousarray(array)
 
 
@@ -166,7 +169,7 @@ def simulate(
     if backend not in BACKENDS:
         raise ValueError(f"backend must be 'auto', 'compiled' or 'numpy', got {backend!r}")
     seeds = _episode_seeds(seeds)
-    order = _validated_orderings(orderings, seeds.size)
+    order = _validated_orderings(orderings, seeds.size, params)
     config = sample_episodes(seeds, params)
     core = None if backend == "numpy" else _COMPILED_CORE.get(required=backend == "compiled")
     if core is None:
@@ -176,10 +179,12 @@ def simulate(
 
 @dataclass(frozen=True)
 class _ArbitrationTables:
-    """Arbitration as table look-ups: for every ordering of the batch's length and each of the
-    2**5 activation patterns, the controlling layer, its behaviour and the next active layer,
+    """Arbitration as table look-ups: for every distinct ordering of the batch and each of the
+    ``2**n`` activation patterns, the controlling layer, its behaviour and the next active layer,
     flattened so a step needs one gather each; ``base[b, i]`` is where robot ``i`` of episode
-    ``b`` finds its ordering's 32 entries."""
+    ``b`` finds its ordering's ``2**n`` entries. Built for the orderings the batch holds (a batch
+    of ``B`` episodes has at most ``3 B``), not for every ordering of ``m`` layers: at ``n = 8``
+    those tables would be a quarter of a gigabyte."""
 
     controlling: np.ndarray
     next_active: np.ndarray
@@ -188,49 +193,36 @@ class _ArbitrationTables:
     can_be_idle: bool  # some pattern that occurs activates no layer (push_more not in T)
 
 
-def _ordering_keys(rows: np.ndarray) -> np.ndarray:
-    """An int per ordering row ``(..., m)``: its digits in base 5."""
-    return rows @ (N_BEHAVIORS ** np.arange(rows.shape[-1], dtype=np.int64))
+def _always_active_bits(params: LiftingParams) -> int:
+    """The pattern bits that are set at every step: ``push_more``'s, where the task has it."""
+    return 1 << params.behaviors.index("push_more") if "push_more" in params.behaviors else 0
 
 
-@dataclass(frozen=True)
-class _OrderingTables:
-    """The arbitration tables of every valid ordering of ``m`` layers, built once per ``m``."""
-
-    row_of_key: np.ndarray  # (5**m,) table row of the ordering with that key, -1 if invalid
-    controlling: np.ndarray  # (P, 32) each
-    next_active: np.ndarray
-    behavior: np.ndarray
-    idle: np.ndarray  # (P,) some pattern that occurs (push_more active) activates no layer
-
-
-@lru_cache(maxsize=N_BEHAVIORS)
-def _ordering_tables(layers: int) -> _OrderingTables:
-    from ppssa_envs.core.orderings import all_orderings
-
-    every = all_orderings(N_BEHAVIORS, layers)
-    row_of_key = np.full(N_BEHAVIORS**layers, -1, dtype=np.int64)
-    row_of_key[_ordering_keys(every)] = np.arange(len(every))
-    ctrl, next_active = arbitration_tables(every, N_BEHAVIORS)  # (P, 32) each
-    behavior = np.where(ctrl >= 0, np.take_along_axis(every, np.maximum(ctrl, 0), axis=1), 0)
-    # push_more is always active, so only the odd patterns (bit PUSH_MORE set) occur
-    idle = (ctrl[:, 1::2] == NO_LAYER).any(axis=1)
-    for array in (row_of_key, ctrl, next_active, behavior, idle):
-        array.setflags(write=False)
-    return _OrderingTables(row_of_key, ctrl, next_active, behavior, idle)
-
-
-def _arbitration_tables(order: np.ndarray) -> _ArbitrationTables:
-    """The tables of the orderings of a validated ``(B, 3, m)`` batch."""
-    tables = _ordering_tables(order.shape[2])
-    rows = tables.row_of_key[_ordering_keys(order)]  # (B, 3)
+def _arbitration_tables(order: np.ndarray, params: LiftingParams | None = None) -> _ArbitrationTables:
+    """The tables of the orderings of a validated ``(B, 3, m)`` batch (of ``params``' behaviours)."""
+    params = _DEFAULT_PARAMS if params is None else params
+    n = params.n_behaviors
+    flat = order.reshape(-1, order.shape[2])
+    distinct, row = np.unique(flat, axis=0, return_inverse=True)
+    ctrl, next_active = arbitration_tables(distinct, n)  # (U, 2**n) each
+    behavior = np.where(ctrl >= 0, np.take_along_axis(distinct, np.maximum(ctrl, 0), axis=1), 0)
+    # only the patterns with the always-active bits set occur
+    always = _always_active_bits(params)
+    occurring = (np.arange(2**n) & always) == always
+    idle = (ctrl[:, occurring] == NO_LAYER).any(axis=1)
     return _ArbitrationTables(
-        controlling=tables.controlling.reshape(-1),
-        next_active=tables.next_active.reshape(-1),
-        behavior=tables.behavior.reshape(-1),
-        base=rows * 2**N_BEHAVIORS,
-        can_be_idle=bool(tables.idle[rows].any()),
+        controlling=ctrl.reshape(-1),
+        next_active=next_active.reshape(-1),
+        behavior=behavior.reshape(-1),
+        base=(row.reshape(order.shape[:2]) * 2**n).astype(np.int64),
+        can_be_idle=bool(idle.any()),
     )
+
+
+#: what the kernel is given for the tables when it records no trace (it reads none)
+_NO_TABLES = _ArbitrationTables(controlling=np.zeros(0, dtype=np.int64), next_active=np.zeros(0, dtype=np.int64),
+                                behavior=np.zeros(0, dtype=np.int64), base=np.zeros((0, N_ROBOTS), dtype=np.int64),
+                                can_be_idle=True)
 
 
 def _lost_rewards(n_steps: np.ndarray, failed: np.ndarray, params: LiftingParams) -> np.ndarray:
@@ -263,13 +255,14 @@ def _episodes(order: np.ndarray, params: LiftingParams, lost_tail: np.ndarray, r
 class _NumpyRecorder:
     """The result arrays of the numpy path: per step (padded to the horizon) and per episode."""
 
-    def __init__(self, batch: int, horizon: int, record: str, state: LiftingState) -> None:
+    def __init__(self, batch: int, horizon: int, record: str, state: LiftingState,
+                 n_behaviors: int = N_BEHAVIORS) -> None:
         self.keep_trace, self.keep_traj = record in ("full", "trace"), record == "full"
         self.reward = np.zeros((batch, horizon, N_ROBOTS))
         self.active = self.controlling = self.next_active = None
         self.z = self.v = self.tilt = None
         if self.keep_trace:
-            self.active = np.zeros((batch, horizon, N_ROBOTS, N_BEHAVIORS), dtype=bool)
+            self.active = np.zeros((batch, horizon, N_ROBOTS, n_behaviors), dtype=bool)
             self.controlling = np.full((batch, horizon, N_ROBOTS), NO_LAYER, dtype=np.int64)
             self.next_active = np.full((batch, horizon, N_ROBOTS), NO_LAYER, dtype=np.int64)
         if self.keep_traj:
@@ -314,13 +307,19 @@ def _numpy_commands(state: LiftingState, tables: _ArbitrationTables, base: np.nd
     """One step's arbitration: ``(predicates, lookup, controlling, v_command)``, arrays ``(B, 3)``."""
     obs = observe(state)
     predicates = [b.is_active(**obs) for b in behaviors(params)]
-    pattern = predicates[0].view(np.uint8).copy()  # bit j set when B_j is active (n <= 8)
-    for j in range(1, N_BEHAVIORS):
-        pattern |= predicates[j].view(np.uint8) << j
+    n = len(predicates)
+    if n <= 8:
+        pattern = predicates[0].view(np.uint8).copy()  # bit j set when B_j is active
+        for j in range(1, n):
+            pattern |= predicates[j].view(np.uint8) << j
+    else:
+        pattern = predicates[0].astype(np.uint16)
+        for j in range(1, n):
+            pattern |= predicates[j].astype(np.uint16) << j
     lookup = base + pattern  # (live, 3) index into the tables
     controlling = tables.controlling[lookup]
     behavior = tables.behavior[lookup]
-    proposals = np.stack([b.act(**obs) for b in behaviors(params)]).reshape(N_BEHAVIORS, -1)
+    proposals = np.stack([b.act(**obs) for b in behaviors(params)]).reshape(n, -1)
     chosen = proposals[behavior.ravel(), np.arange(behavior.size)].reshape(behavior.shape)
     # nobody active (possible only when push_more is not in T): the previous command stays
     v_command = np.where(controlling == NO_LAYER, state.v, chosen) if tables.can_be_idle else chosen
@@ -336,10 +335,10 @@ def _simulate_numpy(order: np.ndarray, config: EpisodeConfig, params: LiftingPar
                     record: str) -> LiftingEpisodes:
     """The reference: whole batch steps of the public step-wise functions."""
     batch, horizon = len(config), params.horizon
-    tables = _arbitration_tables(order)
+    tables = _arbitration_tables(order, params)
     state = initial_state(config, params)
     lost_tail = lost_tail_table(params)
-    out = _NumpyRecorder(batch, horizon, record, state)
+    out = _NumpyRecorder(batch, horizon, record, state, params.n_behaviors)
     # Only running episodes are simulated: ``live`` maps the rows of the working arrays (state,
     # base, the running statistics) to episodes of the batch; a slipped episode is retired from
     # them, so a step never computes an episode that has ended.
@@ -445,7 +444,8 @@ def _kernel_constants(params: LiftingParams, module: Any) -> tuple[Any, np.ndarr
         dt=float(p.dt), delta_v=float(p.delta_v), v_max=float(p.v_max), z_goal=float(p.z_goal),
         tau0=float(p.tau0), overshoot_height=float(p.z_goal + p.delta_z), tilt_limit=float(p.tilt_limit),
         v_command_limit=float(p.v_command_limit), hurry_up_literal=bool(p.hurry_up_literal),
-        horizon=int(horizon), **dict(zip(("gx0", "gx1", "gx2", "gy0", "gy1", "gy2"),
+        horizon=int(horizon), gap=float(p.gap), emergency_tilt=float(p.emergency_tilt),
+        approach_height=float(p.z_goal - p.approach_margin), **dict(zip(("gx0", "gx1", "gx2", "gy0", "gy1", "gy2"),
                                          _gradient_matrix(p.contact_radius).ravel().tolist())),
     )
     lost = lost_step_reward(np.arange(1, horizon + 1), params)
@@ -460,8 +460,9 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
     """The same as :func:`_simulate_numpy`, by :func:`ppssa_envs.lifting.kernel.run_episodes`."""
     module, loops = kernel
     batch, horizon = len(config), params.horizon
-    tables = _arbitration_tables(order)
     keep_trace, keep_traj = record in ("full", "trace"), record == "full"
+    # the kernel finds the controlling behaviour itself; the tables give only the trace's layers
+    tables = _arbitration_tables(order, params) if keep_trace else _NO_TABLES
     kernel_params, lost, lost_tail, plan = _kernel_constants(params, module)
     trace_shape = (batch, horizon, N_ROBOTS) if keep_trace else (0, 0, 0)
     traj_batch = batch if keep_traj else 0
@@ -471,14 +472,14 @@ def _simulate_compiled(order: np.ndarray, config: EpisodeConfig, params: Lifting
         reward_sum=np.empty(batch), n_steps=np.empty(batch, dtype=np.int64),
         failed=np.empty(batch, dtype=bool), fail_step=np.empty(batch, dtype=np.int64),
         max_tilt=np.empty(batch), tilt_sum=np.empty(batch), final_z=np.empty((batch, N_ROBOTS)),
-        final_tilt=np.empty(batch), active=np.empty(trace_shape + (N_BEHAVIORS,), dtype=bool),
+        final_tilt=np.empty(batch), active=np.empty(trace_shape + (params.n_behaviors,), dtype=bool),
         controlling=np.empty(trace_shape, dtype=np.int64), next_active=np.empty(trace_shape, dtype=np.int64),
         z=np.empty((traj_batch, horizon + 1, N_ROBOTS)), v=np.empty((traj_batch, horizon + 1, N_ROBOTS)),
         tilt=np.empty((traj_batch, horizon + 1)),
     )
     module.run_episodes(
         np.ascontiguousarray(config.z0, dtype=np.float64), np.ascontiguousarray(config.speed_cap, dtype=np.float64),
-        tilt_degrees(config.z0, params), order, tables.base, tables.controlling, tables.next_active,
+        tilt_degrees(config.z0, params), order, np.array(params.behavior_kinds, dtype=np.int64), tables.base, tables.controlling, tables.next_active,
         lost, plan, kernel_params, keep_trace, keep_traj, loops, out,
     )
     return _episodes(

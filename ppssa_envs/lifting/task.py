@@ -14,6 +14,13 @@ from ppssa_envs.core.task import EpisodeBatch, OutcomeField, Task
 __all__ = ["LiftingTask"]
 
 
+def _hand_designed(names: tuple[str, ...]) -> tuple[int, ...]:
+    """The hand-designed ordering of a task with other behaviours than the paper's five: the
+    designer's guess over every known behaviour (:data:`~ppssa_envs.lifting.model.HAND_DESIGNED_NAMES`)
+    restricted to the task's."""
+    return tuple(names.index(name) for name in lifting_task.HAND_DESIGNED_NAMES if name in names)
+
+
 class LiftingTask(Task):
     """The three-robot lifting task (:mod:`ppssa_envs.lifting.simulator`) as a meta-env task.
 
@@ -43,6 +50,11 @@ class LiftingTask(Task):
             raise ArgumentError(f"params must be a LiftingParams (or pass its fields as keywords, e.g. "
                              f"delta_z=0.05), got {type(params).__name__}")
         self.params = params.replace(**overrides) if overrides else params
+        # the behaviours are the parameters' (LiftingParams.behaviors, default the paper's five)
+        self.behavior_names = self.params.behaviors
+        self.n_behaviors = self.params.n_behaviors
+        if self.behavior_names != lifting_task.BEHAVIOR_NAMES:
+            self.hand_designed = _hand_designed(self.behavior_names)
 
     @property
     def horizon(self) -> int:
