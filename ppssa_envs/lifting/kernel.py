@@ -382,6 +382,9 @@ def run_episodes(z0, speed_cap, tilt0, orderings, kinds, table_base, ctrl_table,
     bit_push, bit_fast, bit_goal = kind_bit[_PUSH_MORE], kind_bit[_DONT_GO_FAST], kind_bit[_STOP_AT_GOAL]
     bit_hurry, bit_slow, bit_catch = kind_bit[_HURRY_UP], kind_bit[_SLOW_DOWN], kind_bit[_CATCH_UP]
     bit_wait, bit_emergency, bit_approach = kind_bit[_WAIT_FOR_OTHERS], kind_bit[_EMERGENCY_STOP], kind_bit[_APPROACH_GOAL]
+    extended = (bit_catch | bit_wait | bit_emergency | bit_approach) != 0  # some extra behaviour
+    extra_least = np.full((3, lanes), _NOT_IN_T, dtype=np.int64)  # stays so without one
+    extra_pattern = np.zeros((3, lanes), dtype=np.int64)
     layers = orderings.shape[2]
     cap = np.zeros((3, lanes))
     patterns = np.zeros((3, lanes), dtype=np.int64)
@@ -432,7 +435,32 @@ def run_episodes(z0, speed_cap, tilt0, orderings, kinds, table_base, ctrl_table,
         if running == 0:
             break
 
-        # 1. arbitration, commands (26)-(30), dynamics: no branches on data, no table look-ups
+        # 1a. the extra behaviours (lifting.model._known_behaviors), only in a task that has
+        # some: their least rank and pattern bits, which 1b folds in (a pass of its own, so that
+        # the paper's task pays two loads for them, not their conditions)
+        if extended:
+            for i in range(3):
+                a, c = (i + 1) % 3, (i + 2) % 3
+                for lane in range(lanes):
+                    zi, z_a, z_c = z[i, lane], z[a, lane], z[c, lane]
+                    lowest = (zi < z_a) & (zi < z_c)
+                    highest = (zi > z_a) & (zi > z_c)
+                    # the gap to the farthest other robot (max / min exact, as numpy's z.max /
+                    # z.min of all three)
+                    catch_up = lowest & ((z_a if z_a > z_c else z_c) - zi > p.gap)
+                    wait_for_others = highest & (zi - (z_a if z_a < z_c else z_c) > p.gap)
+                    emergency_stop = tilt[lane] > p.emergency_tilt
+                    approach_goal = zi > p.approach_height
+                    least = rank[_CATCH_UP, i, lane] if catch_up else _NOT_IN_T
+                    least = min(least, rank[_WAIT_FOR_OTHERS, i, lane] if wait_for_others else _NOT_IN_T)
+                    least = min(least, rank[_EMERGENCY_STOP, i, lane] if emergency_stop else _NOT_IN_T)
+                    least = min(least, rank[_APPROACH_GOAL, i, lane] if approach_goal else _NOT_IN_T)
+                    extra_least[i, lane] = least
+                    extra_pattern[i, lane] = ((bit_catch if catch_up else 0) | (bit_wait if wait_for_others else 0)
+                                              | (bit_emergency if emergency_stop else 0)
+                                              | (bit_approach if approach_goal else 0))
+
+        # 1b. arbitration, commands (26)-(30), dynamics: no branches on data, no table look-ups
         # (a gather each), so that the compiler makes vector code of the lane loop
         for i in range(3):
             a, c = (i + 1) % 3, (i + 2) % 3
@@ -444,31 +472,19 @@ def run_episodes(z0, speed_cap, tilt0, orderings, kinds, table_base, ctrl_table,
                 highest = (zi > z_a) & (zi > z_c)
                 dont_go_fast, stop_at_goal = vi > p.v_max, zi >= p.z_goal
                 hurry_up, slow_down = tilted & lowest, tilted & highest
-                # the extra behaviours (lifting.model._known_behaviors): the gap to the farthest
-                # other robot (max / min exact, as numpy's z.max / z.min of all three)
-                catch_up = lowest & ((z_a if z_a > z_c else z_c) - zi > p.gap)
-                wait_for_others = highest & (zi - (z_a if z_a < z_c else z_c) > p.gap)
-                emergency_stop = tilt[lane] > p.emergency_tilt
-                approach_goal = zi > p.approach_height
                 # the controlling layer: the highest whose behaviour is active (paper §II.A);
                 # push_more is always active
-                least = rank[_PUSH_MORE, i, lane]
+                least = min(rank[_PUSH_MORE, i, lane], extra_least[i, lane])
                 least = min(least, rank[_DONT_GO_FAST, i, lane] if dont_go_fast else _NOT_IN_T)
                 least = min(least, rank[_STOP_AT_GOAL, i, lane] if stop_at_goal else _NOT_IN_T)
                 least = min(least, rank[_HURRY_UP, i, lane] if hurry_up else _NOT_IN_T)
                 least = min(least, rank[_SLOW_DOWN, i, lane] if slow_down else _NOT_IN_T)
-                least = min(least, rank[_CATCH_UP, i, lane] if catch_up else _NOT_IN_T)
-                least = min(least, rank[_WAIT_FOR_OTHERS, i, lane] if wait_for_others else _NOT_IN_T)
-                least = min(least, rank[_EMERGENCY_STOP, i, lane] if emergency_stop else _NOT_IN_T)
-                least = min(least, rank[_APPROACH_GOAL, i, lane] if approach_goal else _NOT_IN_T)
                 command = _select_command(least & _KIND_BITS, vi, p)
                 # nobody active (only when push_more is not in T): the previous command stays
                 command = command if least < _NOT_IN_T else vi
                 # bit j: behaviour j active, for the trace (a kind the task lacks has bit 0)
                 pattern = (bit_push | (bit_fast if dont_go_fast else 0) | (bit_goal if stop_at_goal else 0)
-                           | (bit_hurry if hurry_up else 0) | (bit_slow if slow_down else 0)
-                           | (bit_catch if catch_up else 0) | (bit_wait if wait_for_others else 0)
-                           | (bit_emergency if emergency_stop else 0) | (bit_approach if approach_goal else 0))
+                           | (bit_hurry if hurry_up else 0) | (bit_slow if slow_down else 0) | extra_pattern[i, lane])
                 clipped = command if command > 0.0 else 0.0
                 clipped = clipped if clipped < p.v_command_limit else p.v_command_limit
                 limit = cap[i, lane]

@@ -203,7 +203,11 @@ def _arbitration_tables(order: np.ndarray, params: LiftingParams | None = None) 
     params = _DEFAULT_PARAMS if params is None else params
     n = params.n_behaviors
     flat = order.reshape(-1, order.shape[2])
-    distinct, row = np.unique(flat, axis=0, return_inverse=True)
+    # the distinct orderings, by their digits in base n (an int64 for n, m <= 9: one sort of
+    # ints, several times faster than np.unique(axis=0) on the rows)
+    keys = flat @ (n ** np.arange(flat.shape[1], dtype=np.int64))
+    _, first, row = np.unique(keys, return_index=True, return_inverse=True)
+    distinct = flat[first]
     ctrl, next_active = arbitration_tables(distinct, n)  # (U, 2**n) each
     behavior = np.where(ctrl >= 0, np.take_along_axis(distinct, np.maximum(ctrl, 0), axis=1), 0)
     # only the patterns with the always-active bits set occur
