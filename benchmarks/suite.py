@@ -1,6 +1,6 @@
 """The suite: every method on every world of a declared list (``docs/suite.md``).
 
-``python -m benchmarks suite [--worlds W,...] [--methods M,...] [--seeds 20] [--budgets 50,200,1000]
+``python -m benchmarks suite [--worlds W,...] [--methods M,...] [--runs 20] [--budgets 50,200,1000]
 [--quick] [--executor local|ray] [--resume] [--out results/suite]``
 
 Every world is declared once, in :data:`WORLDS` below: a registered task, its keyword arguments,
@@ -50,9 +50,11 @@ from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, po
                                write_text_atomic)
 from benchmarks.compare import check_extras, learner_seed, parse_budgets
 from benchmarks.ledger import append_synced, ledger_lines
+from benchmarks.options import add_deprecated_alias
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from ppssa_envs.core.orderings import all_orderings, n_orderings
 from ppssa_envs.core.task import TASKS, make_task
+from ppssa_envs.lifting.model import LIFTING8_BEHAVIORS
 from ppssa_learners.common.loop import episode_seed_table, run_learning
 
 HELP = "every method on every world of a declared list: regret, top class, cumulative regret, rliable aggregates"
@@ -60,7 +62,8 @@ HELP = "every method on every world of a declared list: regret, top class, cumul
 FORMAT_VERSION = 1
 LEDGER = "progress.jsonl"
 DEFAULT_BUDGETS = (50, 200, 1000)
-DEFAULT_SEEDS = 20
+DEFAULT_RUNS = 20
+DEFAULT_SEEDS = DEFAULT_RUNS  # the name before --seeds became --runs
 #: a world's exact oracle enumerates every ordering up to this many (8!); beyond, task.best()
 ENUMERATE_LIMIT = 40_320
 #: where a missing extra comes from
@@ -116,6 +119,11 @@ def _declare() -> tuple[World, ...]:
     worlds: list[World] = []
     for dz in (0.2, 0.05):
         worlds.append(World(f"lifting-dz{dz:g}", "lifting", {"delta_z": dz}, oracle_episodes=500, quick=dz == 0.2))
+    # lifting with eight behaviours (docs/worlds.md): 8! = 40 320 orderings, ranked exhaustively on
+    # 200 common episodes by the compiled kernel (about 40 s here); the decomposition learners
+    # enumerate 8! orderings per greedy call, so 200 episodes, as the synthetic worlds from n = 7
+    worlds.append(World("lifting8-dz0.2", "lifting", {"delta_z": 0.2, "behaviors": list(LIFTING8_BEHAVIORS)},
+                        max_episodes=200, oracle_episodes=200))
     for shape in ("zo", "fo"):
         for n in SYNTHETIC_SIZES:
             for noise in SYNTHETIC_NOISES:
@@ -126,7 +134,7 @@ def _declare() -> tuple[World, ...]:
         for n in NEW_SHAPE_SIZES:
             worlds.append(World(f"{task.removeprefix('synthetic-')}-n{n}", task,
                                 {"n_behaviors": n, "instance_seed": 0, "noise": 0.5, "horizon": 20}))
-    shifted = ["lifting-dz0.2", "lifting-dz0.05"] + [f"synthetic-{s}-n{n}-noise0.5" for s in ("zo", "fo")
+    shifted = ["lifting-dz0.2", "lifting-dz0.05", "lifting8-dz0.2"] + [f"synthetic-{s}-n{n}-noise0.5" for s in ("zo", "fo")
                                                     for n in (5, 7)]
     shifted += [f"{t.removeprefix('synthetic-')}-n{n}" for t in NEW_SHAPES for n in NEW_SHAPE_SIZES]
     by_name = {w.name: w for w in worlds}
@@ -150,7 +158,7 @@ WORLDS: tuple[World, ...] = _declare()
 WORLD_NAMES = tuple(w.name for w in WORLDS)
 _BY_NAME = {w.name: w for w in WORLDS}
 #: ``--quick``: a handful of worlds, few seeds, short budgets, the methods that need no extra
-QUICK = {"seeds": 3, "budgets": (10, 30), "oracle_episodes": 100, "bootstrap_reps": 200}
+QUICK = {"runs": 3, "budgets": (10, 30), "oracle_episodes": 100, "bootstrap_reps": 200}
 DEFAULT_BOOTSTRAP_REPS = 2000
 
 
@@ -213,7 +221,12 @@ class Oracle:
     exhaustive ranking's (``kind="ranking"``: ``mean`` and ``top`` per ordering index).
 
     ``best_value`` and ``random_value`` (the mean value of a uniformly random ordering) set the
-    normalisation ``(V* - V) / (V* - V_rand)``; ``top_class_size`` is ``None`` where unknown.
+    normalisation ``(V* - V) / (V* - V_rand)``; ``top_class_size`` is ``None`` where unknown, as
+    are ``within_5pct`` (how many orderings have a normalised regret <= 0.05: how saturated the
+    world is) where not every ordering's value is known, ``top_class_behaviours`` (how many
+    distinct per-episode reward rows the top class holds: orderings that play every common
+    episode alike are behavioural clones) where the oracle is not a ranking, and ``oracle_s``
+    (seconds the ranking took when computed, here or before its cache was written).
     """
 
     kind: str
@@ -226,12 +239,24 @@ class Oracle:
     mean: np.ndarray | None = None
     top: np.ndarray | None = None
     n_episodes: int | None = None
+    within_5pct: int | None = None
+    top_class_behaviours: int | None = None
+    oracle_s: float | None = None
 
     def info(self, names: Sequence[str]) -> dict[str, Any]:
         return {"kind": self.kind, "best": ">".join(names[b] for b in self.best), "best_value": self.best_value,
                 "random_value": self.random_value, "random_value_is_exact": self.random_is_exact,
                 "top_class_size": self.top_class_size, "n_orderings": self.n_orderings,
-                "oracle_episodes": self.n_episodes}
+                "oracle_episodes": self.n_episodes, "within_5pct": self.within_5pct,
+                "top_class_behaviours": self.top_class_behaviours, "oracle_s": self.oracle_s}
+
+
+def _within_5pct(values: np.ndarray, best: float, random: float) -> int:
+    """How many of ``values`` have a normalised regret ``(best - v) / (best - random)`` <= 0.05."""
+    from benchmarks.suite_report import WITHIN
+
+    spread = best - random
+    return int((values >= best).sum()) if spread <= 0 else int(((best - values) / spread <= WITHIN).sum())
 
 
 def exact_value_function(task: Any) -> Callable[[np.ndarray], np.ndarray] | None:
@@ -266,7 +291,8 @@ def build_oracle(w: World, task: Any, oracle_episodes: int | None, seed: int, ca
             best = int(np.argmax(values))
             return Oracle("exact", float(values[best]), float(values.mean()),
                           tuple(int(b) for b in all_orderings(n)[best]),
-                          int(_exact_top(values, float(values[best])).sum()), count, True)
+                          int(_exact_top(values, float(values[best])).sum()), count, True,
+                          within_5pct=_within_5pct(values, float(values[best]), float(values.mean())))
         best_ordering = tuple(int(b) for b in task.best()[0])
         best_value = float(values_of(np.array([best_ordering]))[0])
         rng = np.random.default_rng(seed)  # a random ordering's mean value, over 4096 random orderings
@@ -279,9 +305,13 @@ def build_oracle(w: World, task: Any, oracle_episodes: int | None, seed: int, ca
                        or DEFAULT_ORACLE_EPISODES)
     ranking = exhaustive_ranking(n_episodes=int(oracle_episodes), seed=seed, cache_dir=cache_dir, progress=progress,
                                  task=task, executor=executor)
-    return Oracle("ranking", ranking.best_value, float(ranking.mean.mean()), ranking.best,
+    random_value = float(ranking.mean.mean())
+    clones = len(np.unique(ranking.rewards[ranking.top_class], axis=0))
+    return Oracle("ranking", ranking.best_value, random_value, ranking.best,
                   ranking.top_class_size, count, True, mean=ranking.mean, top=ranking.top_class,
-                  n_episodes=ranking.n_episodes)
+                  n_episodes=ranking.n_episodes, within_5pct=_within_5pct(ranking.mean, ranking.best_value, random_value),
+                  top_class_behaviours=clones,
+                  oracle_s=None if ranking.elapsed_s is None else round(float(ranking.elapsed_s), 1))
 
 
 def _values(oracle: Oracle, task: Any, orderings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -305,7 +335,7 @@ class SuiteConfig:
 
     worlds: tuple[str, ...] = WORLD_NAMES
     methods: tuple[str, ...] = field(default_factory=lambda: tuple(ppssa_learners.available()))
-    seeds: int = DEFAULT_SEEDS
+    runs: int = DEFAULT_RUNS  # learning runs per method and world (--runs)
     budgets: tuple[int, ...] = DEFAULT_BUDGETS
     seed: int = 0
     oracle_episodes: int | None = None  # None: each world's declared number
@@ -326,7 +356,7 @@ class SuiteConfig:
             world(name)  # names the known ones
         self.methods = tuple(parse_list(",".join(self.methods), ppssa_learners.available(), "method"))
         self.budgets = parse_budgets(self.budgets)
-        for name in ("seeds", "bootstrap_reps") + (("oracle_episodes",) if self.oracle_episodes is not None else ()):
+        for name in ("runs", "bootstrap_reps") + (("oracle_episodes",) if self.oracle_episodes is not None else ()):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise BenchmarkError(f"{name} must be an integer >= 1, got {value!r}")
@@ -336,8 +366,8 @@ class SuiteConfig:
     def world_list(self) -> list[World]:
         return [world(name) for name in self.worlds]
 
-    def seeds_of(self, w: World) -> int:
-        return min(self.seeds, w.max_seeds or self.seeds)
+    def runs_of(self, w: World) -> int:
+        return min(self.runs, w.max_seeds or self.runs)
 
     def budgets_of(self, w: World) -> tuple[int, ...]:
         return tuple(sorted({min(b, w.max_episodes or b) for b in self.budgets}))
@@ -345,7 +375,7 @@ class SuiteConfig:
     def identity(self) -> dict[str, Any]:
         """What determines the results: a resumed run must have the same."""
         return {"format": FORMAT_VERSION, "worlds": [world(n).declaration() for n in self.worlds],
-                "methods": list(self.methods), "seeds": self.seeds, "budgets": list(self.budgets),
+                "methods": list(self.methods), "runs": self.runs, "budgets": list(self.budgets),
                 "seed": self.seed, "oracle_episodes": self.oracle_episodes, "quick": self.quick}
 
 
@@ -368,12 +398,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "registered here; those that are not are skipped and listed)")
     parser.add_argument("--methods", default=None, metavar="M,M,...",
                         help="methods, comma-separated, or 'all' (default: every registered learner)")
-    parser.add_argument("--seeds", type=positive_int, default=None,
-                        help=f"learning runs per method and world (default {DEFAULT_SEEDS}; capped per world)")
+    parser.add_argument("--runs", type=positive_int, default=None,
+                        help=f"learning runs per method and world (default {DEFAULT_RUNS}; capped per world)")
+    add_deprecated_alias(parser, "--seeds", "--runs", "runs", type=positive_int)
     parser.add_argument("--budgets", default=None, metavar="B,B,...",
                         help="budgets in episodes (default 50,200,1000; capped per world)")
     parser.add_argument("--quick", action="store_true",
-                        help=f"CI-sized: the quick worlds, {QUICK['seeds']} seeds, budgets "
+                        help=f"CI-sized: the quick worlds, {QUICK['runs']} runs, budgets "
                              f"{','.join(map(str, QUICK['budgets']))}, methods without an extra")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="base seed (default 0)")
     parser.add_argument("--oracle-episodes", type=positive_int, default=None,
@@ -400,10 +431,10 @@ def config_from_args(args: argparse.Namespace) -> SuiteConfig:
     methods = parse_list(args.methods, known_methods, "method") if args.methods is not None else default_methods
     budgets = parse_budgets(args.budgets) if args.budgets is not None else (
         QUICK["budgets"] if args.quick else DEFAULT_BUDGETS)
-    seeds = args.seeds if args.seeds is not None else (QUICK["seeds"] if args.quick else DEFAULT_SEEDS)
+    runs = args.runs if args.runs is not None else (QUICK["runs"] if args.quick else DEFAULT_RUNS)
     oracle_episodes = args.oracle_episodes if args.oracle_episodes is not None else (
         QUICK["oracle_episodes"] if args.quick else None)
-    return SuiteConfig(worlds=tuple(worlds), methods=tuple(methods), seeds=seeds, budgets=tuple(budgets),
+    return SuiteConfig(worlds=tuple(worlds), methods=tuple(methods), runs=runs, budgets=tuple(budgets),
                        seed=args.seed, oracle_episodes=oracle_episodes, explicit_worlds=args.worlds is not None,
                        explicit_methods=args.methods is not None, quick=args.quick, out=args.out,
                        cache_dir=args.cache_dir, resume=args.resume, progress=not args.no_progress,
@@ -466,7 +497,7 @@ def plan(config: SuiteConfig, n_behaviors: dict[str, int]) -> tuple[list[Unit], 
                 skipped[f"{w.name}/{method}"] = problem
                 continue
             run_budgets = budgets if ppssa_learners.spec(method).budget_dependent else (max(budgets),)
-            units += [Unit(w.name, method, b, config.seeds_of(w)) for b in run_budgets]
+            units += [Unit(w.name, method, b, config.runs_of(w)) for b in run_budgets]
     return units, skipped
 
 
@@ -596,7 +627,7 @@ def run_suite(config: SuiteConfig, on_unit: Callable[[Unit], None] | None = None
         worlds_info[name] = {**w.declaration(), "n_behaviors": task.n_behaviors,
                              "behavior_names": list(task.behavior_names),
                              "controlling_sequence_reward": controlling_sequence_reward(task),
-                             "seeds": config.seeds_of(w), "budgets": list(config.budgets_of(w)),
+                             "seeds": config.runs_of(w), "budgets": list(config.budgets_of(w)),
                              "oracle": oracles[name].info(task.behavior_names)}
     summary = suite_report.write_outputs(out, config, worlds_info, records,
                                          skipped={"worlds": skipped_worlds, "pairs": skipped_pairs})

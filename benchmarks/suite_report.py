@@ -330,14 +330,14 @@ def render(summary: dict[str, Any], short: bool = False) -> str:
              "('> b': not reached by half the runs); cumulative: Σ (V* - V(played)) / (V* - V_rand) over the "
              "budget's episodes. Definitions: docs/suite.md.", "",
              "## Worlds", "",
-             "| world | task | n | shift | oracle | best | V* | V_rand | top class | reward of the controlling "
-             "sequence | seeds | budgets |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| world | task | n | shift | oracle | best | V* | V_rand | top class | orderings within 5% | reward of "
+             "the controlling sequence | seeds | budgets |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, w in summary["worlds"].items():
         o = w["oracle"]
         oracle = "exact" if o["kind"] == "exact" else f"ranking, {o['oracle_episodes']} episodes"
         lines.append(f"| {name} | {w['task']} | {w['n_behaviors']} | {w['shift']:g} | {oracle} | `{o['best']}` | "
                      f"{o['best_value']:.4f} | {o['random_value']:.4f} | {_fmt(o['top_class_size'])} | "
-                     f"{_fmt(w['controlling_sequence_reward'])} | {w['seeds']} | {w['budgets']} |")
+                     f"{_fmt(o.get('within_5pct'))} | {_fmt(w['controlling_sequence_reward'])} | {w['seeds']} | {w['budgets']} |")
     lines.append("")
     for name in summary["worlds"]:
         lines += [f"## {name}", "", "| method | budget | seeds | simple regret [95% CI] | within 5% | top | "
@@ -441,7 +441,7 @@ def write_outputs(out: Path, config: Any, worlds: dict[str, Any], records: Seque
     budgets = sorted({int(b) for r in records for run in r["runs"] for b in run["budgets"]})
     table = summarise(records, seed=config.seed)
     summary = {
-        "protocol": {"worlds": list(worlds), "methods": methods, "seeds": config.seeds,
+        "protocol": {"worlds": list(worlds), "methods": methods, "seeds": config.runs,
                      "budgets": list(config.budgets), "seed": config.seed, "quick": config.quick,
                      "bootstrap_reps": config.bootstrap_reps, "within": WITHIN},
         "worlds": worlds, "table": table, "best_per_world": best_per_world(table),

@@ -25,7 +25,7 @@ rliable = pytest.importorskip("rliable", reason="the suite extra is not installe
 OUTPUTS = ("summary.json", "table.md", "table.csv", "runs.csv", "curves.csv", "progress.jsonl", "curves.png",
            "performance_profile.png")
 SMALL = dict(worlds=("synthetic-zo-n5-noise0.5", "synthetic-fo-n5-noise0.5"), methods=("zo", "trace", "ucb1", "random"),
-             seeds=3, budgets=(4, 12), bootstrap_reps=20, progress=False)
+             runs=3, budgets=(4, 12), bootstrap_reps=20, progress=False)
 
 
 def small(tmp_path: Path, name: str, **changes) -> suite.SuiteConfig:
@@ -94,8 +94,8 @@ def test_resume_after_an_interrupt_gives_byte_identical_files(tmp_path):
 
 def test_resume_with_other_options_is_refused(tmp_path):
     suite.run_suite(small(tmp_path, "a", methods=("ucb1",), worlds=("synthetic-zo-n5-noise0.5",)))
-    with pytest.raises(BenchmarkError, match="other options .*seeds"):
-        suite.run_suite(small(tmp_path, "a", methods=("ucb1",), worlds=("synthetic-zo-n5-noise0.5",), seeds=2,
+    with pytest.raises(BenchmarkError, match="other options .*runs"):
+        suite.run_suite(small(tmp_path, "a", methods=("ucb1",), worlds=("synthetic-zo-n5-noise0.5",), runs=2,
                               resume=True))
 
 
@@ -242,7 +242,7 @@ def test_declared_worlds():
 
 
 def test_bad_configuration_values_are_refused(tmp_path):
-    for changes, message in (({"seeds": 0}, "seeds must be an integer >= 1"), ({"seeds": True}, "seeds must be"),
+    for changes, message in (({"runs": 0}, "runs must be an integer >= 1"), ({"runs": True}, "runs must be"),
                              ({"bootstrap_reps": 2.5}, "bootstrap_reps"), ({"seed": -1}, "seed must be"),
                              ({"budgets": (0,)}, "budgets must be positive"), ({"worlds": ()}, "no world given"),
                              ({"methods": ("zo", "nope")}, "unknown method")):
@@ -274,3 +274,34 @@ def test_the_progress_bar_counts_integers(monkeypatch):
     results = list(LocalExecutor(progress=False).run(abs, [-2, 3], weight=lambda u: 10 * abs(u)))
     assert [r.value for r in results] == [2, 3]
     assert seen == [50, 20, 30] and all(type(x) is int for x in seen)
+
+
+def test_runs_option_and_its_deprecated_seeds_spelling(capsys):
+    parser = argparse.ArgumentParser(prog="suite")
+    suite.add_arguments(parser)
+    assert suite.config_from_args(parser.parse_args(["--runs", "4"])).runs == 4
+    assert capsys.readouterr().err == ""
+    old = suite.config_from_args(parser.parse_args(["--seeds", "4"]))
+    assert old.runs == 4
+    assert "--seeds is deprecated, use --runs" in capsys.readouterr().err
+    assert suite.config_from_args(parser.parse_args([])).runs == suite.DEFAULT_RUNS
+    assert suite.config_from_args(parser.parse_args(["--quick"])).runs == suite.QUICK["runs"]
+
+
+def test_the_eight_behaviour_lifting_worlds():
+    from ppssa_envs.lifting.model import LIFTING8_BEHAVIORS, LIFTING8_HAND_DESIGNED
+
+    base, shifted = suite.world("lifting8-dz0.2"), suite.world("lifting8-dz0.2+shift2")
+    assert shifted.kwargs == base.kwargs and shifted.shift == suite.SHIFT
+    task = suite.build_task(base)
+    assert task.n_behaviors == 8 and task.behavior_names == LIFTING8_BEHAVIORS
+    assert task.hand_designed == LIFTING8_HAND_DESIGNED and task.params.delta_z == 0.2
+    assert suite.build_task(shifted).behavior_names == LIFTING8_BEHAVIORS
+    assert json.loads(json.dumps(base.declaration())) == base.declaration()  # the ledger's identity
+    # its oracle is the exhaustive ranking of all 8! orderings (two episodes each here: a second)
+    oracle = suite.build_oracle(base, task, 2, 0, None, False)
+    assert oracle.kind == "ranking" and oracle.n_orderings == 40320 and oracle.mean.shape == (40320,)
+    info = oracle.info(task.behavior_names)
+    assert 1 <= info["top_class_behaviours"] <= info["top_class_size"] == int(oracle.top.sum())
+    regret = (oracle.best_value - oracle.mean) / (oracle.best_value - oracle.random_value)
+    assert info["within_5pct"] == int((regret <= 0.05).sum()) and 1 <= info["within_5pct"] < 40320
