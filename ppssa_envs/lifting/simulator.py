@@ -431,6 +431,18 @@ def _load_compiled_core() -> tuple[Any, tuple[Any, ...]]:
                  if not _identical(getattr(reference, name), getattr(compiled, name))]
     if differing:
         raise RuntimeError(f"the compiled kernel differs from the numpy reference in {differing}")
+    # every known behaviour (the extra ones' conditions and commands), on fewer episodes
+    every = LiftingParams(behaviors=KNOWN_BEHAVIOR_NAMES, delta_z=0.05)
+    batch = lifting_kernel.LANES + 3
+    order = np.argsort(rng.random((batch, N_ROBOTS, every.n_behaviors)), axis=2)
+    config = sample_episodes(rng.integers(0, 2**62, size=batch), every)
+    reference = _simulate_numpy(order, config, every, "trace")
+    compiled = _simulate_compiled(order, config, every, "trace", kernel)
+    differing = [name for name in RESULT_FIELDS
+                 if not _identical(getattr(reference, name), getattr(compiled, name))]
+    if differing:
+        raise RuntimeError(f"the compiled kernel differs from the numpy reference with the extra behaviours in "
+                           f"{differing}")
     return kernel
 
 

@@ -81,7 +81,12 @@ class LiftingTask(Task):
                 "max_tilt": np.asarray(batch.max_tilt, dtype=np.float64)}
 
     def calibration_groups(self, orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
+        """The paper task's calibration (docs/design.md §3). A task with other behaviours declares
+        none: its hand-designed ordering is a first guess (emergency_stop on top), not a
+        calibrated reference, and where it ranks is a finding (docs/worlds.md)."""
         names = self.behavior_names
+        if names != lifting_task.BEHAVIOR_NAMES:
+            return {}
         position = {name: np.argmax(np.asarray(orderings) == names.index(name), axis=1) for name in names}
         push = position["push_more"]
         return {
