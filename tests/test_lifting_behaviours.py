@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from benchmarks.common import params_from_dict
 from ppssa_envs.core.orderings import all_orderings
@@ -52,6 +54,40 @@ def test_compiled_kernel_equals_numpy_reference(names):
         assert differing == []
         untraced = lt.simulate(orderings, seeds, params, record="none", backend="compiled")
         assert np.array_equal(untraced.episode_reward, reference.episode_reward)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(names=st.lists(st.sampled_from(lt.KNOWN_BEHAVIOR_NAMES), min_size=1, max_size=9, unique=True),
+       seed=st.integers(0, 2**32 - 1), gap=st.sampled_from([0.01, 0.05, 0.3]),
+       emergency_tilt=st.sampled_from([5.01, 5.5, 9.0]))
+def test_any_behaviour_set_compiled_equals_numpy(names, seed, gap, emergency_tilt):
+    """Any set of known behaviours, in any index order, with any layers: the kernel is the reference."""
+    if not lt.compiled_core_available():
+        pytest.skip("numba (the fast extra) is not installed")
+    params = lt.LiftingParams(behaviors=tuple(names), gap=gap, emergency_tilt=emergency_tilt)
+    rng = np.random.default_rng(seed)
+    layers = int(rng.integers(1, len(names) + 1))
+    orderings = _random_orderings(len(names), 18, rng, layers)
+    seeds = rng.integers(0, 2**40, size=18)
+    reference = lt.simulate(orderings, seeds, params, record="trace", backend="numpy")
+    compiled = lt.simulate(orderings, seeds, params, record="trace", backend="compiled")
+    assert [f for f in lt.RESULT_FIELDS if not lt._identical(getattr(reference, f), getattr(compiled, f))] == []
+
+
+def test_the_step_wise_controller_plays_what_the_batch_core_plays():
+    from ppssa_envs.lifting.controller import PPSSAController, run_episode
+    from ppssa_envs.lifting.lifting import parallel_env
+
+    params = lt.LiftingParams(behaviors=lt.KNOWN_BEHAVIOR_NAMES)
+    names = params.behaviors
+    order = [names.index(n) for n in ("hurry_up", "emergency_stop", "catch_up", "stop_at_goal", "wait_for_others",
+                                      "slow_down", "approach_goal", "push_more", "dont_go_fast")]
+    out = run_episode(parallel_env(params=params), PPSSAController(order, params=params), seed=5)
+    batch = lt.simulate(order, [out["episode_seed"]], params, record="trace")
+    n, trace = int(batch.n_steps[0]), out["trace"]
+    assert np.array_equal(trace.active, batch.active[0, :n])
+    assert np.array_equal(trace.controlling, batch.controlling[0, :n])
+    assert np.array_equal(trace.reward, batch.reward[0, :n])
 
 
 def test_trace_is_the_arbitration_of_its_activations():
