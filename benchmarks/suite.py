@@ -122,8 +122,9 @@ def _declare() -> tuple[World, ...]:
     # lifting with eight behaviours (docs/worlds.md): 8! = 40 320 orderings, ranked exhaustively on
     # 200 common episodes by the compiled kernel (about 40 s here); the decomposition learners
     # enumerate 8! orderings per greedy call, so 200 episodes, as the synthetic worlds from n = 7
-    worlds.append(World("lifting8-dz0.2", "lifting", {"delta_z": 0.2, "behaviors": list(LIFTING8_BEHAVIORS)},
-                        max_episodes=200, oracle_episodes=200))
+    for dz in (0.2, 0.05):
+        worlds.append(World(f"lifting8-dz{dz:g}", "lifting", {"delta_z": dz, "behaviors": list(LIFTING8_BEHAVIORS)},
+                            max_episodes=200, oracle_episodes=200))
     for shape in ("zo", "fo"):
         for n in SYNTHETIC_SIZES:
             for noise in SYNTHETIC_NOISES:

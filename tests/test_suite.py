@@ -297,6 +297,7 @@ def test_the_eight_behaviour_lifting_worlds():
     assert task.n_behaviors == 8 and task.behavior_names == LIFTING8_BEHAVIORS
     assert task.hand_designed == LIFTING8_HAND_DESIGNED and task.params.delta_z == 0.2
     assert suite.build_task(shifted).behavior_names == LIFTING8_BEHAVIORS
+    assert suite.build_task(suite.world("lifting8-dz0.05")).params.delta_z == 0.05
     assert json.loads(json.dumps(base.declaration())) == base.declaration()  # the ledger's identity
     # its oracle is the exhaustive ranking of all 8! orderings (two episodes each here: a second)
     oracle = suite.build_oracle(base, task, 2, 0, None, False)

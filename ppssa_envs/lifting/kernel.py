@@ -370,9 +370,9 @@ def run_episodes(z0, speed_cap, tilt0, orderings, kinds, table_base, ctrl_table,
     z, v = np.zeros((3, lanes)), np.zeros((3, lanes))
     z_new, v_new = np.zeros((3, lanes)), np.zeros((3, lanes))
     base = np.zeros((3, lanes), dtype=np.int64)
-    # rank[j, i, lane]: 8 * (the layer of behaviour j in robot i's ordering) + j, or _NOT_IN_T:
-    # the controlling behaviour is the active one of least rank, its index the rank's low bits
-    # (16 * layer + kind: a kind in the low bits, a layer above them)
+    # rank[k, i, lane]: 16 * (the layer of the behaviour of kind k in robot i's ordering) + k, or
+    # _NOT_IN_T: the controlling behaviour is the active one of least rank, its kind the rank's
+    # low four bits (for the paper's task, kind = behaviour index)
     rank = np.full((N_KINDS, 3, lanes), _NOT_IN_T, dtype=np.int64)
     # pattern bit of each kind: 1 << its behaviour index, 0 for a kind the task does not have
     n_behaviors = kinds.shape[0]
