@@ -126,8 +126,8 @@ def _validated_orderings(orderings: Any, batch: int, params: LiftingParams | Non
     if flat.min() < 0 or flat.max() >= n:
         bad = flat[((flat < 0) | (flat >= n)).any(axis=1)][0]
         validate_ordering(bad.tolist(), n, names=names)
-    ordered = np.sort(flat, axis=1)
-    repeated = (ordered[:, 1:] == ordered[:, :-1]).any(axis=1)
+    # a behaviour repeated in a row: fewer distinct bits than layers
+    repeated = np.bitwise_count(np.bitwise_or.reduce(np.left_shift(1, flat), axis=1)) != flat.shape[1]
     if repeated.any():  # repeated behaviours: validate_ordering says what is wrong
         validate_ordering(flat[repeated][0].tolist(), n, names=names)
     return np.ascontiguousarray(array)
@@ -193,6 +193,11 @@ class _ArbitrationTables:
     can_be_idle: bool  # some pattern that occurs activates no layer (push_more not in T)
 
 
+#: key spaces up to this size (5**5 = 3125 for the paper's task) find the distinct orderings by a
+#: dense look-up instead of a sort
+_DENSE_KEYS = 1 << 16
+
+
 def _always_active_bits(params: LiftingParams) -> int:
     """The pattern bits that are set at every step: ``push_more``'s, where the task has it."""
     return 1 << params.behaviors.index("push_more") if "push_more" in params.behaviors else 0
@@ -206,7 +211,15 @@ def _arbitration_tables(order: np.ndarray, params: LiftingParams | None = None) 
     # the distinct orderings, by their digits in base n (an int64 for n, m <= 9: one sort of
     # ints, several times faster than np.unique(axis=0) on the rows)
     keys = flat @ (n ** np.arange(flat.shape[1], dtype=np.int64))
-    _, first, row = np.unique(keys, return_index=True, return_inverse=True)
+    if n ** flat.shape[1] <= _DENSE_KEYS:  # the paper's task: a look-up is faster than a sort
+        present = np.zeros(n ** flat.shape[1], dtype=bool)
+        present[keys] = True
+        distinct_keys = np.flatnonzero(present)
+        row = (np.cumsum(present) - 1)[keys]
+        first = np.zeros(distinct_keys.size, dtype=np.int64)
+        first[row] = np.arange(keys.size)  # any row with that key
+    else:
+        _, first, row = np.unique(keys, return_index=True, return_inverse=True)
     distinct = flat[first]
     ctrl, next_active = arbitration_tables(distinct, n)  # (U, 2**n) each
     behavior = np.where(ctrl >= 0, np.take_along_axis(distinct, np.maximum(ctrl, 0), axis=1), 0)
