@@ -14,6 +14,13 @@ from ppssa_envs.core.task import EpisodeBatch, OutcomeField, Task
 __all__ = ["LiftingTask"]
 
 
+def _hand_designed(names: tuple[str, ...]) -> tuple[int, ...]:
+    """The hand-designed ordering of a task with other behaviours than the paper's five: the
+    designer's guess over every known behaviour (:data:`~ppssa_envs.lifting.model.HAND_DESIGNED_NAMES`)
+    restricted to the task's."""
+    return tuple(names.index(name) for name in lifting_task.HAND_DESIGNED_NAMES if name in names)
+
+
 class LiftingTask(Task):
     """The three-robot lifting task (:mod:`ppssa_envs.lifting.simulator`) as a meta-env task.
 
@@ -43,6 +50,11 @@ class LiftingTask(Task):
             raise ArgumentError(f"params must be a LiftingParams (or pass its fields as keywords, e.g. "
                              f"delta_z=0.05), got {type(params).__name__}")
         self.params = params.replace(**overrides) if overrides else params
+        # the behaviours are the parameters' (LiftingParams.behaviors, default the paper's five)
+        self.behavior_names = self.params.behaviors
+        self.n_behaviors = self.params.n_behaviors
+        if self.behavior_names != lifting_task.BEHAVIOR_NAMES:
+            self.hand_designed = _hand_designed(self.behavior_names)
 
     @property
     def horizon(self) -> int:
@@ -69,7 +81,12 @@ class LiftingTask(Task):
                 "max_tilt": np.asarray(batch.max_tilt, dtype=np.float64)}
 
     def calibration_groups(self, orderings: np.ndarray) -> dict[str, tuple[str, np.ndarray]]:
+        """The paper task's calibration (docs/design.md §3). A task with other behaviours declares
+        none: its hand-designed ordering is a first guess (emergency_stop on top), not a
+        calibrated reference, and where it ranks is a finding (docs/worlds.md)."""
         names = self.behavior_names
+        if names != lifting_task.BEHAVIOR_NAMES:
+            return {}
         position = {name: np.argmax(np.asarray(orderings) == names.index(name), axis=1) for name in names}
         push = position["push_more"]
         return {
