@@ -61,6 +61,19 @@ class Learner(ABC):
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         """Update from one finished episode run under ``ordering``."""
 
+    # ------------------------------------------------------------------ many runs at once
+    def batch_key(self) -> Any:
+        """A hashable key: learners with equal keys can act as one
+        :class:`~ppssa_learners.common.batch.LearnerBatch` (:meth:`make_batch`), with results bit
+        for bit those of each acting alone; ``None`` (the default): this learner acts alone."""
+        return None
+
+    @classmethod
+    def make_batch(cls, learners: list["Learner"]) -> Any:
+        """The :class:`~ppssa_learners.common.batch.LearnerBatch` of ``learners`` (equal
+        :meth:`batch_key`, not ``None``)."""
+        raise NotImplementedError(f"{cls.__name__} has no batched form")
+
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue identically: arrays, counters, the generator's state."""
         return {"name": self.name, "n_behaviors": self.n_behaviors, "n_layers": self.n_layers,

@@ -19,6 +19,7 @@ import numpy as np
 from ppssa_envs.core.task import Task
 from ppssa_envs.core.validation import check_int, check_seed
 from ppssa_learners.common.base import Learner
+from ppssa_learners.common.batch import batch_groups
 
 __all__ = ["LearningResult", "episode_seed_table", "run_learning", "evaluate_orderings"]
 
@@ -46,8 +47,14 @@ def episode_seed_table(seed: int, n_runs: int, n_episodes: int, first_run: int =
 
 
 def run_learning(task: Task, learners: Sequence[Learner], seeds: np.ndarray,
-                 on_episode: Callable[[int], None] | None = None) -> LearningResult:
-    """Run ``learners[r]`` on the episodes ``seeds[r]`` (R, E), all runs batched per episode."""
+                 on_episode: Callable[[int], None] | None = None, *, batched: bool = True) -> LearningResult:
+    """Run ``learners[r]`` on the episodes ``seeds[r]`` (R, E), all runs batched per episode.
+
+    ``batched`` (default True): learners whose class has a batched form
+    (:meth:`~ppssa_learners.common.base.Learner.batch_key`, :mod:`ppssa_learners.common.batch`) act
+    together, as ``(runs, ...)`` arrays, with results bit for bit those of ``batched=False``,
+    which runs every learner's own ``propose / learn / greedy`` (the reference). Either way
+    ``LearningResult.learners`` are the given objects, in the state their runs left them."""
     seeds = np.asarray(seeds)
     if seeds.ndim != 2:
         raise ValueError(f"seeds must be a (runs, episodes) array of episode seeds, got shape {seeds.shape}")
@@ -59,16 +66,28 @@ def run_learning(task: Task, learners: Sequence[Learner], seeds: np.ndarray,
     rewards = np.zeros((n_runs, n_episodes))
     chosen = np.zeros((n_runs, n_episodes, m), dtype=np.int64)
     greedy = np.zeros((n_runs, n_episodes, m), dtype=np.int64)
-    for e in range(n_episodes):
-        proposals = [learner.propose() for learner in learners]
-        batch = task.run(np.array(proposals), seeds[:, e], record=record)
-        for r, learner in enumerate(learners):
-            learner.learn(proposals[r], float(batch.episode_reward[r]), batch.info(r))
-            greedy[r, e] = learner.greedy()
-        rewards[:, e] = batch.episode_reward
-        chosen[:, e] = proposals
-        if on_episode is not None:
-            on_episode(e)
+    groups, singles = batch_groups(learners) if batched and n_episodes else ([], list(range(n_runs)))
+    try:
+        for e in range(n_episodes):
+            proposals = np.zeros((n_runs, m), dtype=np.int64)
+            for rows, group in groups:
+                proposals[rows] = group.propose()
+            for r in singles:
+                proposals[r] = learners[r].propose()
+            batch = task.run(proposals, seeds[:, e], record=record)
+            for rows, group in groups:
+                group.learn(proposals[rows], batch.episode_reward[rows], batch, rows)
+                greedy[rows, e] = group.greedy()
+            for r in singles:
+                learners[r].learn(tuple(int(x) for x in proposals[r]), float(batch.episode_reward[r]), batch.info(r))
+                greedy[r, e] = learners[r].greedy()
+            rewards[:, e] = batch.episode_reward
+            chosen[:, e] = proposals
+            if on_episode is not None:
+                on_episode(e)
+    finally:
+        for _, group in groups:  # every learner holds its run's state, also after an error
+            group.finish()
     return LearningResult(rewards=rewards, chosen=chosen, greedy=greedy, learners=list(learners))
 
 

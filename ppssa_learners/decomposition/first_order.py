@@ -24,6 +24,7 @@ class FirstOrderLearner(DecompositionLearner):
 
     name = "fo"
     kind = "fo"
+    batched_form = True  # ppssa_learners.decomposition.batched
 
     def _table_shape(self) -> tuple[int, int]:
         return (self.n_behaviors, self.n_behaviors + 1)

@@ -223,6 +223,7 @@ class CUCBZeroOrder(_CUCB, ZeroOrderLearner):
     """CUCB over the ZO table's cells ``(layer, behaviour)`` (module docstring)."""
 
     name = "cucb-zo"
+    batched_form = True  # ppssa_learners.decomposition.batched
 
 
 @register("cucb-fo", group="semi-bandit",
@@ -231,6 +232,7 @@ class CUCBFirstOrder(_CUCB, FirstOrderLearner):
     """CUCB over the FO table's cells ``(controlling, next active or nobody)`` (module docstring)."""
 
     name = "cucb-fo"
+    batched_form = True  # ppssa_learners.decomposition.batched
     reading = "weighted"
 
 
@@ -240,6 +242,7 @@ class CTSZeroOrder(_CTS, ZeroOrderLearner):
     """Combinatorial Thompson sampling over the ZO table's cells (module docstring)."""
 
     name = "cts-zo"
+    batched_form = True  # ppssa_learners.decomposition.batched
 
 
 @register("cts-fo", group="semi-bandit",
@@ -248,6 +251,7 @@ class CTSFirstOrder(_CTS, FirstOrderLearner):
     """Combinatorial Thompson sampling over the FO table's cells (module docstring)."""
 
     name = "cts-fo"
+    batched_form = True  # ppssa_learners.decomposition.batched
     reading = "weighted"
 
 

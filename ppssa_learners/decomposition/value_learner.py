@@ -198,6 +198,32 @@ class DecompositionLearner(Learner):
         self.episodes += 1
         self._greedy_cache = None
 
+    # ------------------------------------------------------------------ many runs at once
+    #: a concrete class that sets this in its own body acts as a
+    #: :class:`~ppssa_learners.decomposition.batched.DecompositionBatch` (a subclass must opt in
+    #: itself: the batch does what this class's learn / propose / greedy do, not an override's)
+    batched_form = False
+
+    def batch_key(self) -> Any:
+        """Learners of one class, sizes, options and episode count act as one batch, where the
+        selection enumerates (:mod:`ppssa_learners.decomposition.batched`); else ``None``."""
+        from ppssa_learners.common.batch import MAX_BATCH_BEHAVIORS, MAX_INDEX_ENTRIES
+
+        if not type(self).__dict__.get("batched_form", False):
+            return None
+        enumerates = self.search == "enumerate" or (self.search == "auto" and self.n_orderings <= ENUMERATION_LIMIT)
+        if (not enumerates or self.n_orderings > ENUMERATION_LIMIT or self.n_behaviors > MAX_BATCH_BEHAVIORS
+                or self.n_orderings * 2**self.n_behaviors > MAX_INDEX_ENTRIES):
+            return None
+        return (type(self), self.n_behaviors, self.n_layers, self.episodes, self.alpha0, self.decay, self.schedule,
+                self.explore, self.selection, self.ties, self.lost_steps, getattr(self, "c", None))
+
+    @classmethod
+    def make_batch(cls, learners):
+        from ppssa_learners.decomposition.batched import DecompositionBatch
+
+        return DecompositionBatch(learners)
+
     # ------------------------------------------------------------------ state
     def options(self) -> dict[str, Any]:
         return {"alpha0": self.alpha0, "decay": self.decay, "schedule": self.schedule,

@@ -22,6 +22,7 @@ class ZeroOrderLearner(DecompositionLearner):
 
     name = "zo"
     kind = "zo"
+    batched_form = True  # ppssa_learners.decomposition.batched
 
     def _table_shape(self) -> tuple[int, int]:
         return (self.n_layers, self.n_behaviors)
