@@ -152,7 +152,6 @@ class DecompositionBatch(LearnerBatch):
             raise ValueError("this learner needs info['trace'] (run the meta-env with record_trace=True)")
         controlling = np.asarray(episodes.controlling[rows], dtype=np.int64)  # (G, H, robots)
         next_active = np.asarray(episodes.next_active[rows], dtype=np.int64)
-        active = np.asarray(episodes.active[rows], dtype=bool)  # (G, H, robots, n)
         step_reward = np.asarray(episodes.reward[rows], dtype=np.float64)
         g_count, horizon, robots = controlling.shape
         steps = np.asarray(episodes.n_steps[rows], dtype=np.int64)
@@ -161,35 +160,41 @@ class DecompositionBatch(LearnerBatch):
         ran = np.arange(horizon)[None, :] < steps[:, None]  # (G, H) the steps that ran
         slip = np.maximum(steps - 1, 0)  # the last step that ran
         g_rows = np.arange(g_count)
-        # the records of the steps lost after an early end repeat the slip step's (lost steps
-        # "per_step"), with the lost reward, as DecompositionLearner.learn concatenates them
-        filled = np.where(ran, np.arange(horizon)[None, :], slip[:, None])  # (G, H) step read
-        entries = self._entries(orderings, controlling, next_active)[g_rows[:, None], filled]
-        raw_reward = np.where(ran[:, :, None], step_reward, lost[:, :, None])
+        entries = self._entries(orderings, controlling, next_active)  # (G, H, robots)
+        patterns = _pattern_keys(np.asarray(episodes.active[rows]))  # (G, H, robots)
+        if not ran.all():
+            # the records of the steps lost after an early end repeat the slip step's (lost steps
+            # "per_step"), with the lost reward, as DecompositionLearner.learn concatenates them
+            filled = np.where(ran, np.arange(horizon)[None, :], slip[:, None])[:, :, None]  # step read
+            entries = np.take_along_axis(entries, filled, axis=1)
+            patterns = np.take_along_axis(patterns, filled, axis=1)
+            controlling = np.take_along_axis(controlling, filled, axis=1)
+            raw_reward = np.where(ran[:, :, None], step_reward, lost[:, :, None])
+        else:
+            raw_reward = step_reward
         mode = self.options["lost_steps"]
         has_lost = episodes.lost_reward is not None
-        records = np.ones_like(ran) if (mode == "per_step" and has_lost) else ran  # (G, H) steps with records
+        per_step = mode == "per_step" and has_lost
         record_reward = raw_reward
         if mode == "lump" and has_lost:
             record_reward = raw_reward.copy()
             for g in np.flatnonzero(steps < horizon):  # the slip step's records get the whole lost rest
                 record_reward[g, slip[g]] += lost[g, steps[g]:].sum()
-        credited = records[:, :, None] & (entries >= 0)
-        offsets = (g_rows * self.values[0].size)[:, None, None]
-        flat_entries = (entries + offsets)[credited]
+        counted = None if per_step else np.broadcast_to(ran[:, :, None], entries.shape)  # records kept
+        credited = entries >= 0 if counted is None else counted & (entries >= 0)
+        size = self.values[0].size
+        flat_entries = (entries + (g_rows * size)[:, None, None])[credited]
         flat_rewards = record_reward[credited]
         alpha = learning_rate(self.options["alpha0"], self.options["decay"], self.episodes, self.options["schedule"])
         _update_values(self.values.reshape(-1), self.visits.reshape(-1), flat_entries, flat_rewards, alpha,
-                       self.options["schedule"])
-        # activation statistics (ActivationStats.add over the same records)
-        controls = controlling[g_rows[:, None], filled]
-        patterns = activation_patterns(active[g_rows[:, None], filled])  # (G, H, robots)
-        counted = np.broadcast_to(records[:, :, None], controls.shape)
-        layer_hit = counted & (controls >= 0)
-        np.add.at(self.layer_counts, (np.broadcast_to(g_rows[:, None, None], controls.shape)[layer_hit],
-                                      controls[layer_hit]), 1)
+                       self.options["schedule"], g_count * size)
+        # activation statistics: ActivationStats.add over the same records, as counts per run
+        hit = controlling >= 0 if counted is None else counted & (controlling >= 0)
+        layer_keys = (controlling + (g_rows * self.m)[:, None, None])[hit]
+        self.layer_counts += np.bincount(layer_keys, minlength=g_count * self.m).reshape(g_count, self.m)
         width = self.pattern_counts.shape[1]
-        keys = (patterns + (g_rows * width)[:, None, None])[counted]
+        keys = patterns + (g_rows * width)[:, None, None]
+        keys = keys.ravel() if counted is None else keys[counted]
         self.pattern_counts += np.bincount(keys, minlength=g_count * width).reshape(g_count, width)
         self.seen |= self.pattern_counts > 0
         if self.semi:
@@ -240,12 +245,41 @@ class DecompositionBatch(LearnerBatch):
                 learner._greedy_cache = None
 
 
-def _update_values(values: np.ndarray, visits: np.ndarray, entries: np.ndarray, rewards: np.ndarray,
-                   alpha: float, schedule: str) -> None:
-    """:func:`~ppssa_learners.decomposition.updates.update_values` on the runs' tables laid end
-    to end (``entries`` offset by each run's table): one stable sort groups the records by (run,
-    entry) in time order, so every segment holds, in the same order, what the run's own call
-    sums."""
-    from ppssa_learners.decomposition.updates import update_values
+def _pattern_keys(active: np.ndarray) -> np.ndarray:
+    """:func:`~ppssa_envs.core.ppssa.activation_patterns` of ``(..., n)`` activations (bits packed
+    directly up to 8 behaviours): int64 keys."""
+    if active.shape[-1] <= 8:
+        return np.packbits(active.astype(bool, copy=False), axis=-1, bitorder="little")[..., 0].astype(np.int64)
+    return activation_patterns(active)
 
-    update_values(values, visits, entries, rewards, alpha, schedule)
+
+def _update_values(values: np.ndarray, visits: np.ndarray, entries: np.ndarray, rewards: np.ndarray,
+                   alpha: float, schedule: str, size: int) -> None:
+    """:func:`~ppssa_learners.decomposition.updates.update_values` on the runs' tables laid end
+    to end (``entries`` offset by each run's table, all ``< size``): one stable sort groups the
+    records by (run, entry) in time order, so every ``np.add.reduceat`` segment holds, in the same
+    order, what the run's own call sums, and every other operation is the same elementwise one.
+    (The sort keys are narrowed where they fit: a stable sort's order depends on the keys only.)"""
+    if entries.size == 0:
+        return
+    keys = entries.astype(np.int16 if size <= np.iinfo(np.int16).max else np.int32)
+    order = np.argsort(keys, kind="stable")  # records grouped by entry, in time order
+    e_sorted, r_sorted = entries[order], rewards[order]
+    start = np.flatnonzero(np.concatenate([[True], e_sorted[1:] != e_sorted[:-1]]))
+    unique = e_sorted[start]
+    count = np.diff(np.append(start, e_sorted.size))
+    if schedule == "per_episode":
+        means = np.add.reduceat(r_sorted, start) / count
+        values[unique] = (1.0 - alpha) * values[unique] + alpha * means
+        visits[unique] += 1
+        return
+    if schedule == "count":
+        sums = np.add.reduceat(r_sorted, start)
+        n_old = visits[unique]
+        values[unique] = (values[unique] * n_old + sums) / (n_old + count)
+    else:
+        position = np.arange(e_sorted.size) - np.repeat(start, count)  # index within its entry
+        remaining = np.repeat(count, count) - 1 - position  # later updates of the same entry
+        weighted = alpha * (1.0 - alpha) ** remaining * r_sorted
+        values[unique] = (1.0 - alpha) ** count * values[unique] + np.add.reduceat(weighted, start)
+    visits[unique] += count
