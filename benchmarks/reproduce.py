@@ -125,8 +125,13 @@ def _methods(sensitivity: bool, delta_z: float | None = None) -> list[Method]:
 
 
 def _csv_line(values: list[Any]) -> str:
+    return _csv_lines([values])
+
+
+def _csv_lines(rows: list[list[Any]]) -> str:
+    """The CSV lines of ``rows`` (one writer for all: the same text as one line at a time)."""
     buffer = io.StringIO()
-    csv.writer(buffer, lineterminator="\n").writerow(values)
+    csv.writer(buffer, lineterminator="\n").writerows(rows)
     return buffer.getvalue()
 
 
@@ -160,12 +165,10 @@ def main(args: argparse.Namespace) -> int:
 
     curves_path = out / "curves.csv"
     write_text_atomic(curves_path, _csv_line(CURVE_FIELDS))
-    hand_lines = []
-    for dz in delta_zs:  # the hand-designed reference on the same episodes
-        for r in range(n_runs):
-            for e in range(n_episodes):
-                hand_lines.append(_csv_line(["hand_designed", "hand_designed", "", dz, r, e, repr(float(hand[dz][r, e])),
-                                             ordering_to_str(HAND_DESIGNED), ordering_to_str(HAND_DESIGNED)]))
+    hand_label = ordering_to_str(HAND_DESIGNED)
+    hand_lines = [_csv_lines([["hand_designed", "hand_designed", "", dz, r, e, repr(float(hand[dz][r, e])),
+                               hand_label, hand_label]
+                              for dz in delta_zs for r in range(n_runs) for e in range(n_episodes)])]
     _append(curves_path, "".join(hand_lines))
 
     summary: dict[str, Any] = {
@@ -239,13 +242,26 @@ def run_chunk(unit: tuple[float, int], methods: list[Method], tasks: dict[float,
                 for m in group for r in runs]
     result = run_learning(tasks[dz], learners, np.tile(seeds[start:runs.stop], (len(group), 1)))
     rewards, greedy, lines = {}, {}, []
+    chosen_labels, greedy_labels = _ordering_labels(result.chosen), _ordering_labels(result.greedy)
     for g, m in enumerate(group):
         rows = slice(g * len(runs), (g + 1) * len(runs))
-        rewards[m], greedy[m], chosen = result.rewards[rows], result.greedy[rows], result.chosen[rows]
-        lines += [_csv_line([m.label, m.learner, m.variant, m.delta_z, r, e, repr(float(rewards[m][i, e])),
-                             ordering_to_str(chosen[i, e]), ordering_to_str(greedy[m][i, e])])
+        rewards[m], greedy[m] = result.rewards[rows], result.greedy[rows]
+        chosen, greedy_str = chosen_labels[rows], greedy_labels[rows]
+        label, variant = m.label, m.variant
+        lines += [[label, m.learner, variant, m.delta_z, r, e, repr(float(rewards[m][i, e])),
+                   chosen[i, e], greedy_str[i, e]]
                   for i, r in enumerate(runs) for e in range(n_episodes)]
-    return {"rewards": rewards, "greedy": greedy, "lines": "".join(lines)}
+    return {"rewards": rewards, "greedy": greedy, "lines": _csv_lines(lines)}
+
+
+def _ordering_labels(orderings: np.ndarray) -> np.ndarray:
+    """:func:`ordering_to_str` of every ordering of an ``(..., m)`` array (each distinct one
+    converted once): an object array of the leading shape."""
+    orderings = np.asarray(orderings, dtype=np.int64)
+    flat = orderings.reshape(-1, orderings.shape[-1])
+    unique, inverse = np.unique(flat, axis=0, return_inverse=True)
+    labels = np.array([ordering_to_str(row) for row in unique] + [""], dtype=object)[:-1]
+    return labels[np.asarray(inverse).reshape(-1)].reshape(orderings.shape[:-1])
 
 
 def _gap_split(task: LiftingTask, greedy: np.ndarray, seeds: np.ndarray, rewards: np.ndarray,

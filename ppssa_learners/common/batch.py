@@ -128,7 +128,6 @@ class EnumeratedRule:
         width = n + 1
         rows = np.arange(k)[:, None]
         safe = np.maximum(ctrl, 0)
-        dtype = np.int32 if k * max(m, width) * n < 2**31 else np.int64
         if rule == "zo_conditional":  # term V[c, T(c)]; sentinel: a 0 appended to the table
             index = safe * n + self.orderings[rows, safe]
             self.sentinel = m * n
@@ -143,7 +142,8 @@ class EnumeratedRule:
             index = None
         else:
             raise ValueError(f"no enumerated form of rule {rule!r}")
-        self.index = None if index is None else np.where(ctrl >= 0, index, self.sentinel).astype(dtype)
+        # intp: take() reads it without a conversion per call
+        self.index = None if index is None else np.where(ctrl >= 0, index, self.sentinel).astype(np.intp)
         if rule.startswith("fo"):
             self._upper = self.orderings[:, :, None]
             self._lower = self.orderings[:, None, :] + 1
@@ -175,12 +175,12 @@ class EnumeratedRule:
             flat = tables.reshape(g_count, -1)
         flat = np.concatenate([flat, np.zeros((g_count, 1))], axis=1)
         out = np.zeros((g_count, self.n_orderings))
-        counts = seen.sum(axis=1)
+        counts = seen.sum(axis=1).tolist()
         for g in range(g_count):
             if counts[g] == 0:
                 continue  # no pattern seen: every score is 0, as the rule's function gives
-            keys, columns = self._seen_columns(cache, g, seen[g], int(counts[g]))
-            out[g] = flat[g].take(columns) @ probs[g, keys]
+            keys, columns = self._seen_columns(cache, g, seen[g], counts[g])
+            out[g] = flat[g].take(columns) @ probs[g].take(keys)
         return out
 
     def _seen_columns(self, cache: dict | None, g: int, seen: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:

@@ -28,7 +28,6 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ppssa_envs.core.subset_dp import dp_states, members, subset_dp, subset_sums, with_each_bit
 from ppssa_learners.common.scores import (SELECTIONS, TABLES, _fo_layer_values, fo_conditional_scores, fo_pooled_scores,
@@ -89,6 +88,8 @@ class Objective:
 
 def _assignment(cost: np.ndarray) -> np.ndarray:
     """Columns of the maximum-weight assignment of every row of ``cost`` (m, n)."""
+    from scipy.optimize import linear_sum_assignment  # imported when needed: it takes a second to load
+
     rows, cols = linear_sum_assignment(cost, maximize=True)
     return cols[np.argsort(rows)]
 

@@ -22,6 +22,7 @@ Bit for bit the run-by-run learners' results (``tests/test_batched_learners.py``
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import numpy as np
@@ -133,47 +134,36 @@ class DecompositionBatch(LearnerBatch):
     # ------------------------------------------------------------------ learning
     def _entries(self, orderings: np.ndarray, controlling: np.ndarray, next_active: np.ndarray) -> np.ndarray:
         """Flat table entry credited by every record (G, H, robots), -1 none: the learners'
-        ``_entries`` under each run's ordering."""
-        g_rows = np.arange(orderings.shape[0])[:, None, None]
-        safe = np.maximum(controlling, 0)
-        if self.kind == "zo":  # (13)
-            entry = controlling * self.n + orderings[g_rows, safe]
-        else:  # (23) / (24)
-            column = np.where(next_active >= 0, orderings[g_rows, np.maximum(next_active, 0)] + 1, 0)
-            entry = orderings[g_rows, safe] * (self.n + 1) + column
-        return np.where(controlling >= 0, entry, -1)
+        ``_entries`` under each run's ordering, read from a per-run table of the ``(controlling,
+        next active)`` layer pairs."""
+        g_count, m, n = orderings.shape[0], self.m, self.n
+        layer = np.arange(m)
+        if self.kind == "zo":  # (13): V[c, T(c)]
+            table = np.concatenate([np.full((g_count, 1), -1), layer * n + orderings], axis=1)  # (G, m + 1)
+            index = controlling + 1
+        else:  # (23) / (24): V[T(c), T(q) + 1], or V[T(c), 0] when nobody is next active
+            upper = orderings[:, :, None] * (n + 1)
+            column = np.concatenate([np.zeros((g_count, 1), dtype=np.int64), orderings + 1], axis=1)
+            table = np.full((g_count, m + 1, m + 1), -1, dtype=np.int64)
+            table[:, 1:, :] = upper + column[:, None, :]
+            index = (controlling + 1) * (m + 1) + (next_active + 1)
+        width = table[0].size
+        return table.reshape(-1)[index + (np.arange(g_count) * width)[:, None, None]]
 
     def learn(self, orderings: np.ndarray, rewards: np.ndarray, episodes: Any, rows: np.ndarray) -> None:
         rewards = np.asarray(rewards, dtype=np.float64)
         if not np.isfinite(rewards).all():
             bad = rewards[~np.isfinite(rewards)][0]
             raise ValueError(f"reward must be a finite number, got {bad!r}")
-        if episodes.active is None:
-            raise ValueError("this learner needs info['trace'] (run the meta-env with record_trace=True)")
-        controlling = np.asarray(episodes.controlling[rows], dtype=np.int64)  # (G, H, robots)
-        next_active = np.asarray(episodes.next_active[rows], dtype=np.int64)
-        step_reward = np.asarray(episodes.reward[rows], dtype=np.float64)
+        shared = _records(episodes)
+        steps, ran, slip, lost = shared.steps[rows], shared.ran[rows], shared.slip[rows], shared.lost[rows]
+        controlling, next_active = shared.controlling[rows], shared.next_active[rows]  # (G, H, robots)
+        patterns, raw_reward = shared.patterns[rows], shared.raw_reward[rows]
         g_count, horizon, robots = controlling.shape
-        steps = np.asarray(episodes.n_steps[rows], dtype=np.int64)
-        lost = (np.zeros((g_count, horizon)) if episodes.lost_reward is None
-                else np.asarray(episodes.lost_reward[rows], dtype=np.float64))
-        ran = np.arange(horizon)[None, :] < steps[:, None]  # (G, H) the steps that ran
-        slip = np.maximum(steps - 1, 0)  # the last step that ran
         g_rows = np.arange(g_count)
-        entries = self._entries(orderings, controlling, next_active)  # (G, H, robots)
-        patterns = _pattern_keys(np.asarray(episodes.active[rows]))  # (G, H, robots)
-        if not ran.all():
-            # the records of the steps lost after an early end repeat the slip step's (lost steps
-            # "per_step"), with the lost reward, as DecompositionLearner.learn concatenates them
-            filled = np.where(ran, np.arange(horizon)[None, :], slip[:, None])[:, :, None]  # step read
-            entries = np.take_along_axis(entries, filled, axis=1)
-            patterns = np.take_along_axis(patterns, filled, axis=1)
-            controlling = np.take_along_axis(controlling, filled, axis=1)
-            raw_reward = np.where(ran[:, :, None], step_reward, lost[:, :, None])
-        else:
-            raw_reward = step_reward
+        entries = self._entries(orderings, controlling, next_active)
         mode = self.options["lost_steps"]
-        has_lost = episodes.lost_reward is not None
+        has_lost = shared.has_lost
         per_step = mode == "per_step" and has_lost
         record_reward = raw_reward
         if mode == "lump" and has_lost:
@@ -225,6 +215,7 @@ class DecompositionBatch(LearnerBatch):
 
     # ------------------------------------------------------------------ state
     def finish(self) -> None:
+        forget_records()
         greedy = self._greedy
         for g, learner in enumerate(self.learners):
             learner.values = self.values[g].copy()
@@ -245,12 +236,68 @@ class DecompositionBatch(LearnerBatch):
                 learner._greedy_cache = None
 
 
+#: multiplying 8 bytes of 0/1 (as one little-endian uint64) by this gathers byte ``j``'s bit into
+#: bit ``56 + j``: no two partial products meet in the top byte, and those below it are distinct
+#: powers of two (no carry)
+_GATHER_BITS = np.uint64(sum(1 << (56 - 7 * j) for j in range(8)))
+
+
 def _pattern_keys(active: np.ndarray) -> np.ndarray:
-    """:func:`~ppssa_envs.core.ppssa.activation_patterns` of ``(..., n)`` activations (bits packed
-    directly up to 8 behaviours): int64 keys."""
-    if active.shape[-1] <= 8:
-        return np.packbits(active.astype(bool, copy=False), axis=-1, bitorder="little")[..., 0].astype(np.int64)
-    return activation_patterns(active)
+    """:func:`~ppssa_envs.core.ppssa.activation_patterns` of ``(..., n)`` activations: int64 keys
+    (bit ``j`` set when behaviour ``j`` is active)."""
+    n = active.shape[-1]
+    if n > 8 or sys.byteorder != "little":
+        return activation_patterns(active)
+    padded = np.zeros(active.shape[:-1] + (8,), dtype=np.uint8)
+    padded[..., :n] = active
+    return ((padded.view(np.uint64)[..., 0] * _GATHER_BITS) >> np.uint64(56)).astype(np.int64)
+
+
+class _Records:
+    """What every batch reads of one episode batch, computed once for all of its rows: the steps
+    that ran, and each step's controlling / next active layers, pattern key and per-robot reward,
+    with the steps lost after an early end filled in as the learners fill them (the slip step's
+    layers and pattern, the lost reward)."""
+
+    def __init__(self, episodes: Any) -> None:
+        if episodes.active is None:
+            raise ValueError("this learner needs info['trace'] (run the meta-env with record_trace=True)")
+        controlling = np.asarray(episodes.controlling, dtype=np.int64)  # (B, H, robots)
+        b_count, horizon, robots = controlling.shape
+        self.steps = np.asarray(episodes.n_steps, dtype=np.int64)
+        self.has_lost = episodes.lost_reward is not None
+        self.lost = (np.zeros((b_count, horizon)) if not self.has_lost
+                     else np.asarray(episodes.lost_reward, dtype=np.float64))
+        self.ran = np.arange(horizon)[None, :] < self.steps[:, None]
+        self.slip = np.maximum(self.steps - 1, 0)  # the last step that ran
+        self.controlling = controlling
+        self.next_active = np.asarray(episodes.next_active, dtype=np.int64)
+        self.patterns = _pattern_keys(np.asarray(episodes.active))
+        step_reward = np.asarray(episodes.reward, dtype=np.float64)
+        if self.ran.all():
+            self.raw_reward = step_reward
+            return
+        # the records of the steps lost after an early end repeat the slip step's (lost steps
+        # "per_step"), with the lost reward, as DecompositionLearner.learn concatenates them
+        filled = np.where(self.ran, np.arange(horizon)[None, :], self.slip[:, None])
+        flat = (filled + (np.arange(b_count) * horizon)[:, None]).reshape(-1)
+        for name in ("controlling", "next_active", "patterns"):
+            setattr(self, name, getattr(self, name).reshape(b_count * horizon, robots)[flat].reshape(b_count, horizon, robots))
+        self.raw_reward = np.where(self.ran[:, :, None], step_reward, self.lost[:, :, None])
+
+
+_last_records: list = [None, None]  # (episode batch, its _Records): shared by the batches of one episode
+
+
+def _records(episodes: Any) -> _Records:
+    if _last_records[0] is not episodes:
+        _last_records[:] = [episodes, _Records(episodes)]
+    return _last_records[1]
+
+
+def forget_records() -> None:
+    """Drop the last episode batch's shared records (the loop calls it when it ends)."""
+    _last_records[:] = [None, None]
 
 
 def _update_values(values: np.ndarray, visits: np.ndarray, entries: np.ndarray, rewards: np.ndarray,
