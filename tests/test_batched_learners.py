@@ -139,3 +139,18 @@ def test_best_indices_is_best_index_per_row():
         got = best_indices(scores, priority)
         assert [best_index(scores[g], priority[g]) for g in range(4)] == got.tolist()
         assert [best_index(scores[g]) for g in range(4)] == best_indices(scores, None).tolist()
+
+
+@pytest.mark.parametrize("name,options", [("random", {}), ("egreedy", {}), ("egreedy", {"epsilon": 0.5, "ties": "lowest"}),
+                                          ("ucb1", {}), ("ucb1", {"c": 0.0}), ("thompson", {}),
+                                          ("thompson", {"noise_std": 0.1, "prior_mean": 0.3})])
+def test_plain_bandits_bit_for_bit(name, options):
+    """The plain bandits over the orderings, past UCB1's round of every arm once (120 arms)."""
+    task = LiftingTask()
+
+    def make():
+        return [ppssa_learners.make(name, n_behaviors=5, seed=s, **options) for s in range(5)]
+
+    reference, batched = _both(make, task, 5, 130 if name == "ucb1" else 25, seed=4)
+    assert not batch_groups(make())[1]
+    _assert_same(reference, batched)

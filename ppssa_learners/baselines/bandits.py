@@ -53,10 +53,11 @@ import numpy as np
 from ppssa_envs.core.orderings import all_orderings, encode
 from ppssa_envs.core.validation import check_number, is_integer
 from ppssa_learners.common.base import Learner
+from ppssa_learners.common.batch import LearnerBatch
 from ppssa_learners.common.registry import register
 from ppssa_learners.common.scores import TIES
 
-__all__ = ["MAX_ARMS", "TIES", "OrderingBandit", "RandomSearch", "EpsilonGreedy", "UCB1", "GaussianThompson",
+__all__ = ["MAX_ARMS", "TIES", "OrderingBandit", "BanditBatch", "RandomSearch", "EpsilonGreedy", "UCB1", "GaussianThompson",
            "RandomOrderingSearch"]
 
 #: the most orderings a bandit accepts (one arm each); 8!/(8-8)! = 40320 fits, 9! does not
@@ -132,6 +133,21 @@ class OrderingBandit(Learner):
         self.sums[arm] += float(reward)
         self.episodes += 1
 
+    # ------------------------------------------------------------------ many runs at once
+    #: a concrete class that sets this in its own body acts as a :class:`BanditBatch` (a subclass
+    #: must opt in itself: the batch does what this class's methods do, not an override's)
+    batched_form = False
+
+    def batch_key(self) -> Any:
+        """Bandits of one class, size, options and episode count act as one :class:`BanditBatch`."""
+        if not type(self).__dict__.get("batched_form", False):
+            return None
+        return (type(self), self.n_behaviors, self.n_layers, self.episodes, tuple(sorted(self.options().items())))
+
+    @classmethod
+    def make_batch(cls, learners):
+        return BanditBatch(learners)
+
     # ------------------------------------------------------------------ state
     def options(self) -> dict[str, Any]:
         return {"ties": self.ties}
@@ -180,6 +196,7 @@ class RandomSearch(OrderingBandit):
     """Uniformly random orderings; greedy = the best sample mean so far."""
 
     name = "random"
+    batched_form = True  # BanditBatch
 
     def _choose(self) -> int:
         return int(self.rng.integers(self.n_orderings))
@@ -194,6 +211,7 @@ class EpsilonGreedy(OrderingBandit):
     """
 
     name = "egreedy"
+    batched_form = True  # BanditBatch
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  epsilon: float = 0.1, ties: str = "random") -> None:
@@ -224,6 +242,7 @@ class UCB1(OrderingBandit):
     """
 
     name = "ucb1"
+    batched_form = True  # BanditBatch
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  c: float = 0.5, ties: str = "random") -> None:
@@ -264,6 +283,7 @@ class GaussianThompson(OrderingBandit):
     """
 
     name = "thompson"
+    batched_form = True  # BanditBatch
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  prior_mean: float = 0.0, prior_std: float = 1.0, noise_std: float = 0.3,
@@ -337,3 +357,110 @@ class RandomOrderingSearch(Learner):
         if reward is None and self.episodes:
             raise ValueError("state['best_reward'] is None (no episode yet) but state['episodes'] is not 0")
         self.best_reward = -np.inf if reward is None else check_number("state['best_reward']", reward)
+
+
+class BanditBatch(LearnerBatch):
+    """``G`` bandits of one class and options (:class:`OrderingBandit`), many runs at once
+    (:mod:`ppssa_learners.common.batch`): arm tables ``(G, arms)``, every choice by one array
+    operation over all runs, each run's draws from its own generator in the learner's order; bit
+    for bit the bandits' own ``propose / learn / greedy`` (``tests/test_batched_learners.py``)."""
+
+    def __init__(self, learners) -> None:
+        super().__init__(learners)
+        first = learners[0]
+        self.kind = type(first)
+        self.n, self.arms = first.n_behaviors, first.n_orderings
+        self.orderings = first.orderings
+        self.counts = np.stack([learner.counts for learner in learners]).astype(np.int64)
+        self.sums = np.stack([learner.sums for learner in learners]).astype(np.float64)
+        self.priority = np.stack([learner.priority for learner in learners]).astype(np.int64)
+        self.episodes = first.episodes
+        self._proposed: np.ndarray | None = None
+
+    def best_arms(self, scores: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`OrderingBandit.best_arm` of every run (G,)."""
+        scores = np.asarray(scores, dtype=np.float64)
+        if allowed is not None:
+            scores = np.where(allowed, scores, -np.inf)
+        top = scores == scores.max(axis=1, keepdims=True)
+        if allowed is not None:
+            top &= allowed
+        return np.argmin(np.where(top, self.priority, np.iinfo(np.int64).max), axis=1)
+
+    def means(self) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.counts > 0, self.sums / np.maximum(self.counts, 1), np.nan)
+
+    def greedy_arms(self) -> np.ndarray:
+        played = self.counts > 0
+        best = self.best_arms(np.where(played, self.means(), -np.inf), played)
+        never = ~played.any(axis=1)
+        if never.any():  # before any arm is played: the tie rule over all arms
+            best[never] = np.argmin(self.priority[never], axis=1)
+        return best
+
+    def greedy(self) -> np.ndarray:
+        return self.orderings[self.greedy_arms()]
+
+    def propose(self) -> np.ndarray:
+        first = self.learners[0]
+        if self.kind is RandomSearch:
+            arms = np.array([learner.rng.integers(self.arms) for learner in self.learners], dtype=np.int64)
+        elif self.kind is EpsilonGreedy:
+            played = self.counts > 0
+            best = self.best_arms(np.where(played, self.means(), -np.inf), played)
+            arms = best.copy()
+            any_played = played.any(axis=1)
+            for g, learner in enumerate(self.learners):
+                explore = learner.rng.random() < first.epsilon
+                if explore or not any_played[g]:
+                    arms[g] = learner.rng.integers(self.arms)
+        elif self.kind is UCB1:
+            arms = np.zeros(self.size, dtype=np.int64)
+            order = np.stack([learner.initial_order for learner in self.learners])
+            unplayed = np.take_along_axis(self.counts, order, axis=1) == 0
+            pending = unplayed.any(axis=1)
+            arms[pending] = order[pending, np.argmax(unplayed[pending], axis=1)]
+            if not pending.all():
+                rest = ~pending
+                counts, sums = self.counts[rest], self.sums[rest]
+                t = np.maximum(counts.sum(axis=1), 1)
+                log_t = np.array([math.log(int(x)) for x in t]).reshape(-1, 1)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    bonus = first.c * np.sqrt(2.0 * log_t / counts)
+                    means = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+                    scores = np.where(counts > 0, means + bonus, np.inf)
+                priority, self.priority = self.priority, self.priority[rest]
+                try:
+                    arms[rest] = self.best_arms(scores)
+                finally:
+                    self.priority = priority
+        elif self.kind is GaussianThompson:
+            precision = 1.0 / first.prior_std**2 + self.counts / first.noise_std**2
+            mean = (first.prior_mean / first.prior_std**2 + self.sums / first.noise_std**2) / precision
+            std = 1.0 / np.sqrt(precision)
+            draws = np.stack([learner.rng.standard_normal(self.arms) for learner in self.learners])
+            arms = self.best_arms(mean + std * draws)
+        else:  # pragma: no cover - batch_key admits only the classes above
+            raise TypeError(f"no batched form of {self.kind.__name__}")
+        self._proposed = arms
+        return self.orderings[arms]
+
+    def learn(self, orderings: np.ndarray, rewards: np.ndarray, episodes: Any, rows: np.ndarray) -> None:
+        rewards = np.asarray(rewards, dtype=np.float64)
+        if not np.isfinite(rewards).all():
+            raise ValueError(f"reward must be a finite number, got {rewards[~np.isfinite(rewards)][0]!r}")
+        arms = self._proposed
+        if arms is None or not np.array_equal(self.orderings[arms], orderings):
+            arms = np.array([encode(tuple(int(x) for x in row), self.n) for row in orderings], dtype=np.int64)
+        g_rows = np.arange(self.size)
+        self.counts[g_rows, arms] += 1
+        self.sums[g_rows, arms] += rewards
+        self.episodes += 1
+        self._proposed = None
+
+    def finish(self) -> None:
+        for g, learner in enumerate(self.learners):
+            learner.counts = self.counts[g].copy()
+            learner.sums = self.sums[g].copy()
+            learner.episodes = self.episodes

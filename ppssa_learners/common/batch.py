@@ -37,6 +37,8 @@ __all__ = ["LearnerBatch", "EnumeratedRule", "batch_groups", "best_indices", "MA
 MAX_BATCH_BEHAVIORS = 10
 #: and up to this many (ordering, pattern) entries (8! orderings x 2^8 patterns fit)
 MAX_INDEX_ENTRIES = 2**24
+#: index entries a batch keeps of its runs' seen patterns (and the most kept as intp)
+_CACHED_ENTRIES = 2**23
 
 
 class LearnerBatch(ABC):
@@ -142,8 +144,9 @@ class EnumeratedRule:
             index = None
         else:
             raise ValueError(f"no enumerated form of rule {rule!r}")
-        # intp: take() reads it without a conversion per call
-        self.index = None if index is None else np.where(ctrl >= 0, index, self.sentinel).astype(np.intp)
+        # intp: take() reads it without a conversion per call (int32 for the largest tables)
+        dtype = np.intp if k << n <= _CACHED_ENTRIES else np.int32
+        self.index = None if index is None else np.where(ctrl >= 0, index, self.sentinel).astype(dtype)
         if rule.startswith("fo"):
             self._upper = self.orderings[:, :, None]
             self._lower = self.orderings[:, None, :] + 1
@@ -193,7 +196,13 @@ class EnumeratedRule:
         keys = np.flatnonzero(seen)
         columns = np.ascontiguousarray(self.index[:, keys])
         if cache is not None:
-            cache[g] = (count, keys, columns)
+            held = cache.get("entries", 0) - (0 if cached is None else cached[2].size)
+            if held + columns.size <= _CACHED_ENTRIES:  # else recomputed per call (8! orderings)
+                cache[g] = (count, keys, columns)
+                cache["entries"] = held + columns.size
+            elif cached is not None:
+                del cache[g]
+                cache["entries"] = held
         return keys, columns
 
 
