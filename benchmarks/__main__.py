@@ -55,7 +55,7 @@ from ppssa_envs.core.registry import Registry  # noqa: E402
 #: name is refused)
 COMMANDS: Registry[str] = Registry("command")
 for _name in ("rank", "throughput", "reproduce", "synthetic", "compare", "flat", "suite", "direct_ppo",
-              "executor_speedup"):
+              "executor_speedup", "learner_speed"):
     COMMANDS.register(_name, f"benchmarks.{_name}")
 
 PROG = "python -m benchmarks"

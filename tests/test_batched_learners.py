@@ -154,3 +154,25 @@ def test_plain_bandits_bit_for_bit(name, options):
     reference, batched = _both(make, task, 5, 130 if name == "ucb1" else 25, seed=4)
     assert not batch_groups(make())[1]
     _assert_same(reference, batched)
+
+
+def test_a_replaced_method_turns_batching_off(monkeypatch):
+    """A learner whose class had a method replaced (a test's mutant) acts alone: the batch would
+    not do what the replacement does."""
+    from ppssa_learners.decomposition.semi_bandits import SemiBandit
+
+    assert batch_groups([ppssa_learners.make("cucb-fo", n_behaviors=5, seed=0)])[0]
+    monkeypatch.setattr(SemiBandit, "shrunk_means", lambda self: self.values.copy())
+    groups, singles = batch_groups([ppssa_learners.make("cucb-fo", n_behaviors=5, seed=0)])
+    assert not groups and singles == [0]
+
+
+def test_subclasses_do_not_inherit_the_batched_form():
+    from ppssa_learners.decomposition.first_order import FirstOrderLearner
+
+    class Variant(FirstOrderLearner):
+        def _entries(self, ordering, trace):  # a different credit: the batch must not stand in
+            return super()._entries(ordering, trace)
+
+    assert Variant(5, seed=0).batch_key() is None
+    assert FirstOrderLearner(5, seed=0).batch_key() is not None

@@ -137,10 +137,12 @@ class OrderingBandit(Learner):
     #: a concrete class that sets this in its own body acts as a :class:`BanditBatch` (a subclass
     #: must opt in itself: the batch does what this class's methods do, not an override's)
     batched_form = False
+    batch_methods = ("propose", "greedy", "learn", "_choose", "best_arm", "means", "ordering_of", "scores",
+                     "posterior", "check_episode")
 
     def batch_key(self) -> Any:
         """Bandits of one class, size, options and episode count act as one :class:`BanditBatch`."""
-        if not type(self).__dict__.get("batched_form", False):
+        if not type(self).__dict__.get("batched_form", False) or not self.batch_methods_intact():
             return None
         return (type(self), self.n_behaviors, self.n_layers, self.episodes, tuple(sorted(self.options().items())))
 

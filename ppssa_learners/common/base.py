@@ -62,6 +62,19 @@ class Learner(ABC):
         """Update from one finished episode run under ``ordering``."""
 
     # ------------------------------------------------------------------ many runs at once
+    #: the methods a class's batched form does the work of: where one of them is no longer the
+    #: one the class was defined with (a test's monkeypatch, a replaced method), it acts alone
+    batch_methods: tuple[str, ...] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._batch_originals = {name: getattr(cls, name, None) for name in cls.batch_methods}
+
+    def batch_methods_intact(self) -> bool:
+        """Whether every method of :attr:`batch_methods` is still the one the class was made with."""
+        cls = type(self)
+        return all(getattr(cls, name, None) is original for name, original in cls._batch_originals.items())
+
     def batch_key(self) -> Any:
         """A hashable key: learners with equal keys can act as one
         :class:`~ppssa_learners.common.batch.LearnerBatch` (:meth:`make_batch`), with results bit

@@ -203,13 +203,16 @@ class DecompositionLearner(Learner):
     #: :class:`~ppssa_learners.decomposition.batched.DecompositionBatch` (a subclass must opt in
     #: itself: the batch does what this class's learn / propose / greedy do, not an override's)
     batched_form = False
+    batch_methods = ("propose", "greedy", "learn", "_select", "scores", "objective", "_entries", "tie_priority",
+                     "check_episode", "episode_trace", "reward_std", "shrunk_means", "proposal_values",
+                     "_add_rewards", "_table")
 
     def batch_key(self) -> Any:
         """Learners of one class, sizes, options and episode count act as one batch, where the
         selection enumerates (:mod:`ppssa_learners.decomposition.batched`); else ``None``."""
         from ppssa_learners.common.batch import MAX_BATCH_BEHAVIORS, MAX_INDEX_ENTRIES
 
-        if not type(self).__dict__.get("batched_form", False):
+        if not type(self).__dict__.get("batched_form", False) or not self.batch_methods_intact():
             return None
         enumerates = self.search == "enumerate" or (self.search == "auto" and self.n_orderings <= ENUMERATION_LIMIT)
         if (not enumerates or self.n_orderings > ENUMERATION_LIMIT or self.n_behaviors > MAX_BATCH_BEHAVIORS
