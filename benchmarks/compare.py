@@ -34,6 +34,7 @@ from benchmarks.options import (ExecutorOptions, TaskChoice, add_deprecated_alia
                                 learner_seed)
 from benchmarks.oracle import DEFAULT_CACHE_DIR, Ranking, add_cache_arguments, cache_dir_from_args, exhaustive_ranking
 from benchmarks.report import plot, render_table
+from ppssa_learners.common.batch import LearnerBatch
 from ppssa_learners.common.loop import episode_seed_table, run_learning
 from ppssa_learners.common.registry import EXTRA_INSTALL
 
@@ -310,6 +311,48 @@ class _Timed:
         close = getattr(self.learner, "close", None)
         if close is not None:
             close()
+
+    # learners of one batched form act as one batch (ppssa_learners.common.batch); each run is
+    # then charged an equal share of the batch's time
+    def batch_key(self):
+        key = self.learner.batch_key()
+        return None if key is None else ("timed", key)
+
+    @classmethod
+    def make_batch(cls, timed: list["_Timed"]) -> "_TimedBatch":
+        return _TimedBatch(timed)
+
+
+class _TimedBatch(LearnerBatch):
+    """The batch of the learners inside ``_Timed`` wrappers, its time shared equally by its runs."""
+
+    def __init__(self, timed: list[_Timed]) -> None:
+        super().__init__(timed)
+        inner = [t.learner for t in timed]
+        self.inner = type(inner[0]).make_batch(inner)
+
+    def _timed(self, index: int, call, *args):
+        start = time.perf_counter()
+        try:
+            return call(*args)
+        finally:
+            share = (time.perf_counter() - start) / self.size
+            for t in self.learners:
+                t.seconds[min(index, len(t.seconds) - 1)] += share
+
+    def propose(self):
+        return self._timed(self.learners[0]._learned, self.inner.propose)
+
+    def learn(self, orderings, rewards, episodes, rows) -> None:
+        self._timed(self.learners[0]._learned, self.inner.learn, orderings, rewards, episodes, rows)
+        for t in self.learners:
+            t._learned += 1
+
+    def greedy(self):
+        return self._timed(max(self.learners[0]._learned - 1, 0), self.inner.greedy)
+
+    def finish(self) -> None:
+        self.inner.finish()
 
 
 def _batches(units: list[Unit], size: int) -> list[list[Unit]]:

@@ -76,7 +76,8 @@ def batch_groups(learners: Sequence[Any]) -> tuple[list[tuple[np.ndarray, Learne
     for learner in learners:
         counts[id(learner)] = counts.get(id(learner), 0) + 1
     for r, learner in enumerate(learners):
-        key = learner.batch_key() if counts[id(learner)] == 1 else None
+        batch_key = getattr(learner, "batch_key", None)  # a duck-typed learner acts alone
+        key = batch_key() if counts[id(learner)] == 1 and callable(batch_key) else None
         if key is None:
             singles.append(r)
         else:

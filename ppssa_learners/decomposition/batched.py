@@ -279,10 +279,10 @@ class _Records:
             return
         # the records of the steps lost after an early end repeat the slip step's (lost steps
         # "per_step"), with the lost reward, as DecompositionLearner.learn concatenates them
-        filled = np.where(self.ran, np.arange(horizon)[None, :], self.slip[:, None])
-        flat = (filled + (np.arange(b_count) * horizon)[:, None]).reshape(-1)
+        ran, runs = self.ran[:, :, None], np.arange(b_count)
         for name in ("controlling", "next_active", "patterns"):
-            setattr(self, name, getattr(self, name).reshape(b_count * horizon, robots)[flat].reshape(b_count, horizon, robots))
+            array = getattr(self, name)
+            setattr(self, name, np.where(ran, array, array[runs, self.slip][:, None, :]))
         self.raw_reward = np.where(self.ran[:, :, None], step_reward, self.lost[:, :, None])
 
 
@@ -325,8 +325,10 @@ def _update_values(values: np.ndarray, visits: np.ndarray, entries: np.ndarray, 
         n_old = visits[unique]
         values[unique] = (values[unique] * n_old + sums) / (n_old + count)
     else:
-        position = np.arange(e_sorted.size) - np.repeat(start, count)  # index within its entry
-        remaining = np.repeat(count, count) - 1 - position  # later updates of the same entry
-        weighted = alpha * (1.0 - alpha) ** remaining * r_sorted
-        values[unique] = (1.0 - alpha) ** count * values[unique] + np.add.reduceat(weighted, start)
+        # later updates of the same entry, as update_values computes it ((c - 1) - position)
+        remaining = np.repeat(start + count, count) - 1 - np.arange(e_sorted.size)
+        # (1 - α)^k read from a table of the powers: the same power, elementwise, as computing it per record
+        powers = (1.0 - alpha) ** np.arange(int(count.max()) + 1)
+        weighted = alpha * powers[remaining] * r_sorted
+        values[unique] = powers[count] * values[unique] + np.add.reduceat(weighted, start)
     visits[unique] += count
