@@ -246,12 +246,14 @@ def run_chunk(unit: tuple[float, int], methods: list[Method], tasks: dict[float,
     for g, m in enumerate(group):
         rows = slice(g * len(runs), (g + 1) * len(runs))
         rewards[m], greedy[m] = result.rewards[rows], result.greedy[rows]
-        chosen, greedy_str = chosen_labels[rows], greedy_labels[rows]
-        label, variant = m.label, m.variant
-        lines += [[label, m.learner, variant, m.delta_z, r, e, repr(float(rewards[m][i, e])),
-                   chosen[i, e], greedy_str[i, e]]
+        chosen, greedy_str = chosen_labels[rows].tolist(), greedy_labels[rows].tolist()
+        values = rewards[m].tolist()  # Python floats: repr() as of float(numpy value)
+        # the method's own fields once, quoted by the csv writer as csv.writer quotes them; the
+        # rest (integers, float reprs, behaviour names joined by '>') never needs quoting
+        prefix = _csv_line([m.label, m.learner, m.variant, m.delta_z])[:-1]
+        lines += [f"{prefix},{r},{e},{values[i][e]!r},{chosen[i][e]},{greedy_str[i][e]}\n"
                   for i, r in enumerate(runs) for e in range(n_episodes)]
-    return {"rewards": rewards, "greedy": greedy, "lines": _csv_lines(lines)}
+    return {"rewards": rewards, "greedy": greedy, "lines": "".join(lines)}
 
 
 def _ordering_labels(orderings: np.ndarray) -> np.ndarray:
@@ -260,7 +262,11 @@ def _ordering_labels(orderings: np.ndarray) -> np.ndarray:
     orderings = np.asarray(orderings, dtype=np.int64)
     flat = orderings.reshape(-1, orderings.shape[-1])
     unique, inverse = np.unique(flat, axis=0, return_inverse=True)
-    labels = np.array([ordering_to_str(row) for row in unique] + [""], dtype=object)[:-1]
+    names = [ordering_to_str(row) for row in unique]
+    plain = [name for name in names if _csv_line([name]) == name + "\n"]
+    if len(plain) != len(names):  # a behaviour name the csv writer would quote
+        raise ValueError(f"ordering names must not need CSV quoting, got {sorted(set(names) - set(plain))[:3]}")
+    labels = np.array(names + [""], dtype=object)[:-1]
     return labels[np.asarray(inverse).reshape(-1)].reshape(orderings.shape[:-1])
 
 
