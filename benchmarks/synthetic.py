@@ -363,11 +363,33 @@ def _selection_table(snapshots: dict[tuple[int, str], Learner], repeats: int) ->
                 exact_score = result.score if exact_score is None else max(exact_score, result.score)
         warm_ms, warm = _time(lambda: select(objective, "local", start=learner.greedy(), beam_width=0), repeats)
         entry["local_warm_ms"] = warm_ms
+        if "enumerate_score" in entry:  # the batched learners' enumeration from index tables
+            entry.update(_tables_entry(learner, repeats, entry["enumerate_score"]))
         if exact_score is not None:
             scale = max(1e-12, abs(exact_score))
             entry["local_gap"] = (exact_score - entry["local_score"]) / scale
         rows.append(entry)
     return rows
+
+
+def _tables_entry(learner: Learner, repeats: int, enumerate_score: float) -> dict[str, Any]:
+    """Every ordering scored from the batch's index tables (:class:`ppssa_learners.common.batch.EnumeratedRule`,
+    what ``run_learning`` runs for the learners that enumerate), one run: the time of one selection
+    with the index columns of the patterns rebuilt (the first selection after a new pattern; the
+    one-time build of the tables excluded), and whether its best score is the enumeration's."""
+    from ppssa_learners.decomposition.batched import DecompositionBatch
+
+    batch = DecompositionBatch([learner])
+
+    def cold() -> np.ndarray:
+        batch._cache.clear()
+        return batch.select(batch.values)
+
+    ms, chosen = _time(cold, repeats)
+    warm_ms, _ = _time(lambda: batch.select(batch.values), repeats)
+    score = float(learner.scores(chosen[:1])[0])
+    return {"tables_ms": ms, "tables_warm_ms": warm_ms, "tables_score": score,
+            "tables_score_is_enumerations": score == enumerate_score}
 
 
 def _fmt(value: Any, digits: int = 3) -> str:
@@ -412,10 +434,15 @@ def _table(summary: dict[str, Any], short: bool = False) -> str:
     if short:
         return "\n".join(lines)
     lines += ["", "## Selection methods on the final tables (one run per n and rule; ms, median of repeats)", "",
-              "| n | rule | enumerate | assignment | dp | local (cold) | local (warm) | local gap to exact |",
-              "|---|---|---|---|---|---|---|---|"]
+              "Index tables: every ordering scored as the batched learners score them (ppssa_learners.common.batch; "
+              "cold: the seen patterns' index columns rebuilt, warm: kept), one run.", "",
+              "| n | rule | enumerate | index tables (cold / warm) | assignment | dp | local (cold) | local (warm) "
+              "| local gap to exact |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for row in summary["selection_table"]:
-        lines.append(f"| {row['n']} | {row['rule']} | {_fmt(row.get('enumerate_ms'), 1)} | "
+        tables = (f"{_fmt(row.get('tables_ms'), 1)} / {_fmt(row.get('tables_warm_ms'), 1)}"
+                  if row.get("tables_ms") is not None else "–")
+        lines.append(f"| {row['n']} | {row['rule']} | {_fmt(row.get('enumerate_ms'), 1)} | {tables} | "
                      f"{_fmt(row.get('assignment_ms'), 1)} | {_fmt(row.get('dp_ms'), 1)} | "
                      f"{_fmt(row.get('local_ms'), 1)} | {_fmt(row.get('local_warm_ms'), 1)} | "
                      f"{_fmt(row.get('local_gap'), 4)} |")
