@@ -176,3 +176,19 @@ def test_subclasses_do_not_inherit_the_batched_form():
 
     assert Variant(5, seed=0).batch_key() is None
     assert FirstOrderLearner(5, seed=0).batch_key() is not None
+
+
+@pytest.mark.parametrize("m,ties", [(5, "random"), (3, "random"), (3, "lowest")])
+def test_cascade_klucb_bit_for_bit(m, ties):
+    task = LiftingTask() if m == 5 else None
+    if task is None:
+        from ppssa_envs.synthetic.paper_shapes import SyntheticTask
+
+        task = SyntheticTask(n_behaviors=5, n_layers=m, shape="zo", horizon=15)
+
+    def make():
+        return [ppssa_learners.make("cascade-klucb", n_behaviors=5, n_layers=m, seed=s, ties=ties) for s in range(4)]
+
+    reference, batched = _both(make, task, 4, 12, seed=6)
+    assert not batch_groups(make())[1]
+    _assert_same(reference, batched)

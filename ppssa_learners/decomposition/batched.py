@@ -295,6 +295,10 @@ def _records(episodes: Any) -> _Records:
     return _last_records[1]
 
 
+#: the shared records of an episode batch, for the batches of other learners that read the trace
+shared_records = _records
+
+
 def forget_records() -> None:
     """Drop the last episode batch's shared records (the loop calls it when it ends)."""
     _last_records[:] = [None, None]

@@ -70,6 +70,7 @@ from ppssa_envs.core.subset_dp import dp_states
 from ppssa_envs.core.trace import Trace
 from ppssa_envs.core.validation import check_choice, check_int, check_number, is_integer
 from ppssa_learners.common.base import Learner
+from ppssa_learners.common.batch import LearnerBatch
 from ppssa_learners.common.objectives import DP_MAX_BEHAVIORS, DP_MAX_STATES
 from ppssa_learners.common.registry import register
 from ppssa_learners.decomposition.first_order import FirstOrderLearner
@@ -79,7 +80,8 @@ from ppssa_learners.decomposition.zero_order import ZeroOrderLearner
 #: the oracle enumerates the orderings up to this many (6! = 720), then uses the exact DP
 ENUMERATED_ORDERINGS = 720
 
-__all__ = ["ENUMERATED_ORDERINGS", "SemiBandit", "CUCBZeroOrder", "CUCBFirstOrder", "CTSZeroOrder", "CTSFirstOrder", "CascadeKLUCB"]
+__all__ = ["ENUMERATED_ORDERINGS", "SemiBandit", "CUCBZeroOrder", "CUCBFirstOrder", "CTSZeroOrder", "CTSFirstOrder", "CascadeKLUCB",
+           "CascadeBatch"]
 
 
 class SemiBandit(DecompositionLearner):
@@ -283,6 +285,17 @@ class CascadeKLUCB(Learner):
 
     name = "cascade-klucb"
     uses_trace = True
+    batch_methods = ("propose", "greedy", "learn", "indices", "attraction", "_top", "check_episode", "episode_trace")
+
+    def batch_key(self) -> Any:
+        """Learners of one size, tie rule and step count act as one :class:`CascadeBatch`."""
+        if type(self) is not CascadeKLUCB or not self.batch_methods_intact():
+            return None
+        return (type(self), self.n_behaviors, self.n_layers, self.ties, self.episodes)
+
+    @classmethod
+    def make_batch(cls, learners):
+        return CascadeBatch(learners)
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  ties: str = "random") -> None:
@@ -359,6 +372,78 @@ class CascadeKLUCB(Learner):
         if (self.activations > self.observations).any():
             raise ValueError("state['activations'] exceeds state['observations'] for some behaviour")
         self.steps = check_int("state['steps']", self.steps, 0)
+
+
+class CascadeBatch(LearnerBatch):
+    """``G`` :class:`CascadeKLUCB` learners at once (:mod:`ppssa_learners.common.batch`): the
+    counts ``(G, n)``, the KL-UCB bisection for every run together (elementwise, as the learner's
+    own), bit for bit the learners' ``propose / learn / greedy`` (``tests/test_batched_learners.py``)."""
+
+    def __init__(self, learners) -> None:
+        super().__init__(learners)
+        first = learners[0]
+        self.n, self.m = first.n_behaviors, first.n_layers
+        self.priority = np.stack([learner.priority for learner in learners]).astype(np.int64)
+        self.observations = np.stack([learner.observations for learner in learners]).astype(np.int64)
+        self.activations = np.stack([learner.activations for learner in learners]).astype(np.int64)
+        self.steps = np.array([learner.steps for learner in learners], dtype=np.int64)
+        self.episodes = first.episodes
+
+    def attraction(self) -> np.ndarray:
+        return self.activations / np.maximum(self.observations, 1)
+
+    def indices(self) -> np.ndarray:
+        t = np.maximum(self.steps, 3).tolist()
+        budget = np.array([math.log(x) + 3.0 * math.log(math.log(x)) for x in t])[:, None]
+        mean = self.attraction()
+        low, high = mean.copy(), np.ones_like(mean)
+        for _ in range(50):  # the learner's bisection, every run at once
+            mid = 0.5 * (low + high)
+            inside = self.observations * _bernoulli_kl(mean, mid) <= budget
+            low, high = np.where(inside, mid, low), np.where(inside, high, mid)
+        return np.where(self.observations > 0, low, 1.0)
+
+    def _top(self, scores: np.ndarray) -> np.ndarray:
+        order = np.lexsort((self.priority, -scores), axis=-1)  # per run: highest first, ties by priority
+        return order[:, :self.m]
+
+    def propose(self) -> np.ndarray:
+        return self._top(self.indices())
+
+    def greedy(self) -> np.ndarray:
+        return self._top(self.attraction())
+
+    def learn(self, orderings: np.ndarray, rewards: np.ndarray, episodes: Any, rows: np.ndarray) -> None:
+        from ppssa_learners.decomposition.batched import shared_records
+
+        rewards = np.asarray(rewards, dtype=np.float64)
+        if not np.isfinite(rewards).all():
+            raise ValueError(f"reward must be a finite number, got {rewards[~np.isfinite(rewards)][0]!r}")
+        shared = shared_records(episodes)
+        ctrl, ran = shared.controlling[rows], shared.ran[rows]  # (G, H, robots), (G, H)
+        g_count, _, robots = ctrl.shape
+        kept = np.broadcast_to(ran[:, :, None], ctrl.shape)
+        g_index = np.broadcast_to(np.arange(g_count)[:, None, None], ctrl.shape)[kept]
+        seen = np.where(ctrl >= 0, ctrl + 1, self.m)[kept]  # layers observed per record: down to the click
+        width = self.m + 1
+        seen_counts = np.bincount(g_index * width + seen, minlength=g_count * width).reshape(g_count, width)
+        # layer i is observed by the records that see more than i layers
+        observed = seen_counts[:, ::-1].cumsum(axis=1)[:, ::-1][:, 1:]
+        clicked_ctrl = ctrl[kept]
+        hit = clicked_ctrl >= 0
+        clicked = np.bincount(g_index[hit] * self.m + clicked_ctrl[hit], minlength=g_count * self.m).reshape(g_count, self.m)
+        g_rows = np.arange(g_count)[:, None]
+        self.observations[g_rows, orderings] += observed  # the layers hold distinct behaviours
+        self.activations[g_rows, orderings] += clicked
+        self.steps += ran.sum(axis=1) * robots
+        self.episodes += 1
+
+    def finish(self) -> None:
+        for g, learner in enumerate(self.learners):
+            learner.observations = self.observations[g].copy()
+            learner.activations = self.activations[g].copy()
+            learner.steps = int(self.steps[g])
+            learner.episodes = self.episodes
 
 
 def _check_sizes(n_behaviors: Any, n_layers: Any) -> None:
