@@ -106,7 +106,8 @@ def _tables(n: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     keys = np.arange(1 << n, dtype=np.int64)
     bits = ((keys[:, None] >> np.arange(n)) & 1).astype(bool)
     ctrl, nxt = arbitrate_patterns(orderings, bits)
-    ctrl, nxt = np.asarray(ctrl, dtype=np.int64), np.asarray(nxt, dtype=np.int64)
+    # layers -1 .. m - 1 as int8 (m <= MAX_BATCH_BEHAVIORS): 10 MB each at 8! orderings, not 80
+    ctrl, nxt = np.asarray(ctrl, dtype=np.int8), np.asarray(nxt, dtype=np.int8)
     for array in (ctrl, nxt):
         array.setflags(write=False)
     return orderings, ctrl, nxt
@@ -126,6 +127,7 @@ class EnumeratedRule:
     def __init__(self, rule: str, n: int, m: int) -> None:
         self.rule, self.n, self.m = rule, n, m
         self.orderings, ctrl, nxt = _tables(n, m)
+        ctrl, nxt = ctrl.astype(np.int64), nxt.astype(np.int64)
         k = self.orderings.shape[0]
         self.n_orderings = k
         width = n + 1
