@@ -61,6 +61,32 @@ class Learner(ABC):
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         """Update from one finished episode run under ``ordering``."""
 
+    # ------------------------------------------------------------------ many runs at once
+    #: the methods a class's batched form does the work of: where one of them is no longer the
+    #: one the class was defined with (a test's monkeypatch, a replaced method), it acts alone
+    batch_methods: tuple[str, ...] = ()
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._batch_originals = {name: getattr(cls, name, None) for name in cls.batch_methods}
+
+    def batch_methods_intact(self) -> bool:
+        """Whether every method of :attr:`batch_methods` is still the one the class was made with."""
+        cls = type(self)
+        return all(getattr(cls, name, None) is original for name, original in cls._batch_originals.items())
+
+    def batch_key(self) -> Any:
+        """A hashable key: learners with equal keys can act as one
+        :class:`~ppssa_learners.common.batch.LearnerBatch` (:meth:`make_batch`), with results bit
+        for bit those of each acting alone; ``None`` (the default): this learner acts alone."""
+        return None
+
+    @classmethod
+    def make_batch(cls, learners: list["Learner"]) -> Any:
+        """The :class:`~ppssa_learners.common.batch.LearnerBatch` of ``learners`` (equal
+        :meth:`batch_key`, not ``None``)."""
+        raise NotImplementedError(f"{cls.__name__} has no batched form")
+
     def state_dict(self) -> dict[str, Any]:
         """Everything needed to continue identically: arrays, counters, the generator's state."""
         return {"name": self.name, "n_behaviors": self.n_behaviors, "n_layers": self.n_layers,
