@@ -15,6 +15,7 @@ from ppssa_learners.decomposition import zero_order, first_order  # noqa: F401,I
 from ppssa_learners.trace import learner as _trace_learner  # noqa: F401
 from ppssa_learners.baselines import bandits  # noqa: F401
 from ppssa_learners.decomposition import semi_bandits  # noqa: F401  (built on the ZO/FO learners)
+from ppssa_learners.trace import empirical_bayes as _trace_eb  # noqa: F401  (built on the semi-bandits)
 from ppssa_learners.baselines import optuna_search, sb3_baselines  # noqa: F401
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.loop import LearningResult, episode_seed_table, run_learning

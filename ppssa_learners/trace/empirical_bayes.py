@@ -1,0 +1,416 @@
+"""Empirical-Bayes Thompson sampling over orderings with the trace models as the prior (``"trace-eb"``).
+
+``ppssa_learners.make("trace-eb", n_behaviors=5, seed=0)``; described, with what was measured, in
+``docs/trace_learner.md``. It sees what every trace learner sees (the episode reward and
+``info["trace"]`` of the orderings it chose), nothing else.
+
+**Per-ordering posteriors (consistency).** Every played ordering ``o`` keeps its episode count
+``n_o`` and mean return ``ȳ_o``. Its value ``V_o`` (the expected episode reward, (4)) has the prior
+``N(m(o), τ²)`` and the episode rewards are ``N(V_o, σ²)``, so the posterior is Gaussian with
+precision ``1/τ² + n_o/σ²``. With enough episodes of ``o`` its own returns dominate whatever the
+prior says: the learner is Thompson sampling over orderings with an informed prior, and keeps
+re-proposing any ordering whose posterior could still be the best (none is ruled out for ever).
+
+**The prior mean from the trace models.** Two decompositions of ``V_T`` credited from the trace,
+kept by the semi-bandit learners' own machinery (:class:`~ppssa_learners.decomposition.semi_bandits.CTSZeroOrder`
+and :class:`~ppssa_learners.decomposition.semi_bandits.CTSFirstOrder`, fed every episode): the ZO
+table ``V[layer, behaviour]`` (6)/(13), read by (11) with ``P(L_i controls | T)``, and the FO table
+``V_{i0}`` (19), ``V_{i>j}`` (16), credited by (23)/(24), read by (22) *weighted* (``Σ_s p(s)
+V[T(c_s), T(q_s)]``, the exact expectation of FO's model, not (22)'s unweighted sum). Each cell is
+its records' mean with one pseudo-record at the mean step reward ``r̄`` (``μ̃_e``). For the observed
+activation patterns ``s`` every reading is linear in the table (``score(T) = W(T)·V``,
+:mod:`ppssa_learners.common.scores`), so with every ordering's ``(pattern → cell)`` map kept
+(:class:`_PatternCells`), scoring all orderings under a table is one gather and one product.
+The two predictions are combined by an affine fit to the played orderings' mean returns:
+``m(o) = β_0 + β_zo f_zo(o) + β_fo f_fo(o)``, generalised least squares with weights
+``1 / (τ² + σ²/n_o)``, a flat prior on ``β_0`` and ``N(½, 1)`` priors on ``β_zo``, ``β_fo`` (the
+predictions are per-record rewards, the episode reward their mean (4), so the slopes are
+unit-free). The prior variance is empirical Bayes: ``τ²`` is the residual variance of the fit
+beyond the episode noise (method of moments, with ``ν_τ = 2`` pseudo-residuals at
+``τ_0² = tau0² · s²``). When the models fit the returns, ``τ`` is small and the learner follows
+them (as fast as the semi-bandits); when the returns contradict them, ``τ`` grows and it becomes
+Thompson sampling over orderings.
+
+**Noise.** ``σ²`` is the pooled within-ordering variance of the episode rewards, with one
+pseudo-episode at ``s²``, the variance of every episode reward seen (before two episodes: the
+step rewards' variance).
+
+**Proposals.** Each episode the two tables are drawn as combinatorial Thompson sampling draws
+them (``θ_e ~ N(μ̃_e, σ̂²/(n_e + 1))``, the semi-bandits' :meth:`proposal_values`), every ordering's
+prior mean is ``m̃(o)`` under the drawn tables, every ordering's value is drawn from its posterior,
+and the argmax is played. Up to :data:`ENUMERATED` orderings (8!) every ordering is drawn; beyond,
+the candidates are the played orderings and the best ordering of each drawn table by the
+semi-bandits' oracle (the DP over placed sets, ``ppssa_envs.core.subset_dp``, or local search).
+``greedy()`` is the argmax of the posterior mean (the same candidates, with the tables' own
+best orderings instead of the drawn ones).
+
+**Invariances.** Under ``r -> a r + b`` (``a > 0``) on every step reward, ``r̄``, ``σ̂``, ``μ̃``,
+the drawn tables, the returns, ``σ``, ``s`` and ``τ`` map to ``a·(.) + b`` or ``a·(.)``, the
+slopes do not change and the intercept absorbs the shift (with ``m = n`` layers; with ``m < n``
+a shift changes what idle steps are worth to the tables, as for the semi-bandits), so every
+posterior draw maps to ``a·(.) + b`` under the same normal draws and the argmax is the same:
+the same orderings, up to floating-point rounding where two draws are within rounding of each
+other (exact for ``a`` a power of two and ``b = 0``). Exact ties (within ``1e-9 s``) are broken by
+a random priority over the orderings drawn once from the seed, never by index, so a relabelling
+of the behaviours changes the results only in distribution.
+
+**Not used (yet).** The exact counterfactual pooling of the old learner (``"trace-v1"``) needs the
+task's ``controlling_sequence_reward`` declaration, which the meta-environment's ``info`` does not
+carry; it is not used here.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ppssa_envs.core.orderings import all_orderings, encode
+from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
+from ppssa_envs.core.validation import check_int, check_number
+from ppssa_learners.common.base import Learner
+from ppssa_learners.common.objectives import make_objective
+from ppssa_learners.common.registry import register
+from ppssa_learners.common.scores import direct_scores
+from ppssa_learners.common.search import select
+from ppssa_learners.decomposition.semi_bandits import CTSFirstOrder, CTSZeroOrder
+
+__all__ = ["ENUMERATED", "EmpiricalBayesTrace"]
+
+#: every ordering is scored and drawn up to this many (8! = 40320); beyond, the candidates are
+#: the played orderings and the drawn tables' best orderings
+ENUMERATED = 40_320
+#: prior mean and precision of the two slopes (β_zo, β_fo): the average of the two models, sd 1
+SLOPE_PRIOR_MEAN = 0.5
+SLOPE_PRIOR_PRECISION = 1.0
+#: pseudo-residuals of the empirical-Bayes τ² and pseudo-episodes of the noise σ²
+TAU_PSEUDO = 2.0
+NOISE_PSEUDO = 1.0
+#: relative tolerance of exact ties, in units of the spread s
+TIE_TOLERANCE = 1e-9
+#: discount per episode of the prequential errors behind τ² (an effective window of 50 episodes)
+ERROR_DISCOUNT = 0.98
+
+
+class _PatternCells:
+    """For every ordering (K, m) and every activation pattern seen, the ZO and FO cell that a
+    record in that pattern credits under the ordering (``-1`` → a zero cell appended at the end):
+    the linear maps ``W(T)`` of (11) and weighted (22), kept as indices so that an ordering's
+    score under a table ``V`` is ``Σ_s p(s) V[cell(T, s)]``, one gather. Patterns are added as
+    they are first seen (arbitration runs once per ordering and new pattern)."""
+
+    def __init__(self, orderings: np.ndarray, n: int) -> None:
+        self.orderings, self.n = orderings, n
+        self.m = orderings.shape[1]
+        self.zo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
+        self.fo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
+
+    def add(self, keys: np.ndarray) -> None:
+        if keys.size == 0:
+            return
+        bits = ((keys[:, None] >> np.arange(self.n)) & 1).astype(bool)
+        ctrl, nxt = arbitrate_patterns(self.orderings, bits)  # (K, U_new)
+        top = np.take_along_axis(self.orderings, np.maximum(ctrl, 0), axis=1)
+        below = np.take_along_axis(self.orderings, np.maximum(nxt, 0), axis=1)
+        zo = np.where(ctrl >= 0, ctrl * self.n + top, self.m * self.n)
+        fo = np.where(ctrl >= 0, top * (self.n + 1) + np.where(nxt >= 0, below + 1, 0), self.n * (self.n + 1))
+        self.zo = np.concatenate([self.zo, zo.astype(np.int32)], axis=1)
+        self.fo = np.concatenate([self.fo, fo.astype(np.int32)], axis=1)
+
+    @staticmethod
+    def score(cells: np.ndarray, table: np.ndarray, probs: np.ndarray) -> np.ndarray:
+        flat = np.concatenate([np.asarray(table, dtype=np.float64).ravel(), [0.0]])
+        return flat[cells] @ probs
+
+
+@register("trace-eb", group="trace",
+          description="empirical-Bayes Thompson sampling over orderings, prior from the ZO/FO trace models")
+class EmpiricalBayesTrace(Learner):
+    """Empirical-Bayes Thompson sampling over orderings with the trace models as its prior (module
+    docstring).
+
+    Args:
+        n_behaviors, n_layers, seed: see :class:`~ppssa_learners.common.base.Learner`.
+        tau0: the prior guess of ``τ`` (the models' error) in units of the spread ``s`` of the
+            episode rewards, before the fit has residuals (default 0.1).
+        ties: ``"random"`` (default): exact ties by a seeded random priority over the orderings;
+            ``"lowest"``: by the lowest ordering index (kept to show what it does).
+    """
+
+    name = "trace-eb"
+    uses_trace = True
+
+    def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
+                 tau0: float = 0.1, ties: str = "random") -> None:
+        super().__init__(n_behaviors, n_layers, seed)
+        self.tau0 = check_number("tau0", tau0, 0.0, low_open=True)
+        if ties not in ("random", "lowest"):
+            raise ValueError(f"ties must be one of ('random', 'lowest'), got {ties!r}")
+        self.ties = ties
+        n, m = self.n_behaviors, self.n_layers
+        inner_seeds = self.rng.integers(2**63, size=3)
+        self.zo = CTSZeroOrder(n, m, seed=int(inner_seeds[0]))
+        self.fo = CTSFirstOrder(n, m, seed=int(inner_seeds[1]))
+        self.tie_seed = int(inner_seeds[2])
+        self.enumerated = self.n_orderings <= ENUMERATED
+        # per played ordering: the ordering, episodes, sum and sum of squares of its returns
+        self.played: dict[tuple[int, ...], int] = {}
+        self.played_orderings: list[tuple[int, ...]] = []
+        self.counts = np.zeros(0, dtype=np.int64)
+        self.sums = np.zeros(0)
+        self.squares = np.zeros(0)
+        # patterns seen (keys in first-seen order) and their record counts
+        self.pattern_keys = np.zeros(0, dtype=np.int64)
+        self.pattern_counts = np.zeros(0, dtype=np.int64)
+        self.tau2_last: float | None = None
+        # discounted sums of the squared prequential errors (their weight: discounted episodes)
+        self.error_sum = 0.0
+        self.error_weight = 0.0
+        self._setup_candidates()
+
+    def _setup_candidates(self) -> None:
+        self._cells = None
+        self._priority = None
+        if self.enumerated:
+            orderings = all_orderings(self.n_behaviors, self.n_layers)
+            self._cells = _PatternCells(orderings, self.n_behaviors)
+            self._cells.add(self.pattern_keys)
+            if self.ties == "random":
+                self._priority = np.random.default_rng(self.tie_seed).permutation(self.n_orderings)
+        self._cache: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ statistics
+    def pattern_probs(self) -> np.ndarray:
+        total = self.pattern_counts.sum()
+        return self.pattern_counts / total if total else self.pattern_counts.astype(float)
+
+    def _spread2(self) -> float:
+        """``s²``: the variance of every episode reward seen (the step rewards' before 2 episodes)."""
+        total = int(self.counts.sum())
+        if total >= 2:
+            mean = self.sums.sum() / total
+            var = max(self.squares.sum() / total - mean * mean, 0.0)
+            if var > 0:
+                return var
+        return self.zo.reward_std ** 2
+
+    def noise2(self) -> float:
+        """``σ²``: pooled within-ordering variance with :data:`NOISE_PSEUDO` pseudo-episodes at ``s²``."""
+        within = float(np.sum(np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)))
+        dof = float(self.counts.sum() - self.counts.size)
+        return (within + NOISE_PSEUDO * self._spread2()) / (dof + NOISE_PSEUDO)
+
+    def _predictions(self, candidates: np.ndarray | None, tables: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+        """(2, K) ZO and FO predictions of every candidate (all orderings when enumerated)."""
+        probs = self.pattern_probs()
+        if candidates is None:
+            return np.stack([_PatternCells.score(self._cells.zo, tables[0], probs),
+                             _PatternCells.score(self._cells.fo, tables[1], probs)])
+        patterns = ((self.pattern_keys[:, None] >> np.arange(self.n_behaviors)) & 1).astype(bool)
+        return np.stack([direct_scores(candidates, patterns, probs, tables[0], "zo_conditional"),
+                         direct_scores(candidates, patterns, probs, tables[1], "fo_weighted")])
+
+    def fit(self) -> tuple[np.ndarray, float, float]:
+        """``(β (3,), τ², σ²)``: the affine fit of the played means on the two model predictions."""
+        if "fit" in self._cache:
+            return self._cache["fit"]
+        sigma2 = self.noise2()
+        spread2 = self._spread2()
+        beta = np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
+        tau2_prior = (self.tau0 ** 2) * spread2
+        tau2 = tau2_prior if self.tau2_last is None else self.tau2_last
+        k = self.counts.size
+        if k:
+            played = np.array(self.played_orderings, dtype=np.int64)
+            if self.enumerated:
+                x = self._full_means()[:, self._played_index()].T
+            else:
+                x = self._predictions(played, self._mean_tables()).T
+            y = self.sums / self.counts
+            design = np.column_stack([np.ones(k), x])
+            weights = 1.0 / (tau2 + sigma2 / self.counts)
+            prior = np.diag([0.0, SLOPE_PRIOR_PRECISION, SLOPE_PRIOR_PRECISION])
+            prior_mean = np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
+            gram = design.T @ (weights[:, None] * design) + prior
+            beta = np.linalg.solve(gram, design.T @ (weights * y) + prior @ prior_mean)
+        # empirical Bayes on the prequential errors: each episode's return against the prior mean
+        # the fit gave its ordering before the episode (in-sample residuals would understate the
+        # models' error: their tables are credited from exactly these episodes)
+        excess = self.error_sum / self.error_weight - sigma2 if self.error_weight > 0 else 0.0
+        tau2 = (max(excess, 0.0) * self.error_weight + TAU_PSEUDO * tau2_prior) / (self.error_weight + TAU_PSEUDO)
+        tau2 = max(tau2, 1e-12 * spread2, 1e-300)
+        self._cache["fit"] = (beta, tau2, sigma2)
+        return self._cache["fit"]
+
+    def _mean_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.zo.shrunk_means(), self.fo.shrunk_means()
+
+    def _full_means(self) -> np.ndarray:
+        if "full" not in self._cache:
+            self._cache["full"] = self._predictions(None, self._mean_tables())
+        return self._cache["full"]
+
+    def _played_index(self) -> np.ndarray:
+        return np.array([encode(o, self.n_behaviors) for o in self.played_orderings], dtype=np.int64)
+
+    def _prior_mean_of(self, ordering: tuple[int, ...], beta: np.ndarray) -> float:
+        """``m(o)`` under the model means and the fit ``beta``."""
+        if self.enumerated:
+            return float(beta[0] + beta[1:] @ self._full_means()[:, encode(ordering, self.n_behaviors)])
+        if self.pattern_keys.size == 0:
+            return float(beta[0])
+        x = self._predictions(np.array([ordering], dtype=np.int64), self._mean_tables())[:, 0]
+        return float(beta[0] + beta[1:] @ x)
+
+    def _oracle(self, kind: str, table: np.ndarray) -> tuple[int, ...]:
+        """The best ordering under ``table`` by the semi-bandits' oracle (beyond enumeration)."""
+        learner = self.zo if kind == "zo" else self.fo
+        patterns = ((self.pattern_keys[:, None] >> np.arange(self.n_behaviors)) & 1).astype(bool)
+        objective = make_objective(kind, "weighted" if kind == "fo" else "conditional", table, self.n_behaviors,
+                                   self.n_layers, patterns=patterns, probs=self.pattern_probs())
+        return select(objective, learner.search).ordering
+
+    def _best(self, values: np.ndarray, candidates: np.ndarray | None) -> tuple[int, ...]:
+        """The argmax of ``values``; ties within tolerance by the random priority (or index)."""
+        tolerance = TIE_TOLERANCE * math.sqrt(self._spread2())
+        top = np.flatnonzero(values >= values.max() - tolerance)
+        if candidates is None:
+            pick = top[0] if self._priority is None else top[np.argmin(self._priority[top])]
+            return tuple(int(x) for x in self._cells.orderings[pick])
+        if top.size > 1 and self.ties == "random":
+            keys = [hash((self.tie_seed, tuple(int(x) for x in candidates[i]))) for i in top]
+            pick = top[int(np.argmin(keys))]
+        else:
+            pick = top[0]
+        return tuple(int(x) for x in candidates[pick])
+
+    def _posterior(self, prior_mean: np.ndarray, slots: np.ndarray, tau2: float, sigma2: float,
+                   draws: np.ndarray | None) -> np.ndarray:
+        """Posterior means (``draws`` None) or draws of the values, given prior means; ``slots[i]``
+        is the played slot of value ``i`` (-1: never played)."""
+        precision = np.full(prior_mean.shape, 1.0 / tau2)
+        mean = prior_mean.copy()
+        played = slots >= 0
+        if played.any():
+            n = self.counts[slots[played]]
+            precision[played] = 1.0 / tau2 + n / sigma2
+            mean[played] = (prior_mean[played] / tau2 + self.sums[slots[played]] / sigma2) / precision[played]
+        return mean if draws is None else mean + draws / np.sqrt(precision)
+
+    def _slots_all(self) -> np.ndarray:
+        slots = np.full(self.n_orderings, -1, dtype=np.int64)
+        if self.counts.size:
+            slots[self._played_index()] = np.arange(self.counts.size)
+        return slots
+
+    # ------------------------------------------------------------------ Learner
+    def greedy(self) -> tuple[int, ...]:
+        if "greedy" in self._cache:
+            return self._cache["greedy"]
+        beta, tau2, sigma2 = self.fit()
+        if self.enumerated:
+            prior = beta[0] + beta[1:] @ self._full_means()
+            choice = self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, None), None)
+        else:
+            tables = self._mean_tables()
+            candidates = self._candidates([self._oracle("zo", tables[0]), self._oracle("fo", tables[1])])
+            prior = beta[0] + beta[1:] @ self._predictions(candidates, tables)
+            choice = self._best(self._posterior(prior, self._slots_of(candidates), tau2, sigma2, None), candidates)
+        self._cache["greedy"] = choice
+        return choice
+
+    def _candidates(self, extra: list[tuple[int, ...]]) -> np.ndarray:
+        chosen = list(dict.fromkeys(self.played_orderings + extra))
+        return np.array(chosen, dtype=np.int64).reshape(-1, self.n_layers)
+
+    def _slots_of(self, candidates: np.ndarray) -> np.ndarray:
+        return np.array([self.played.get(tuple(int(x) for x in c), -1) for c in candidates], dtype=np.int64)
+
+    def propose(self) -> tuple[int, ...]:
+        beta, tau2, sigma2 = self.fit()
+        drawn = (self.zo.proposal_values(), self.fo.proposal_values())  # CTS draws of both tables
+        if self.enumerated:
+            prior = beta[0] + beta[1:] @ self._predictions(None, drawn)
+            draws = self.rng.standard_normal(self.n_orderings)
+            return self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, draws), None)
+        candidates = self._candidates([self._oracle("zo", drawn[0]), self._oracle("fo", drawn[1])])
+        prior = beta[0] + beta[1:] @ self._predictions(candidates, drawn)
+        draws = self.rng.standard_normal(candidates.shape[0])
+        return self._best(self._posterior(prior, self._slots_of(candidates), tau2, sigma2, draws), candidates)
+
+    def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
+        ordering = self.check_episode(ordering, reward, info)
+        trace = self.episode_trace(ordering, info)
+        beta, tau2, _ = self.fit()
+        self.tau2_last = tau2  # the next fit's starting weights
+        if self.counts.size:  # before any return the fit has no intercept: no prediction to score
+            error = float(reward) - self._prior_mean_of(ordering, beta)
+            self.error_weight = ERROR_DISCOUNT * self.error_weight + 1.0
+            self.error_sum = ERROR_DISCOUNT * self.error_sum + error * error
+        self.zo.learn(ordering, reward, info)
+        self.fo.learn(ordering, reward, info)
+        active = trace.active.reshape(-1, self.n_behaviors)
+        if trace.lost_reward.size:  # lost steps are records of the slip step, as the tables credit them
+            last = trace.active[-1].reshape(-1, self.n_behaviors)
+            active = np.concatenate([active, np.tile(last, (trace.lost_reward.size, 1))])
+        keys, counts = np.unique(activation_patterns(active), return_counts=True)
+        known = {int(k): i for i, k in enumerate(self.pattern_keys)}
+        new = np.array([k for k in keys if int(k) not in known], dtype=np.int64)
+        if new.size:
+            self.pattern_keys = np.concatenate([self.pattern_keys, new])
+            self.pattern_counts = np.concatenate([self.pattern_counts, np.zeros(new.size, dtype=np.int64)])
+            if self._cells is not None:
+                self._cells.add(new)
+        index = {int(k): i for i, k in enumerate(self.pattern_keys)}
+        self.pattern_counts[[index[int(k)] for k in keys]] += counts
+        slot = self.played.get(ordering)
+        if slot is None:
+            slot = self.played[ordering] = len(self.played_orderings)
+            self.played_orderings.append(ordering)
+            self.counts = np.append(self.counts, 0)
+            self.sums, self.squares = np.append(self.sums, 0.0), np.append(self.squares, 0.0)
+        self.counts[slot] += 1
+        self.sums[slot] += float(reward)
+        self.squares[slot] += float(reward) ** 2
+        self.episodes += 1
+        self._cache = {}
+
+    # ------------------------------------------------------------------ state
+    def options(self) -> dict[str, Any]:
+        return {"tau0": self.tau0, "ties": self.ties}
+
+    def state_dict(self) -> dict[str, Any]:
+        state = super().state_dict()
+        state.update({"options": self.options(), "zo": self.zo.state_dict(), "fo": self.fo.state_dict(),
+                      "tie_seed": self.tie_seed, "played_orderings": [list(o) for o in self.played_orderings],
+                      "counts": self.counts.copy(), "sums": self.sums.copy(), "squares": self.squares.copy(),
+                      "pattern_keys": self.pattern_keys.copy(), "pattern_counts": self.pattern_counts.copy(),
+                      "tau2_last": self.tau2_last})
+        return state
+
+    def _load(self, state) -> None:
+        options = self._checked_options(state, ("zo", "fo", "tie_seed", "played_orderings", "counts", "sums",
+                                                "squares", "pattern_keys", "pattern_counts", "tau2_last"))
+        super()._load(state)
+        self.tau0, self.ties = options["tau0"], options["ties"]
+        self.zo.load_state_dict(state["zo"])
+        self.fo.load_state_dict(state["fo"])
+        self.tie_seed = check_int("state['tie_seed']", state["tie_seed"], 0)
+        orderings = [self.check_ordering(o) for o in state["played_orderings"]]
+        counts = np.asarray(state["counts"], dtype=np.int64)
+        sums, squares = np.asarray(state["sums"], dtype=np.float64), np.asarray(state["squares"], dtype=np.float64)
+        if not (counts.shape == sums.shape == squares.shape == (len(orderings),)) or (counts < 1).any():
+            raise ValueError("state['counts'], ['sums'], ['squares'] must be one entry >= 1 per played ordering")
+        if len(set(orderings)) != len(orderings):
+            raise ValueError("state['played_orderings'] repeats an ordering")
+        keys = np.asarray(state["pattern_keys"], dtype=np.int64)
+        pattern_counts = np.asarray(state["pattern_counts"], dtype=np.int64)
+        if keys.shape != pattern_counts.shape or keys.ndim != 1 or (pattern_counts < 0).any():
+            raise ValueError("state['pattern_keys'] and ['pattern_counts'] must be equal-length, counts >= 0")
+        tau2 = state["tau2_last"]
+        self.tau2_last = None if tau2 is None else check_number("state['tau2_last']", tau2, 0.0)
+        self.played_orderings, self.played = orderings, {o: i for i, o in enumerate(orderings)}
+        self.counts, self.sums, self.squares = counts, sums, squares
+        self.pattern_keys, self.pattern_counts = keys, pattern_counts
+        self._setup_candidates()
