@@ -386,12 +386,13 @@ class EmpiricalBayesTrace(Learner):
                       "tie_seed": self.tie_seed, "played_orderings": [list(o) for o in self.played_orderings],
                       "counts": self.counts.copy(), "sums": self.sums.copy(), "squares": self.squares.copy(),
                       "pattern_keys": self.pattern_keys.copy(), "pattern_counts": self.pattern_counts.copy(),
-                      "tau2_last": self.tau2_last})
+                      "tau2_last": self.tau2_last, "error_sum": self.error_sum, "error_weight": self.error_weight})
         return state
 
     def _load(self, state) -> None:
         options = self._checked_options(state, ("zo", "fo", "tie_seed", "played_orderings", "counts", "sums",
-                                                "squares", "pattern_keys", "pattern_counts", "tau2_last"))
+                                                "squares", "pattern_keys", "pattern_counts", "tau2_last",
+                                                "error_sum", "error_weight"))
         super()._load(state)
         self.tau0, self.ties = options["tau0"], options["ties"]
         self.zo.load_state_dict(state["zo"])
@@ -410,6 +411,8 @@ class EmpiricalBayesTrace(Learner):
             raise ValueError("state['pattern_keys'] and ['pattern_counts'] must be equal-length, counts >= 0")
         tau2 = state["tau2_last"]
         self.tau2_last = None if tau2 is None else check_number("state['tau2_last']", tau2, 0.0)
+        self.error_sum = check_number("state['error_sum']", state["error_sum"], 0.0)
+        self.error_weight = check_number("state['error_weight']", state["error_weight"], 0.0)
         self.played_orderings, self.played = orderings, {o: i for i, o in enumerate(orderings)}
         self.counts, self.sums, self.squares = counts, sums, squares
         self.pattern_keys, self.pattern_counts = keys, pattern_counts
