@@ -85,3 +85,52 @@ def test_synthetic_results_do_not_depend_on_the_numbering():
         plain = greedy_values(task, values, np.arange(5), name, 6)
         relabelled = greedy_values(task, values, permutation, name, 6)
         assert z_score(plain[:, -1], relabelled[:, -1]) < 4.0, name
+
+
+# every registered learner that reads the trace and is invariant to the numbering
+TRACE_READERS = ["trace", "trace-eb", "cucb-zo", "cucb-fo", "cts-zo", "cts-fo"]
+#: those with a ``ties`` option, whose index-order mutant ``ties="lowest"`` the check must catch
+WITH_TIES = ["zo", "fo", "trace-eb", "cucb-zo", "cucb-fo", "cts-zo", "cts-fo"]
+
+
+def top_behaviours(task, permutation, name, episodes, **options):
+    """(runs, episodes + 1): the behaviour (original numbering) on top of every run's greedy
+    ordering before the first episode and after each, on ``task`` relabelled."""
+    relabelled = RelabelledTask(task, permutation)
+    learners = [ppssa_learners.make(name, n_behaviors=task.n_behaviors, seed=1000 + r, **options)
+                for r in range(RUNS)]
+    before = np.array([learner.greedy() for learner in learners])[:, None, :]
+    result = run_learning(relabelled, learners, episode_seed_table(0, RUNS, episodes))
+    return relabelled.to_original(np.concatenate([before, result.greedy], axis=1))[..., 0]
+
+
+def top_share_z(a: np.ndarray, b: np.ndarray, n: int) -> float:
+    """The largest Welch statistic, over the behaviours, of the difference of the shares of runs
+    with that behaviour on top."""
+    return max(z_score((a == k).astype(float), (b == k).astype(float)) for k in range(n))
+
+
+SYMMETRIC = dict(n_behaviors=5, shape="zo", instance_seed=3, horizon=20)
+PERMUTATION = np.array([2, 0, 4, 1, 3])
+
+
+@pytest.mark.parametrize("name", TRACE_READERS)
+def test_trace_readers_do_not_depend_on_the_numbering(name):
+    task = SyntheticTask(**SYMMETRIC)
+    values = task.value(all_orderings(5))
+    plain = greedy_values(task, values, np.arange(5), name, 6)
+    relabelled = greedy_values(task, values, PERMUTATION, name, 6)
+    for episode in (0, 5):
+        assert z_score(plain[:, episode], relabelled[:, episode]) < 4.0, episode
+    plain_top = top_behaviours(task, np.arange(5), name, 2)
+    relabelled_top = top_behaviours(task, PERMUTATION, name, 2)
+    for episode in range(3):
+        assert top_share_z(plain_top[:, episode], relabelled_top[:, episode], 5) < 4.0, episode
+
+
+@pytest.mark.parametrize("name", WITH_TIES)
+def test_the_check_detects_index_order_ties_of_every_learner_with_a_tie_rule(name):
+    task = SyntheticTask(**SYMMETRIC)
+    plain_top = top_behaviours(task, np.arange(5), name, 2, ties="lowest")
+    relabelled_top = top_behaviours(task, PERMUTATION, name, 2, ties="lowest")
+    assert max(top_share_z(plain_top[:, e], relabelled_top[:, e], 5) for e in range(3)) > 4.0

@@ -89,8 +89,19 @@ TAU_PSEUDO = 2.0
 NOISE_PSEUDO = 1.0
 #: relative tolerance of exact ties, in units of the spread s
 TIE_TOLERANCE = 1e-9
-#: discount per episode of the prequential errors behind τ² (an effective window of 50 episodes)
-ERROR_DISCOUNT = 0.98
+#: the prequential errors behind τ²: the last this many episodes'
+ERROR_WINDOW = 50
+#: how τ² reads them: ``"winsorised"`` (default): the mean of the squared errors, each capped at
+#: ``WINSOR²`` times their robust scale (the median squared error ÷ 0.4549, the median of a χ²₁),
+#: so that a few episodes of a rare slip do not make the models look useless; ``"mean"``
+#: (uncapped) and ``"median"`` (the robust scale itself) are the variants measured against it
+#: (``docs/trace_learner.md``)
+TAU_READING = "winsorised"
+WINSOR = 5.0
+#: the noise differs between orderings (``ordering_noise2``); False: the pooled σ² for every one
+HETEROSCEDASTIC = True
+#: pseudo-episodes at the pooled σ² of each ordering's own noise estimate
+OWN_NOISE_PSEUDO = 3.0
 
 
 class _PatternCells:
@@ -165,8 +176,8 @@ class EmpiricalBayesTrace(Learner):
         self.pattern_counts = np.zeros(0, dtype=np.int64)
         self.tau2_last: float | None = None
         # discounted sums of the squared prequential errors (their weight: discounted episodes)
-        self.error_sum = 0.0
-        self.error_weight = 0.0
+        self.errors = np.zeros(0)
+        self.error_noise = np.zeros(0)  # the noise variance expected of each error, as it was
         self._setup_candidates()
 
     def _setup_candidates(self) -> None:
@@ -201,6 +212,15 @@ class EmpiricalBayesTrace(Learner):
         dof = float(self.counts.sum() - self.counts.size)
         return (within + NOISE_PSEUDO * self._spread2()) / (dof + NOISE_PSEUDO)
 
+    def ordering_noise2(self, sigma2: float) -> np.ndarray:
+        """``σ_o²`` of every played ordering: its own within variance with :data:`OWN_NOISE_PSEUDO`
+        pseudo-episodes at the pooled ``σ²`` (the noise differs between orderings: a slip-prone
+        ordering's returns spread far more than a safe one's)."""
+        if not HETEROSCEDASTIC:
+            return np.full(self.counts.size, sigma2)
+        within = np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)
+        return (within + OWN_NOISE_PSEUDO * sigma2) / (self.counts - 1 + OWN_NOISE_PSEUDO)
+
     def _predictions(self, candidates: np.ndarray | None, tables: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """(2, K) ZO and FO predictions of every candidate (all orderings when enumerated)."""
         probs = self.pattern_probs()
@@ -229,7 +249,7 @@ class EmpiricalBayesTrace(Learner):
                 x = self._predictions(played, self._mean_tables()).T
             y = self.sums / self.counts
             design = np.column_stack([np.ones(k), x])
-            weights = 1.0 / (tau2 + sigma2 / self.counts)
+            weights = 1.0 / (tau2 + self.ordering_noise2(sigma2) / self.counts)
             prior = np.diag([0.0, SLOPE_PRIOR_PRECISION, SLOPE_PRIOR_PRECISION])
             prior_mean = np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
             gram = design.T @ (weights[:, None] * design) + prior
@@ -237,8 +257,18 @@ class EmpiricalBayesTrace(Learner):
         # empirical Bayes on the prequential errors: each episode's return against the prior mean
         # the fit gave its ordering before the episode (in-sample residuals would understate the
         # models' error: their tables are credited from exactly these episodes)
-        excess = self.error_sum / self.error_weight - sigma2 if self.error_weight > 0 else 0.0
-        tau2 = (max(excess, 0.0) * self.error_weight + TAU_PSEUDO * tau2_prior) / (self.error_weight + TAU_PSEUDO)
+        count = self.errors.size
+        noise = float(np.mean(self.error_noise)) if count else 0.0
+        if count == 0:
+            excess = 0.0
+        elif TAU_READING == "median":
+            excess = float(np.median(self.errors ** 2)) / 0.4549364231195724 - noise
+        elif TAU_READING == "winsorised":
+            robust = float(np.median(self.errors ** 2)) / 0.4549364231195724
+            excess = float(np.mean(np.minimum(self.errors ** 2, WINSOR ** 2 * robust))) - noise
+        else:
+            excess = float(np.mean(self.errors ** 2)) - noise
+        tau2 = (max(excess, 0.0) * count + TAU_PSEUDO * tau2_prior) / (count + TAU_PSEUDO)
         tau2 = max(tau2, 1e-12 * spread2, 1e-300)
         self._cache["fit"] = (beta, tau2, sigma2)
         return self._cache["fit"]
@@ -294,8 +324,9 @@ class EmpiricalBayesTrace(Learner):
         played = slots >= 0
         if played.any():
             n = self.counts[slots[played]]
-            precision[played] = 1.0 / tau2 + n / sigma2
-            mean[played] = (prior_mean[played] / tau2 + self.sums[slots[played]] / sigma2) / precision[played]
+            own = self.ordering_noise2(sigma2)[slots[played]]
+            precision[played] = 1.0 / tau2 + n / own
+            mean[played] = (prior_mean[played] / tau2 + self.sums[slots[played]] / own) / precision[played]
         return mean if draws is None else mean + draws / np.sqrt(precision)
 
     def _slots_all(self) -> np.ndarray:
@@ -346,8 +377,10 @@ class EmpiricalBayesTrace(Learner):
         self.tau2_last = tau2  # the next fit's starting weights
         if self.counts.size:  # before any return the fit has no intercept: no prediction to score
             error = float(reward) - self._prior_mean_of(ordering, beta)
-            self.error_weight = ERROR_DISCOUNT * self.error_weight + 1.0
-            self.error_sum = ERROR_DISCOUNT * self.error_sum + error * error
+            slot = self.played.get(ordering)
+            noise = self.fit()[2] if slot is None else float(self.ordering_noise2(self.fit()[2])[slot])
+            self.errors = np.append(self.errors, error)[-ERROR_WINDOW:]
+            self.error_noise = np.append(self.error_noise, noise)[-ERROR_WINDOW:]
         self.zo.learn(ordering, reward, info)
         self.fo.learn(ordering, reward, info)
         active = trace.active.reshape(-1, self.n_behaviors)
@@ -386,13 +419,14 @@ class EmpiricalBayesTrace(Learner):
                       "tie_seed": self.tie_seed, "played_orderings": [list(o) for o in self.played_orderings],
                       "counts": self.counts.copy(), "sums": self.sums.copy(), "squares": self.squares.copy(),
                       "pattern_keys": self.pattern_keys.copy(), "pattern_counts": self.pattern_counts.copy(),
-                      "tau2_last": self.tau2_last, "error_sum": self.error_sum, "error_weight": self.error_weight})
+                      "tau2_last": self.tau2_last, "errors": self.errors.copy(),
+                      "error_noise": self.error_noise.copy()})
         return state
 
     def _load(self, state) -> None:
         options = self._checked_options(state, ("zo", "fo", "tie_seed", "played_orderings", "counts", "sums",
                                                 "squares", "pattern_keys", "pattern_counts", "tau2_last",
-                                                "error_sum", "error_weight"))
+                                                "errors", "error_noise"))
         super()._load(state)
         self.tau0, self.ties = options["tau0"], options["ties"]
         self.zo.load_state_dict(state["zo"])
@@ -411,8 +445,13 @@ class EmpiricalBayesTrace(Learner):
             raise ValueError("state['pattern_keys'] and ['pattern_counts'] must be equal-length, counts >= 0")
         tau2 = state["tau2_last"]
         self.tau2_last = None if tau2 is None else check_number("state['tau2_last']", tau2, 0.0)
-        self.error_sum = check_number("state['error_sum']", state["error_sum"], 0.0)
-        self.error_weight = check_number("state['error_weight']", state["error_weight"], 0.0)
+        errors = np.asarray(state["errors"], dtype=np.float64)
+        if errors.ndim != 1 or errors.size > ERROR_WINDOW or not np.isfinite(errors).all():
+            raise ValueError(f"state['errors'] must be at most {ERROR_WINDOW} finite prequential errors")
+        error_noise = np.asarray(state["error_noise"], dtype=np.float64)
+        if error_noise.shape != errors.shape or (error_noise < 0).any():
+            raise ValueError("state['error_noise'] must be one variance >= 0 per prequential error")
+        self.errors, self.error_noise = errors, error_noise
         self.played_orderings, self.played = orderings, {o: i for i, o in enumerate(orderings)}
         self.counts, self.sums, self.squares = counts, sums, squares
         self.pattern_keys, self.pattern_counts = keys, pattern_counts
