@@ -98,6 +98,8 @@ ERROR_WINDOW = 50
 #: (``docs/trace_learner.md``)
 TAU_READING = "winsorised"
 WINSOR = 5.0
+#: τ² is the excess less this many standard errors of it (0: the excess itself)
+TAU_LCB = 0.0
 #: the noise differs between orderings (``ordering_noise2``); False: the pooled σ² for every one
 HETEROSCEDASTIC = True
 #: pseudo-episodes at the pooled σ² of each ordering's own noise estimate
@@ -265,7 +267,10 @@ class EmpiricalBayesTrace(Learner):
             excess = float(np.median(self.errors ** 2)) / 0.4549364231195724 - noise
         elif TAU_READING == "winsorised":
             robust = float(np.median(self.errors ** 2)) / 0.4549364231195724
-            excess = float(np.mean(np.minimum(self.errors ** 2, WINSOR ** 2 * robust))) - noise
+            capped = np.minimum(self.errors ** 2, WINSOR ** 2 * robust)
+            excess = float(np.mean(capped)) - noise
+            if TAU_LCB > 0 and count > 1:  # only the model error the errors show beyond their own spread
+                excess -= TAU_LCB * float(np.std(capped)) / math.sqrt(count)
         else:
             excess = float(np.mean(self.errors ** 2)) - noise
         tau2 = (max(excess, 0.0) * count + TAU_PSEUDO * tau2_prior) / (count + TAU_PSEUDO)
