@@ -68,7 +68,7 @@ import numpy as np
 
 from ppssa_envs.core.orderings import all_orderings, encode
 from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
-from ppssa_envs.core.validation import check_int, check_number
+from ppssa_envs.core.validation import check_array, check_int, check_number
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.objectives import make_objective
 from ppssa_learners.common.registry import register
@@ -379,7 +379,7 @@ class EmpiricalBayesTrace(Learner):
         ordering = self.check_episode(ordering, reward, info)
         trace = self.episode_trace(ordering, info)
         beta, tau2, _ = self.fit()
-        self.tau2_last = tau2  # the next fit's starting weights
+        self.tau2_last = float(tau2)  # the next fit's starting weights
         if self.counts.size:  # before any return the fit has no intercept: no prediction to score
             error = float(reward) - self._prior_mean_of(ordering, beta)
             slot = self.played.get(ordering)
@@ -434,30 +434,66 @@ class EmpiricalBayesTrace(Learner):
                                                 "errors", "error_noise"))
         super()._load(state)
         self.tau0, self.ties = options["tau0"], options["ties"]
-        self.zo.load_state_dict(state["zo"])
-        self.fo.load_state_dict(state["fo"])
+        for key in ("zo", "fo"):
+            inner = state[key]
+            if not isinstance(inner, dict):
+                raise ValueError(f"state[{key!r}] must be the state of the {key.upper()} table's learner")
+            # the tables' learners are made with fixed options, and their generators (the CTS draws)
+            # are checked here: numpy takes a bool or a float in a generator state without a word
+            if inner.get("options") != getattr(self, key).options():
+                raise ValueError(f"state[{key!r}]['options'] must be {getattr(self, key).options()}, "
+                                 f"got {inner.get('options')!r}")
+            _check_generator_state(f"state[{key!r}]['rng']", inner.get("rng"))
+            getattr(self, key).load_state_dict(inner)
+            if getattr(self, key).episodes != self.episodes:
+                raise ValueError(f"state[{key!r}] has {getattr(self, key).episodes} episodes, the learner {self.episodes}")
         self.tie_seed = check_int("state['tie_seed']", state["tie_seed"], 0)
-        orderings = [self.check_ordering(o) for o in state["played_orderings"]]
-        counts = np.asarray(state["counts"], dtype=np.int64)
-        sums, squares = np.asarray(state["sums"], dtype=np.float64), np.asarray(state["squares"], dtype=np.float64)
-        if not (counts.shape == sums.shape == squares.shape == (len(orderings),)) or (counts < 1).any():
-            raise ValueError("state['counts'], ['sums'], ['squares'] must be one entry >= 1 per played ordering")
+        played = state["played_orderings"]
+        if not isinstance(played, (list, tuple)):
+            raise ValueError(f"state['played_orderings'] must be a list of orderings, got {played!r}")
+        try:
+            orderings = [self.check_ordering(o) for o in played]
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"state['played_orderings']: {error}") from None
         if len(set(orderings)) != len(orderings):
             raise ValueError("state['played_orderings'] repeats an ordering")
-        keys = np.asarray(state["pattern_keys"], dtype=np.int64)
-        pattern_counts = np.asarray(state["pattern_counts"], dtype=np.int64)
-        if keys.shape != pattern_counts.shape or keys.ndim != 1 or (pattern_counts < 0).any():
-            raise ValueError("state['pattern_keys'] and ['pattern_counts'] must be equal-length, counts >= 0")
+        k = len(orderings)
+        counts = check_array("state['counts']", state["counts"], np.int64, (k,), minimum=1)
+        sums = check_array("state['sums']", state["sums"], np.float64, (k,))
+        squares = check_array("state['squares']", state["squares"], np.float64, (k,), minimum=0)
+        if int(counts.sum()) != self.episodes:
+            raise ValueError(f"state['counts'] sum to {int(counts.sum())} episodes, the learner has {self.episodes}")
+        if (squares * counts < sums ** 2 * (1 - 1e-9) - 1e-300).any():
+            raise ValueError("state['squares'] is below what state['sums'] allows (Σ y² >= (Σ y)² / n)")
+        keys = check_array("state['pattern_keys']", state["pattern_keys"], np.int64, (None,), minimum=0,
+                           maximum=2 ** self.n_behaviors - 1)
+        pattern_counts = check_array("state['pattern_counts']", state["pattern_counts"], np.int64, keys.shape, minimum=1)
+        if np.unique(keys).size != keys.size:
+            raise ValueError("state['pattern_keys'] repeats a pattern")
         tau2 = state["tau2_last"]
+        if (tau2 is None) != (self.episodes == 0):
+            raise ValueError(f"state['tau2_last'] must be None before the first episode and a variance after, got {tau2!r}")
         self.tau2_last = None if tau2 is None else check_number("state['tau2_last']", tau2, 0.0)
-        errors = np.asarray(state["errors"], dtype=np.float64)
-        if errors.ndim != 1 or errors.size > ERROR_WINDOW or not np.isfinite(errors).all():
-            raise ValueError(f"state['errors'] must be at most {ERROR_WINDOW} finite prequential errors")
-        error_noise = np.asarray(state["error_noise"], dtype=np.float64)
-        if error_noise.shape != errors.shape or (error_noise < 0).any():
-            raise ValueError("state['error_noise'] must be one variance >= 0 per prequential error")
-        self.errors, self.error_noise = errors, error_noise
+        errors = check_array("state['errors']", state["errors"], np.float64, (None,))
+        if errors.size > min(ERROR_WINDOW, max(self.episodes - 1, 0)):
+            raise ValueError(f"state['errors'] holds {errors.size} prequential errors; at most "
+                             f"{min(ERROR_WINDOW, max(self.episodes - 1, 0))} after {self.episodes} episodes")
+        error_noise = check_array("state['error_noise']", state["error_noise"], np.float64, errors.shape, minimum=0)
         self.played_orderings, self.played = orderings, {o: i for i, o in enumerate(orderings)}
         self.counts, self.sums, self.squares = counts, sums, squares
         self.pattern_keys, self.pattern_counts = keys, pattern_counts
+        self.errors, self.error_noise = errors, error_noise
         self._setup_candidates()
+
+
+def _check_generator_state(name: str, state: Any) -> None:
+    """A PCG64 generator state (``bit_generator.state``) with integers where integers belong."""
+    def integer(value: Any, low: int, high: int) -> bool:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and low <= value < high
+
+    inner = state.get("state") if isinstance(state, dict) else None
+    if not (isinstance(state, dict) and state.get("bit_generator") == "PCG64" and isinstance(inner, dict)
+            and set(inner) == {"state", "inc"} and integer(inner["state"], 0, 2 ** 128)
+            and integer(inner["inc"], 0, 2 ** 128) and integer(state.get("has_uint32"), 0, 2)
+            and integer(state.get("uinteger"), 0, 2 ** 32)):
+        raise ValueError(f"{name} is not a PCG64 generator state, got {state!r}")
