@@ -23,7 +23,7 @@ for w in worlds:
     B = budgets[-1]; d = by[(w, B)]
     stay = lambda m: f(d[m]['episodes_to_top_stay_median']) if m in d else float('inf')
     semi = min((stay(m), m) for m in d if m.startswith(('cucb', 'cts')))
-    reward = min((stay(m), m) for m in d if m in ('ucb1', 'thompson', 'egreedy'))
+    reward = min([(stay(m), m) for m in d if m in ('ucb1', 'thompson', 'egreedy')] or [(float('inf'), '-')])
     other = min((stay(m), m) for m in d if m != NEW)
     fs = lambda x: ">" + str(B) if x == float('inf') else f"{x:g}"
     d2 = by[(w, 200)] if (w, 200) in by else d
