@@ -25,12 +25,13 @@ import os
 import statistics
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 import ppssa_learners
 from benchmarks.common import machine_info, positive_int, write_json_atomic
+from ppssa_envs.core.task import make_task
 from ppssa_learners.common.batch import batch_groups
 from ppssa_learners.common.loop import episode_seed_table, run_learning
 
@@ -82,14 +83,16 @@ class _TimedTask:
             self.seconds += time.perf_counter() - started
 
 
+#: the tasks measured, by registered name: the make_task keyword arguments at n behaviours (None
+#: where the task does not come in that size: lifting has the paper's five)
+TASKS_MEASURED: dict[str, Callable[[int], dict[str, Any] | None]] = {
+    "lifting": lambda n: {} if n == 5 else None,
+    "synthetic": lambda n: {"n_behaviors": n, "shape": "fo"},
+}
+
+
 def _task(kind: str, n: int) -> Any:
-    if kind == "lifting":
-        from ppssa_envs.lifting.task import LiftingTask
-
-        return LiftingTask()
-    from ppssa_envs.synthetic.paper_shapes import SyntheticTask
-
-    return SyntheticTask(n_behaviors=n, shape="fo")
+    return make_task(kind, **TASKS_MEASURED[kind](n))
 
 
 def _timed(task: Any, name: str, n: int, runs: int, episodes: int, seed: int, batched: bool) -> tuple[float, float, Any]:
@@ -141,7 +144,7 @@ def main(args: argparse.Namespace) -> int:
     load_before = os.getloadavg() if hasattr(os, "getloadavg") else None
     for n in args.sizes:
         episodes = args.episodes if n <= 6 else args.episodes_large
-        for kind in (["lifting", "synthetic"] if n == 5 else ["synthetic"]):
+        for kind in [kind for kind, kwargs in TASKS_MEASURED.items() if kwargs(n) is not None]:
             for name in args.learners:
                 for runs in args.batches:
                     reference = n <= 6 or runs == 1

@@ -68,26 +68,22 @@ from __future__ import annotations
 import argparse
 import contextlib
 import cProfile
-import importlib.util
 import io
 import os
 import pstats
-import re
 import statistics
-import subprocess
-import sys
-import tempfile
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator
 from dataclasses import replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks.common import BenchmarkError, machine_info, prepare_out_dir, write_json_atomic, write_text_atomic
 from benchmarks.options import command_config
+from benchmarks.run_profile import profile_runs
+from benchmarks.throughput_report import render_markdown, targets_table
 from ppssa_envs.core.validation import check_number
 
 HELP = "measure env-steps/s of the PettingZoo env and robot-steps/s of the batch simulator"
@@ -126,8 +122,6 @@ QUICK_PROFILED_RUNS: dict[str, tuple[str, ...]] = {
     "compare": ("compare", "--methods", "zo,ucb1", "--budgets", "4", "--runs", "1", "--oracle-episodes", "10",
                 "--no-progress"),
 }
-#: the SB3 methods of compare (dropped from a profiled run where stable-baselines3 is missing)
-SB3_METHODS = ("ppo", "a2c", "dqn")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -471,241 +465,6 @@ def measure_compiled_vs_cartpole(batch: int, pairs: int, min_time: float, seed: 
     }
 
 
-# --------------------------------------------------------------------------- where runs spend their time
-#: the buckets of a profiled run, in report order, and what each holds (the innermost enclosing
-#: function that names a bucket gets the time; see :func:`bucket_profile`)
-BUCKETS: dict[str, str] = {
-    "simulator": "the batch simulator: ppssa_envs.lifting.simulator.simulate and what it calls (the kernel)",
-    "kernel_load": "loading the compiled kernel: numba compiling it or reading its cache, and the check "
-                   "against the numpy reference at first use (importing numba is 'imports')",
-    "learner_propose": "the learners' propose*() (in ppssa_learners), what they call included",
-    "learner_learn": "the learners' learn*()",
-    "learner_greedy": "the learners' greedy*()",
-    "sb3": "Stable-Baselines3 and torch (their own code; an SB3 learner's wrapper counts as its learner's)",
-    "io": "files and output: json, csv, pathlib, tempfile, the atomic writes (the file, not the conversions before it) and the output folder's lock, "
-          "print and the io/posix/fcntl built-ins (what reads or writes, not what it is called for)",
-    "plots": "matplotlib and PIL (the figures)",
-    "imports": "importing modules: importlib's machinery and everything the modules' top-level code runs "
-               "(numba's, torch's and matplotlib's imports included)",
-    "other": "everything else: the learning loop's own code, argument parsing, statistics, reports",
-}
-_LEARNER_METHOD = re.compile(r"^(propose|learn|greedy)(_|$)")
-_IO_FILES = ("/json/__init__.py", "/json/encoder.py", "/json/decoder.py", "/csv.py", "/pathlib.py", "/shutil.py",
-             "/tempfile.py")
-_IO_COMMON = re.compile(r"^(atomic_write|prepare_out_dir|_take_lock)$")
-_IO_BUILTIN = re.compile(r"(\b_?io\.|<method '\w+' of '_io\.|posix\.|fcntl\.|builtins\.print\b|marshal\.dump)")
-_IMPORT_BUILTIN = re.compile(r"(_imp\.|marshal\.loads|builtins\.__import__)")
-#: a thread waiting for a lock: SB3's worker thread and the main thread take turns, each waiting
-#: while the other runs, so a wait is time the other thread's profile already holds
-WAITING = "waiting"
-_WAIT_BUILTIN = re.compile(r"^<method 'acquire' of '_thread\.(lock|RLock)' objects>$")
-
-
-def bucket_of(function: tuple[str, int, str]) -> str | None:
-    """The bucket a profiled function ``(filename, line, name)`` names (one of :data:`BUCKETS`,
-    or :data:`WAITING`), or None (it inherits its callers' buckets)."""
-    filename, _, name = function
-    path = filename.replace("\\", "/")
-    if filename == "~":  # a built-in function: cProfile records its name only
-        if _WAIT_BUILTIN.match(name):
-            return WAITING
-        if _IMPORT_BUILTIN.search(name):
-            return "imports"
-        return "io" if _IO_BUILTIN.search(name) else None
-    if "importlib._bootstrap" in path or "importlib/_bootstrap" in path:
-        return "imports"
-    if "/stable_baselines3/" in path or "/torch/" in path:
-        return "sb3"
-    if "/numba/" in path or "/llvmlite/" in path:
-        return "kernel_load"
-    if "/matplotlib/" in path or "/PIL/" in path:
-        return "plots"
-    if path.endswith("ppssa_envs/lifting/simulator.py"):
-        return {"simulate": "simulator", "_load_compiled_core": "kernel_load"}.get(name)
-    if "/ppssa_learners/" in path:
-        match = _LEARNER_METHOD.match(name)
-        return f"learner_{match.group(1)}" if match else None
-    if path.endswith(_IO_FILES) or (path.endswith("/benchmarks/common.py") and _IO_COMMON.match(name)):
-        return "io"
-    return None
-
-
-def _function_label(function: tuple[str, int, str]) -> str:
-    """``path:line(name)``, the path from the package (or the standard library) on."""
-    filename, line, name = function
-    if filename == "~":
-        return name
-    path = filename.replace("\\", "/")
-    if "/site-packages/" in path:
-        path = path.rsplit("/site-packages/", 1)[1]
-    else:
-        for package in ("ppssa_envs", "ppssa_learners", "benchmarks"):
-            if f"/{package}/" in path:
-                path = package + "/" + path.rsplit(f"/{package}/", 1)[1]
-                break
-        else:
-            path = re.sub(r"^.*/lib/python3\.\d+/", "", path)
-    return f"{path}:{line}({name})"
-
-
-def bucket_profile(stats: Mapping[tuple[str, int, str], tuple], top: int = 5) -> dict[str, Any]:
-    """Split a cProfile's time (``pstats.Stats(...).stats``) into :data:`BUCKETS`.
-
-    Every function's own time (``tottime``) goes to a bucket: the bucket its own name gives
-    (:func:`bucket_of`), else its callers' buckets, shared in proportion to the time it ran
-    when called from each (cProfile's caller edges); a function nobody profiled called is
-    "other". So a numpy call inside a learner's ``greedy`` counts as greedy, inside
-    ``simulate`` as the simulator, and the innermost named function wins (``greedy`` called
-    from ``propose`` is greedy), except that everything run while a module is imported stays
-    "imports" (a package's top-level code is its import's time, whichever bucket the package
-    names). The split is exact one call level deep and an estimate below (cProfile keeps no
-    whole stacks). A thread's wait for a lock (:data:`WAITING`: SB3's worker thread and the main
-    thread take turns) is left out of the buckets: the other thread's profile holds that time.
-    The buckets add up to the profile's total time less the waits.
-
-    Returns ``{"total_s": seconds in the buckets, "waiting_s", "threads_total_s": the two
-    together, "buckets": {name: seconds}, "shares": {name: fraction of total_s},
-    "top": {name: [[label, seconds], ...]}, "top_functions": [[label, own seconds, bucket], ...]}``.
-    """
-    functions = list(stats)
-    n, names = len(functions), [*BUCKETS, WAITING]
-    other, imports = names.index("other"), names.index("imports")
-    index = {f: i for i, f in enumerate(functions)}
-    own = np.array([stats[f][2] for f in functions], dtype=np.float64)
-    named = np.array([-1 if (b := bucket_of(f)) is None else names.index(b) for f in functions], dtype=np.int64)
-    src, dst, weight = [], [], []
-    for f in functions:
-        edges = [(index[c], e[3], e[1]) for c, e in stats[f][4].items() if c in index and c != f]
-        total_time = sum(e[1] for e in edges)
-        total_calls = sum(e[2] for e in edges)
-        for caller, edge_time, edge_calls in edges:
-            w = (edge_time / total_time if total_time > 0
-                 else edge_calls / total_calls if total_calls > 0 else 1.0 / len(edges))
-            src.append(caller)
-            dst.append(index[f])
-            weight.append(w)
-    src_a, dst_a, weight_a = np.array(src, dtype=np.int64), np.array(dst, dtype=np.int64), np.array(weight)
-    has_callers = np.zeros(n, dtype=bool)
-    has_callers[dst_a] = True
-    own_bucket = np.zeros((n, len(names)))  # what a function's own name says ("other": nothing)
-    own_bucket[named >= 0, named[named >= 0]] = 1.0
-    own_bucket[named < 0, other] = 1.0
-    free = (named < 0) & has_callers  # inherits its callers' buckets
-    # a named function called while a module is imported stays import time (torch's, matplotlib's
-    # or numba's top-level code is the import's, not SB3's, the plots' or the kernel's)
-    sticky = (named >= 0) & (named != imports) & has_callers
-    share = own_bucket.copy()  # the start of the iteration
-    for _ in range(10_000):  # converges within the call graph's depth (cycles geometrically)
-        inherited = np.stack([np.bincount(dst_a, weights=weight_a * share[src_a, b], minlength=n)
-                              for b in range(len(names))], axis=1)
-        updated = own_bucket.copy()
-        updated[free] = inherited[free]
-        importing = inherited[sticky, imports]
-        updated[sticky] *= (1.0 - importing)[:, None]
-        updated[sticky, imports] += importing
-        change = float(np.abs(updated - share).max()) if n else 0.0
-        share = updated
-        if change < 1e-12:
-            break
-    attributed = own[:, None] * share  # (functions, buckets) seconds
-    seconds = attributed.sum(axis=0)
-    total = float(own.sum())
-    waiting = float(seconds[names.index(WAITING)])
-    busy = total - waiting
-    tops = {}
-    for b, name in enumerate(names[:-1]):
-        order = np.argsort(-attributed[:, b], kind="stable")[:top]
-        tops[name] = [[_function_label(functions[i]), float(attributed[i, b])] for i in order
-                      if attributed[i, b] > 0]
-    order = np.argsort(-own, kind="stable")[: 3 * top]
-    top_functions = [[_function_label(functions[i]), float(own[i]), names[int(np.argmax(share[i]))]] for i in order]
-    return {
-        "total_s": busy,
-        "waiting_s": waiting,
-        "threads_total_s": total,
-        "buckets": {name: float(seconds[b]) for b, name in enumerate(names[:-1])},
-        "shares": {name: (float(seconds[b]) / busy if busy > 0 else 0.0) for b, name in enumerate(names[:-1])},
-        "top": tops,
-        "top_functions": top_functions,
-    }
-
-
-#: runs ``python -m benchmarks ARGV`` under cProfile in a fresh process, the main thread and
-#: every Python thread it starts (SB3's learners run the model in a worker thread), writing the
-#: merged stats to ``sys.argv[1]``; its exit status is the command's
-_PROFILE_DRIVER = """\
-import cProfile, pstats, sys, threading
-finished = []
-thread_run = threading.Thread.run
-def profiled_run(self):
-    profiler = cProfile.Profile()
-    profiler.enable()
-    try:
-        thread_run(self)
-    finally:
-        profiler.disable()
-        finished.append(profiler)
-threading.Thread.run = profiled_run
-main_profiler = cProfile.Profile()
-main_profiler.enable()
-import benchmarks.__main__ as cli
-code = cli.main(sys.argv[2:])
-main_profiler.disable()
-stats = pstats.Stats(main_profiler)
-for profiler in list(finished):  # threads still running are left out
-    stats.add(profiler)
-stats.dump_stats(sys.argv[1])
-sys.exit(code)
-"""
-
-
-def _without_sb3(argv: tuple[str, ...]) -> tuple[tuple[str, ...], list[str]]:
-    """``argv`` with the SB3 methods left out of ``--methods``; and which were left out."""
-    argv = list(argv)
-    if "--methods" not in argv:
-        return tuple(argv), []
-    position = argv.index("--methods") + 1
-    methods = argv[position].split(",")
-    dropped = [m for m in methods if m in SB3_METHODS]
-    argv[position] = ",".join(m for m in methods if m not in SB3_METHODS)
-    return tuple(argv), dropped
-
-
-def profile_command(argv: tuple[str, ...], work_dir: Path, timeout_s: float = 1800.0) -> dict[str, Any]:
-    """Run ``python -m benchmarks ARGV --out ... --cache-dir ...`` (in ``work_dir``) under
-    cProfile in a fresh process; its :func:`bucket_profile`, wall time and command line."""
-    out, cache, stats_path = work_dir / "out", work_dir / "cache", work_dir / "profile.pstats"
-    full = (*argv, "--out", str(out), "--cache-dir", str(cache))
-    root = str(Path(__file__).resolve().parent.parent)  # the benchmarks package being run here
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, *filter(None, [os.environ.get("PYTHONPATH")])])}
-    started = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", _PROFILE_DRIVER, str(stats_path), *full], cwd=work_dir, env=env,
-                          capture_output=True, text=True, timeout=timeout_s)
-    wall = time.perf_counter() - started
-    if done.returncode != 0 or not stats_path.exists():
-        tail = (done.stderr or done.stdout).strip().splitlines()[-3:]
-        raise BenchmarkError(f"the profiled run 'python -m benchmarks {' '.join(argv)}' failed "
-                             f"(exit status {done.returncode}): {' | '.join(tail)}")
-    result = bucket_profile(pstats.Stats(str(stats_path)).stats)
-    return {"command": "python -m benchmarks " + " ".join(argv) + " --out TMP --cache-dir TMP (fresh)",
-            "wall_s": wall, **result}
-
-
-def profile_runs(runs: Mapping[str, tuple[str, ...]]) -> dict[str, Any]:
-    """:func:`profile_command` of each run, in a temporary folder each (removed afterwards)."""
-    sb3_installed = importlib.util.find_spec("stable_baselines3") is not None
-    profiles = {}
-    for name, argv in runs.items():
-        dropped: list[str] = []
-        if not sb3_installed:
-            argv, dropped = _without_sb3(argv)
-        with tempfile.TemporaryDirectory(prefix=f"throughput-{name}-") as work:
-            profiles[name] = profile_command(argv, Path(work))
-        if dropped:
-            profiles[name]["note"] = f"stable-baselines3 is not installed: {', '.join(dropped)} left out"
-    return profiles
-
-
 # --------------------------------------------------------------------------- targets and report
 def _target(unit: str, target: float, measured: float, yardstick: str | None, yardstick_measured: float | None,
             ratio: float | None, ratio_target: float | None = None, **extra: Any) -> dict[str, Any]:
@@ -714,164 +473,6 @@ def _target(unit: str, target: float, measured: float, yardstick: str | None, ya
             "yardstick": yardstick, "yardstick_measured": yardstick_measured, "ratio": ratio,
             "ratio_target": ratio_target, "ratio_met": None if ratio_target is None or ratio is None
             else ratio >= ratio_target}
-
-
-def _fmt_rate(value: float | None) -> str:
-    if value is None:
-        return "–"
-    return f"{value:,.2f}" if abs(value) < 100 else f"{value:,.0f}"
-
-
-def _fmt_ratio(value: float | None) -> str:
-    return "–" if value is None else f"{value:.3g}×"
-
-
-def _met(value: bool | None) -> str:
-    return "–" if value is None else ("met" if value else "NOT met")
-
-
-def _table(result: dict[str, Any]) -> str:
-    lines = [f"{'measurement':<48} {'rate':>12}  {'per CPU s':>12}  unit", "-" * 88]
-    single, cartpole_single = result["single_env"], result["cartpole_single"]
-    lines.append(f"{'single env (PettingZoo)':<48} {single['env_steps_per_s']:>12,.0f}  "
-                 f"{single['env_steps_per_cpu_s']:>12,.0f}  env-steps/s")
-    lines.append(f"{'CartPole-v1 single env (interleaved)':<48} {cartpole_single['env_steps_per_s']:>12,.0f}  "
-                 f"{cartpole_single['env_steps_per_cpu_s']:>12,.0f}  env-steps/s")
-    lines.append(f"{'single env / CartPole-v1 (median of pairs)':<48} {result['single_env_vs_cartpole']['ratio']:>12.3f}  "
-                 f"{result['single_env_vs_cartpole']['ratio_cpu_time']:>12.3f}  x")
-    for row in result["batch_core"]:
-        workload = "" if row.get("workload", "random") == "random" else f", {row['workload']}"
-        label = f"{row['backend']} batch {row['batch']} (record={row['record']}{workload})"
-        lines.append(f"{label:<48} {row['robot_steps_per_s']:>12,.0f}  {row['robot_steps_per_cpu_s']:>12,.0f}  "
-                     "robot-steps/s")
-    cartpole = result["cartpole_vector"]
-    label = f"CartPoleVectorEnv num_envs={cartpole['num_envs']}"
-    lines.append(f"{label:<48} {cartpole['env_steps_per_s']:>12,.0f}  {cartpole['env_steps_per_cpu_s']:>12,.0f}  "
-                 "env-steps/s")
-    if result.get("compiled_vs_cartpole") is not None:
-        versus = result["compiled_vs_cartpole"]
-        lines.append(f"{'compiled core / CartPoleVectorEnv (median of pairs)':<48} "
-                     f"{versus['ratio']:>12.2f}  {versus['ratio_cpu_time']:>12.2f}  x")
-    lines.append("-" * 88)
-    for name, target in result["targets"].items():
-        stretch = ""
-        if "stretch" in target:
-            stretch = f" (stretch {target['stretch']:,}: {'met' if target['stretch_met'] else 'not met'})"
-        beside = ""
-        if target["yardstick"] is not None and name != "compiled_vs_cartpole_vector":
-            beside = f"; {_fmt_ratio(target['ratio'])} {target['yardstick']}"
-            if target["ratio_target"] is not None:
-                beside += f" vs >= {target['ratio_target']}x: {_met(target['ratio_met'])}"
-        lines.append(f"target {name}: {_fmt_rate(target['measured'])} vs >= {target['target']:,} {target['unit']}: "
-                     f"{_met(target['met'])}{stretch}{beside}")
-    load = result["load"]
-    lines.append(f"load (1/5/15 min) before {load['before']}, after {load['after']}")
-    for name, profile in (result.get("profile") or {}).items():
-        shares = ", ".join(f"{b} {s:.0%}" for b, s in profile["shares"].items() if s >= 0.005)
-        lines.append(f"profile {name} ({profile['wall_s']:.1f} s wall, {profile['total_s']:.1f} s profiled): {shares}")
-    return "\n".join(lines)
-
-
-_TARGET_NAMES = {
-    "single_env": "single PettingZoo env",
-    "batch_core_4096": "numpy batch core, batch 4096",
-    "compiled_core_4096": "compiled core, batch 4096",
-    "compiled_vs_cartpole_vector": "compiled core ÷ CartPoleVectorEnv, batch 4096 (env-steps)",
-}
-
-
-def render_markdown(result: dict[str, Any]) -> str:
-    """``throughput.md``: the targets (absolute and beside the yardstick), the measurements, the
-    pairs, the load, and the profile of the runs."""
-    settings, machine, load = result["settings"], result["machine"], result["load"]
-    lines = [
-        "# Throughput",
-        "",
-        f"`{settings['command']}`, finished {result['finished_utc']} in {result['wall_s']:.0f} s"
-        + (" (**--quick: a smoke run, not figures to quote**)" if settings["quick"] else "") + ".",
-        f"Machine: {machine['platform']}, {machine['cpu_count']} CPUs, Python {machine['python']}, numpy "
-        f"{machine['numpy']}, numba {machine['numba']}; measured pinned to core {machine['pinned_core']}. "
-        f"**Load** (1/5/15 min averages, `os.getloadavg`): before {load['before']}, after {load['after']}.",
-        "",
-        "## Targets",
-        "",
-        "Each absolute figure beside a Gymnasium yardstick measured in the same run (machines and their load "
-        "differ by more than 2× between runs; the ratios travel better).",
-        "",
-        "| target | measured | target | yardstick, same run | ratio to it | ratio target | met (absolute / ratio) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, t in result["targets"].items():
-        if name == "compiled_vs_cartpole_vector":
-            measured, target = f"**{_fmt_ratio(t['measured'])}**", f"≥ {t['target']}×"
-            yardstick = f"{t['yardstick']}: {_fmt_rate(t['yardstick_measured'])} env-steps/s"
-            lines.append(f"| {_TARGET_NAMES.get(name, name)} | {measured} (compiled "
-                         f"{_fmt_rate(t['absolute'])} env-steps/s) | {target} | {yardstick} | – | – | {_met(t['met'])} |")
-            continue
-        stretch = f", stretch {t['stretch']:,}: {_met(t['stretch_met'])}" if "stretch" in t else ""
-        yardstick = "–" if t["yardstick"] is None else f"{t['yardstick']}: {_fmt_rate(t['yardstick_measured'])} env-steps/s"
-        ratio_target = "–" if t["ratio_target"] is None else f"≥ {t['ratio_target']}×"
-        lines.append(f"| {_TARGET_NAMES.get(name, name)} | **{_fmt_rate(t['measured'])}** {t['unit']} | "
-                     f"≥ {t['target']:,}{stretch} | {yardstick} | {_fmt_ratio(t['ratio'])} | {ratio_target} | "
-                     f"{_met(t['met'])} / {_met(t['ratio_met'])} |")
-    versus_single = result["single_env_vs_cartpole"]
-    lines += [
-        "",
-        "Single env ÷ CartPole-v1, per pair: " + ", ".join(f"{p['ratio']:.3f}" for p in versus_single["pairs"])
-        + f" (median {versus_single['ratio']:.3f}; by CPU time {versus_single['ratio_cpu_time']:.3f}).",
-    ]
-    if result.get("compiled_vs_cartpole") is not None:
-        versus = result["compiled_vs_cartpole"]
-        lines.append(f"Compiled core ÷ CartPoleVectorEnv at {versus['batch']}, per pair: "
-                     + ", ".join(f"{p['ratio']:.2f}" for p in versus["pairs"]) + f" (median {versus['ratio']:.2f}, "
-                     f"range {versus['ratio_min']:.2f}–{versus['ratio_max']:.2f}; by CPU time "
-                     f"{versus['ratio_cpu_time']:.2f}).")
-    lines += ["", "## Measurements", "", "| measurement | rate | per CPU second | unit |", "|---|---|---|---|"]
-    single, cartpole_single, cartpole = result["single_env"], result["cartpole_single"], result["cartpole_vector"]
-    lines.append(f"| single PettingZoo env (action {single['action']}) | {_fmt_rate(single['env_steps_per_s'])} | "
-                 f"{_fmt_rate(single['env_steps_per_cpu_s'])} | env-steps/s |")
-    lines.append(f"| Gymnasium CartPole-v1, single env, random actions | {_fmt_rate(cartpole_single['env_steps_per_s'])} | "
-                 f"{_fmt_rate(cartpole_single['env_steps_per_cpu_s'])} | env-steps/s |")
-    for row in result["batch_core"]:
-        workload = "" if row["workload"] == "random" else f", {row['workload'].replace('_', '-')} ordering"
-        lines.append(f"| {row['backend']} batch core, batch {row['batch']}, record={row['record']}{workload} | "
-                     f"{_fmt_rate(row['robot_steps_per_s'])} | {_fmt_rate(row['robot_steps_per_cpu_s'])} | "
-                     "robot-steps/s |")
-    lines.append(f"| Gymnasium CartPoleVectorEnv, {cartpole['num_envs']} envs | {_fmt_rate(cartpole['env_steps_per_s'])} | "
-                 f"{_fmt_rate(cartpole['env_steps_per_cpu_s'])} | env-steps/s |")
-    compiled = result["compiled_core"]
-    if compiled.get("available"):
-        lines += ["", f"The compiled kernel loaded in {compiled['load_s']:.2f} s (numba {compiled['numba']})."]
-    profiles = result.get("profile")
-    lines += ["", "## Where a reproduce and a compare run spend their time", ""]
-    if not profiles:
-        lines.append("Not profiled in this run (`--no-run-profile`).")
-    else:
-        lines += [
-            "Each run in a fresh Python process under cProfile (imports, the kernel's load and a fresh oracle cache "
-            "included), its time split by `benchmarks.throughput.bucket_profile`: a function's own time goes to the "
-            "innermost enclosing function that names a bucket, except that what runs while a module is imported "
-            "stays `imports` (exact one call level deep, estimated below it). Python threads are profiled too "
-            "(SB3's model runs in a worker thread that takes turns with the main thread; their waits for each other "
-            "are left out). "
-            "cProfile slows Python-heavy code more than numpy or the compiled kernel, so the shares lean towards "
-            "the Python parts.",
-            "",
-        ]
-        for name, profile in profiles.items():
-            lines += [f"### {name}", "", f"`{profile['command']}`: {profile['wall_s']:.1f} s wall (profiled), "
-                      f"{profile['total_s']:.2f} s in the profile's buckets"
-                      + (f" (and {profile['waiting_s']:.2f} s of threads waiting for each other, left out)"
-                         if profile["waiting_s"] >= 0.005 else "")
-                      + (f"; {profile['note']}" if "note" in profile else "")
-                      + ".", "", "| bucket | seconds | share | costliest functions (own time in the bucket) |",
-                      "|---|---|---|---|"]
-            for bucket, seconds in profile["buckets"].items():
-                top = "; ".join(f"`{label}` {s:.2f} s" for label, s in profile["top"][bucket][:3])
-                lines.append(f"| {bucket} | {seconds:.2f} | {profile['shares'][bucket]:.1%} | {top} |")
-            lines.append("")
-        lines += ["Buckets:", ""] + [f"* `{b}`: {text}" for b, text in BUCKETS.items()]
-    return "\n".join(lines) + "\n"
 
 
 #: the options of ``throughput`` as one frozen value (``main`` reads only it)
@@ -1020,7 +621,7 @@ def main(args: argparse.Namespace) -> int:
     write_text_atomic(out / "throughput.md", render_markdown(result))
     if profile is not None:
         write_text_atomic(out / "throughput-profile.txt", profile)
-    print(_table(result))
+    print(targets_table(result))
     pinned = f"pinned to core {core}" if core is not None else "not pinned"
     print(f"({pinned}; wrote {out / 'throughput.json'} and throughput.md in {result['wall_s']:.1f} s)")
     return 0

@@ -252,7 +252,7 @@ def run_cli(args, capsys):
 def test_unknown_method_lists_the_known_ones(capsys, tmp_path):
     code, err = run_cli(["--methods", "zo,sarsa", "--out", str(tmp_path)], capsys)
     assert code == 2
-    assert "sarsa" in err and "known methods: zo, fo, trace, random, egreedy, ucb1, thompson, random-search, cucb-zo, cucb-fo, cts-zo, cts-fo, cascade-klucb, ppo, a2c, dqn, optuna" in err
+    assert "sarsa" in err and "known methods: zo, fo, trace, trace-eb, random, egreedy, ucb1, thompson, random-search, cucb-zo, cucb-fo, cts-zo, cts-fo, cascade-klucb, ppo, a2c, dqn, optuna" in err
 
 
 @pytest.mark.parametrize("budgets", ["0", "50,-5", "ten", ""])

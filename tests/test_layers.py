@@ -1,7 +1,9 @@
 """The packages form layers: ppssa_envs <- ppssa_learners <- benchmarks, never an import upward;
 and inside them sub-layers: the core imports no task, no task imports another, the meta-env
 imports only the core; the learners' common interface imports no learner family, and the
-families do not import each other.
+families do not import each other, except that the trace learners may build on the
+decompositions' tables (``trace-eb`` keeps its ZO/FO models in the semi-bandits' CTS learners),
+never the other way round.
 
 Every import statement of every module is read (ast), including those inside functions, so a
 lazy import cannot hide an edge.
@@ -22,7 +24,8 @@ LAYERS = {"ppssa_envs": 0, "ppssa_learners": 1, "benchmarks": 2}
 SUBLAYERS = {
     "ppssa_envs": {"core": set(), "lifting": {"core"}, "synthetic": {"core"}, "worlds": {"core"},
                    "meta": {"core"}},
-    "ppssa_learners": {"common": set(), "decomposition": {"common"}, "trace": {"common"},
+    "ppssa_learners": {"common": set(), "decomposition": {"common"},
+                       "trace": {"common", "decomposition"},
                        "baselines": {"common"}},
 }
 #: top-level modules that belong to a sub-package (the PettingZoo-style versioned aliases)
@@ -139,8 +142,9 @@ def test_the_reader_sees_lazy_imports(tmp_path):
     ("ppssa_learners/common/x.py", "from ppssa_learners.decomposition.zero_order import ZeroOrderLearner\n"),
     ("ppssa_learners/common/x.py", "def f():\n    import ppssa_learners.trace.learner\n"),
     ("ppssa_learners/common/x.py", "from ppssa_learners.baselines import bandits\n"),
-    # learner families do not import each other
-    ("ppssa_learners/trace/x.py", "from ppssa_learners.decomposition.value_learner import DecompositionLearner\n"),
+    # learner families do not import each other (trace may build on decomposition, not on the rest)
+    ("ppssa_learners/trace/x.py", "from ppssa_learners.baselines.bandits import ThompsonSampling\n"),
+    ("ppssa_learners/decomposition/x.py", "from ppssa_learners.trace.empirical_bayes import TraceEB\n"),
     ("ppssa_learners/baselines/x.py", "from ppssa_learners.trace.learner import TraceLearner\n"),
     ("ppssa_learners/decomposition/x.py", "from ppssa_learners import make\n"),
 ])
@@ -153,6 +157,7 @@ def test_each_sublayer_rule_catches_a_violation(module_path, source):
     ("ppssa_envs/meta/x.py", "from ppssa_envs.core.task import make_task\nimport numpy\n"),
     ("ppssa_envs/core/x.py", "from ppssa_envs.core import ppssa\n"),
     ("ppssa_learners/trace/x.py", "from ppssa_learners.common.scores import TIES\nfrom ppssa_envs.core import trace\n"),
+    ("ppssa_learners/trace/x.py", "from ppssa_learners.decomposition.semi_bandits import CTSZeroOrder\n"),
     ("ppssa_envs/__init__.py", "from ppssa_envs.lifting.simulator import HAND_DESIGNED\n"),
     ("ppssa_envs/lifting_v1.py", "from ppssa_envs.lifting.lifting import parallel_env\n"),
 ])

@@ -14,7 +14,8 @@ import pytest
 
 from benchmarks import throughput
 from benchmarks.__main__ import main as cli
-from benchmarks.throughput import BUCKETS, WAITING, bucket_of, bucket_profile
+from benchmarks import run_profile
+from benchmarks.run_profile import BUCKETS, WAITING, bucket_of, bucket_profile
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +178,7 @@ def test_a_real_profile_adds_up_and_finds_the_simulator():
 
 def test_a_profiled_run_in_its_own_process_adds_up(tmp_path):
     """The real path: a tiny reproduce run under cProfile in a fresh process."""
-    profile = throughput.profile_command(throughput.QUICK_PROFILED_RUNS["reproduce"], tmp_path)
+    profile = run_profile.profile_command(throughput.QUICK_PROFILED_RUNS["reproduce"], tmp_path)
     assert profile["command"].startswith("python -m benchmarks reproduce --runs 2")
     assert math.isclose(sum(profile["buckets"].values()), profile["total_s"], rel_tol=1e-9)
     assert math.isclose(profile["total_s"] + profile["waiting_s"], profile["threads_total_s"], rel_tol=1e-9)
@@ -189,13 +190,13 @@ def test_a_profiled_run_in_its_own_process_adds_up(tmp_path):
 
 def test_a_failing_profiled_run_names_the_command(tmp_path):
     with pytest.raises(throughput.BenchmarkError, match=r"reproduce --runs 0.*exit status 2"):
-        throughput.profile_command(("reproduce", "--runs", "0"), tmp_path)
+        run_profile.profile_command(("reproduce", "--runs", "0"), tmp_path)
 
 
 def test_sb3_methods_are_left_out_where_sb3_is_missing():
-    argv, dropped = throughput._without_sb3(("compare", "--methods", "zo,ppo,fo,dqn", "--runs", "1"))
+    argv, dropped = run_profile._without_sb3(("compare", "--methods", "zo,ppo,fo,dqn", "--runs", "1"))
     assert argv == ("compare", "--methods", "zo,fo", "--runs", "1") and dropped == ["ppo", "dqn"]
-    assert throughput._without_sb3(("reproduce", "--runs", "1")) == (("reproduce", "--runs", "1"), [])
+    assert run_profile._without_sb3(("reproduce", "--runs", "1")) == (("reproduce", "--runs", "1"), [])
 
 
 # --------------------------------------------------------------------------- bad arguments
