@@ -36,7 +36,7 @@ from ppssa_learners.common.batch import batch_groups
 from ppssa_learners.common.loop import episode_seed_table, run_learning
 
 HELP = "per-episode cost of the learners per run, batched against run by run (JSON)"
-DEFAULT_LEARNERS = "zo,fo,cucb-zo,cucb-fo,cts-zo,cts-fo,cascade-klucb,egreedy,ucb1,thompson"
+DEFAULT_LEARNERS = "zo,fo,trace,trace-eb,cucb-zo,cucb-fo,cts-zo,cts-fo,cascade-klucb,egreedy,ucb1,thompson"
 
 
 def _names(text: str) -> list[str]:
