@@ -39,7 +39,7 @@ def test_registered_in_the_trace_group():
     assert spec.group == "trace" and spec.uses_trace
     learner = ppssa_learners.make("trace-eb", n_behaviors=5, seed=0)
     assert isinstance(learner, EmpiricalBayesTrace)
-    assert learner.options() == {"tau0": 0.1, "ties": "random"}
+    assert learner.options() == {"tau0": 0.1, "ties": "random", "pool": None}
     assert "trace" in ppssa_learners.available("trace")  # the old learner stays reachable
 
 
@@ -151,3 +151,84 @@ def test_beyond_enumeration_it_proposes_from_the_played_and_the_oracles_ordering
     best, mean = values.max(), values.mean()
     final = values[encode(tuple(result.greedy[0, -1]), 5)]
     assert (best - final) / (best - mean) < 0.2
+
+
+# --------------------------------------------------------------------------- pooling
+def test_pooling_follows_the_tasks_declaration_unless_the_option_says():
+    for name, kwargs, declared in [("lifting", {}, True), ("synthetic", {"n_behaviors": 5, "shape": "zo"}, False)]:
+        task = make_task(name, **kwargs)
+        assert task.controlling_sequence_reward is declared
+        seeds = episode_seed_table(0, 3, 2)
+        for pool, expected in [(None, declared), (True, True), (False, False)]:
+            learners = [ppssa_learners.make("trace-eb", n_behaviors=5, seed=r, pool=pool) for r in range(3)]
+            run_learning(task, learners, seeds)
+            assert all(learner.pooling is expected for learner in learners), (name, pool)
+
+
+def test_the_meta_env_hands_on_the_declaration():
+    import gymnasium as gym
+
+    for task, declared in [("lifting", True), ("synthetic", False)]:
+        env = gym.make("ppssa/ArchitectureSelection-v1", task=task)
+        _, info = env.reset(seed=0)
+        assert info["controlling_sequence_reward"] is declared
+        *_, info = env.step(0)
+        assert info["controlling_sequence_reward"] is declared
+        env.close()
+
+
+def test_a_class_earns_exactly_its_played_episodes_rewards():
+    """What pooling rests on: after an episode of ordering A on lifting, every ordering the
+    learner puts in A's class earns exactly A's reward on that episode (the same seed); and some
+    classes hold more than A (else pooling would do nothing)."""
+    task = make_task("lifting")
+    orderings = all_orderings(5)
+    shared = 0
+    for seed in range(3):
+        learner = ppssa_learners.make("trace-eb", n_behaviors=5, seed=seed)
+        rng = np.random.default_rng(seed)
+        for episode in range(3):
+            a = tuple(int(x) for x in orderings[rng.integers(len(orderings))])
+            batch = task.run(np.array([a]), np.array([100 + episode]), record="trace")
+            learner.learn(a, float(batch.episode_reward[0]),
+                          batch.info(0, controlling_sequence_reward=task.controlling_sequence_reward))
+            classes = learner._classes(None)
+            members = orderings[classes == classes[encode(a, 5)]]
+            shared += len(members) > 1
+            again = task.run(members, np.full(len(members), 100 + episode), record="none")
+            np.testing.assert_array_equal(again.episode_reward, np.full(len(members), batch.episode_reward[0]))
+    assert shared >= 3
+
+
+def test_pooled_evidence_is_the_class_sum_and_singletons_change_nothing():
+    learner = ppssa_learners.make("trace-eb", n_behaviors=3, seed=0)
+    learner.counts = np.array([2, 3, 1])
+    learner.sums = np.array([1.0, 2.0, 0.5])
+    learner.squares = np.array([0.6, 1.5, 0.25])
+    slots = np.array([0, -1, 1, 2, -1])
+    n, sums, _ = learner._pooled_evidence(slots, np.array([0, 0, 1, 0, 2]), 1.0)
+    np.testing.assert_array_equal(n, [3, 3, 3, 3, 0])
+    np.testing.assert_array_equal(sums, [1.5, 1.5, 2.0, 1.5, 0.0])
+    # every ordering its own class: the posterior is the unpooled one, bit for bit
+    prior = np.array([0.1, 0.2, 0.3, 0.4, 0.5])
+    alone = learner._posterior(prior, slots, 0.05, 1.0, None)
+    pooled = learner._posterior(prior, slots, 0.05, 1.0, None, classes=np.arange(5))
+    np.testing.assert_array_equal(alone, pooled)
+
+
+@pytest.mark.parametrize("n,m,seed", [(4, 4, 0), (5, 5, 1), (5, 3, 2)])
+def test_classes_are_orderings_that_give_control_to_the_same_behaviour_in_every_seen_pattern(n, m, seed):
+    """The classes against a brute-force reading of subsumption (the highest placed active
+    behaviour controls), on random sets of seen patterns, all orderings at once."""
+    rng = np.random.default_rng(seed)
+    learner = ppssa_learners.make("trace-eb", n_behaviors=n, n_layers=m, seed=seed)
+    keys = rng.choice(2 ** n, size=4, replace=False).astype(np.int64)
+    learner.pattern_keys = keys
+    learner._cells.add(keys)
+    classes = learner._classes(None)
+    orderings = all_orderings(n, m)
+    patterns = [[bool(k >> b & 1) for b in range(n)] for k in keys]
+    control = [tuple(next((int(b) for b in t if s[b]), -1) for s in patterns) for t in orderings]
+    for i in range(len(orderings)):
+        for j in range(i + 1, len(orderings)):
+            assert (classes[i] == classes[j]) == (control[i] == control[j]), (orderings[i], orderings[j])

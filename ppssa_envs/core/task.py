@@ -111,7 +111,8 @@ class EpisodeBatch:
         return Trace.from_arrays(self.orderings[b, 0], self.active[b, :t], self.controlling[b, :t],
                                  self.next_active[b, :t], self.reward[b, :t], lost, check=False)
 
-    def info(self, b: int | None = None, episode_seed: Any = None, action: Any = None) -> dict[str, Any]:
+    def info(self, b: int | None = None, episode_seed: Any = None, action: Any = None,
+             controlling_sequence_reward: bool | None = None) -> dict[str, Any]:
         """The ``info`` of episode ``b``, as the meta-environment hands it to learners, or with
         ``b=None`` every episode's at once, batched as Gymnasium's vector envs batch infos.
 
@@ -119,8 +120,11 @@ class EpisodeBatch:
         ``(B, m)`` array), ``episode_reward`` (a float, or ``(B,)``), ``n_steps`` (an int, or
         ``(B,)``), the ``trace`` when recorded (a :class:`~ppssa_envs.core.trace.Trace`, or an
         object array of ``B``), the task's ``outcome`` entries (a Python scalar or an array
-        copy; batched ``(B, ...)``), and ``episode_seed`` / ``action`` when given (an int, or an
-        array of ``B``)."""
+        copy; batched ``(B, ...)``), ``episode_seed`` / ``action`` when given (an int, or an
+        array of ``B``), and ``controlling_sequence_reward`` when given (the task's declaration,
+        :attr:`Task.controlling_sequence_reward`: a bool, or a ``(B,)`` bool array), which tells
+        a learner that an episode's reward is what every ordering that hands control to the same
+        behaviours would have earned on it."""
         whole = b is None
         info: dict[str, Any] = {}
         if action is not None:
@@ -135,6 +139,9 @@ class EpisodeBatch:
             info["n_steps"] = int(self.n_steps[b])
         if episode_seed is not None:
             info["episode_seed"] = np.asarray(episode_seed).copy() if whole else int(episode_seed)
+        if controlling_sequence_reward is not None:
+            declared = bool(controlling_sequence_reward)
+            info["controlling_sequence_reward"] = np.full(len(self), declared) if whole else declared
         if self.active is not None:
             if whole:  # one Trace per episode, as SyncVectorEnv would batch them
                 info["trace"] = np.empty(len(self), dtype=object)

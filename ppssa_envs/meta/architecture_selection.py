@@ -261,7 +261,8 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
     def _reset_info(self) -> dict[str, Any]:
         """The step info's keys with the same types, for "no episode yet" (the module docstring)."""
         seed = -1 if self._next_episode_seed is None else self._next_episode_seed
-        return self._placeholder(1).info(0, episode_seed=seed, action=-1)
+        return self._placeholder(1).info(0, episode_seed=seed, action=-1,
+                                         controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
 
     def step(self, action: Any):
         ordering = self.decode_action(action)
@@ -272,7 +273,8 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
         record = "full" if self.render_mode == "rgb_array" else self.record
         batch = self.task.run(np.array([ordering]), np.array([seed]), record=record)
         self._last_batch = batch
-        info = batch.info(0, episode_seed=seed, action=self._action_index(ordering))
+        info = batch.info(0, episode_seed=seed, action=self._action_index(ordering),
+                          controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
         return np.zeros(1, dtype=np.float32), float(batch.episode_reward[0]), True, False, info
 
     def render(self) -> np.ndarray | None:
@@ -317,8 +319,9 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
             seeds = np.full(self.num_envs, -1, dtype=np.int64)
         else:
             seeds = self._fixed_seeds(self._next_episode_seed)
-        info = self._placeholder(self.num_envs).info(None, episode_seed=seeds,
-                                                      action=np.full(self.num_envs, -1, dtype=np.int64))
+        info = self._placeholder(self.num_envs).info(
+            None, episode_seed=seeds, action=np.full(self.num_envs, -1, dtype=np.int64),
+            controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
         return np.zeros((self.num_envs, 1), dtype=np.float32), info
 
     def _fixed_seeds(self, first: int) -> np.ndarray:
@@ -351,7 +354,8 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
         else:  # the ordering index, as the single env reports it (object ints beyond int64)
             indices = [encode(tuple(int(b) for b in row), self.n_behaviors) for row in orderings]
             indices = np.array(indices, dtype=np.int64 if self.n_orderings <= _SEED_HIGH else object)
-        info = batch.info(None, episode_seed=seeds, action=indices)
+        info = batch.info(None, episode_seed=seeds, action=indices,
+                          controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
         obs = np.zeros((self.num_envs, 1), dtype=np.float32)
         terminated = np.ones(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)

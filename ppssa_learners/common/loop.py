@@ -63,6 +63,8 @@ def run_learning(task: Task, learners: Sequence[Learner], seeds: np.ndarray,
         raise ValueError(f"{len(learners)} learners for {n_runs} rows of episode seeds")
     m = learners[0].n_layers
     record = "trace" if any(learner.uses_trace for learner in learners) else "none"
+    # the task's declaration, handed on in info as the meta-environment hands it on
+    declared = bool(getattr(task, "controlling_sequence_reward", False))
     rewards = np.zeros((n_runs, n_episodes))
     chosen = np.zeros((n_runs, n_episodes, m), dtype=np.int64)
     greedy = np.zeros((n_runs, n_episodes, m), dtype=np.int64)
@@ -79,7 +81,8 @@ def run_learning(task: Task, learners: Sequence[Learner], seeds: np.ndarray,
                 group.learn(proposals[rows], batch.episode_reward[rows], batch, rows)
                 greedy[rows, e] = group.greedy()
             for r in singles:
-                learners[r].learn(tuple(int(x) for x in proposals[r]), float(batch.episode_reward[r]), batch.info(r))
+                learners[r].learn(tuple(int(x) for x in proposals[r]), float(batch.episode_reward[r]),
+                                  batch.info(r, controlling_sequence_reward=declared))
                 greedy[r, e] = learners[r].greedy()
             rewards[:, e] = batch.episode_reward
             chosen[:, e] = proposals

@@ -118,6 +118,7 @@ class _PatternCells:
         self.m = orderings.shape[1]
         self.zo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
         self.fo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
+        self.top = np.zeros((orderings.shape[0], 0), dtype=np.int8)  # controlling behaviour, -1 none
 
     def add(self, keys: np.ndarray) -> None:
         if keys.size == 0:
@@ -130,11 +131,21 @@ class _PatternCells:
         fo = np.where(ctrl >= 0, top * (self.n + 1) + np.where(nxt >= 0, below + 1, 0), self.n * (self.n + 1))
         self.zo = np.concatenate([self.zo, zo.astype(np.int32)], axis=1)
         self.fo = np.concatenate([self.fo, fo.astype(np.int32)], axis=1)
+        self.top = np.concatenate([self.top, np.where(ctrl >= 0, top, -1).astype(np.int8)], axis=1)
 
     @staticmethod
     def score(cells: np.ndarray, table: np.ndarray, probs: np.ndarray) -> np.ndarray:
         flat = np.concatenate([np.asarray(table, dtype=np.float64).ravel(), [0.0]])
         return flat[cells] @ probs
+
+
+def _row_classes(top: np.ndarray) -> np.ndarray:
+    """A class id per row of ``top`` (K, U): rows equal element by element share one."""
+    if top.shape[1] == 0:
+        return np.zeros(top.shape[0], dtype=np.int64)
+    rows = np.ascontiguousarray(top, dtype=np.int8)
+    keys = rows.view(np.dtype((np.void, rows.shape[1])))[:, 0]
+    return np.unique(keys, return_inverse=True)[1].reshape(-1).astype(np.int64)
 
 
 @register("trace-eb", group="trace",
@@ -155,12 +166,18 @@ class EmpiricalBayesTrace(Learner):
     uses_trace = True
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
-                 tau0: float = 0.1, ties: str = "random") -> None:
+                 tau0: float = 0.1, ties: str = "random", pool: bool | None = None) -> None:
         super().__init__(n_behaviors, n_layers, seed)
         self.tau0 = check_number("tau0", tau0, 0.0, low_open=True)
         if ties not in ("random", "lowest"):
             raise ValueError(f"ties must be one of ('random', 'lowest'), got {ties!r}")
         self.ties = ties
+        if pool is not None and not isinstance(pool, (bool, np.bool_)):
+            raise ValueError(f"pool must be True, False or None (as the task declares it), got {pool!r}")
+        self.pool = None if pool is None else bool(pool)
+        # whether returns are pooled over observationally equivalent orderings: the option, or
+        # else the task's declaration in info["controlling_sequence_reward"] (absent: False)
+        self.pooling = bool(pool)
         n, m = self.n_behaviors, self.n_layers
         inner_seeds = self.rng.integers(2**63, size=3)
         self.zo = CTSZeroOrder(n, m, seed=int(inner_seeds[0]))
@@ -185,6 +202,7 @@ class EmpiricalBayesTrace(Learner):
     def _setup_candidates(self) -> None:
         self._cells = None
         self._priority = None
+        self._classes_all: tuple[int, np.ndarray] | None = None  # (patterns seen, class of every ordering)
         if self.enumerated:
             orderings = all_orderings(self.n_behaviors, self.n_layers)
             self._cells = _PatternCells(orderings, self.n_behaviors)
@@ -320,12 +338,53 @@ class EmpiricalBayesTrace(Learner):
             pick = top[0]
         return tuple(int(x) for x in candidates[pick])
 
+    def _classes(self, candidates: np.ndarray | None) -> np.ndarray:
+        """The class of every ordering (``candidates`` None: all, enumerated) or candidate:
+        orderings in one class hand control to the same behaviour in every activation pattern
+        seen so far, so that (where the reward is a function of the controlling-behaviour
+        sequence) any played episode is exactly what each of them would have earned on it."""
+        if candidates is None:
+            if self._classes_all is None or self._classes_all[0] != self.pattern_keys.size:
+                top = self._cells.top
+                self._classes_all = (self.pattern_keys.size, _row_classes(top))
+            return self._classes_all[1]
+        bits = ((self.pattern_keys[:, None] >> np.arange(self.n_behaviors)) & 1).astype(bool)
+        ctrl, _ = arbitrate_patterns(candidates, bits)
+        top = np.where(ctrl >= 0, np.take_along_axis(candidates, np.maximum(ctrl, 0), axis=1), -1)
+        return _row_classes(top)
+
+    def _pooled_evidence(self, slots: np.ndarray, classes: np.ndarray, sigma2: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(n, Σ y, σ²)`` behind every value: the episodes of every played ordering of its class
+        (every played ordering has a slot among the values), and their noise as
+        :meth:`ordering_noise2` reads one ordering's."""
+        played = slots >= 0
+        class_of_slot = np.empty(self.counts.size, dtype=np.int64)
+        class_of_slot[slots[played]] = classes[played]
+        size = int(classes.max()) + 1
+        n = np.bincount(class_of_slot, weights=self.counts, minlength=size)
+        sums = np.bincount(class_of_slot, weights=self.sums, minlength=size)
+        squares = np.bincount(class_of_slot, weights=self.squares, minlength=size)
+        if HETEROSCEDASTIC:
+            within = np.maximum(squares - sums ** 2 / np.maximum(n, 1), 0.0)
+            noise = (within + OWN_NOISE_PSEUDO * sigma2) / (n - 1 + OWN_NOISE_PSEUDO)
+        else:
+            noise = np.full(size, sigma2)
+        return n[classes], sums[classes], noise[classes]
+
     def _posterior(self, prior_mean: np.ndarray, slots: np.ndarray, tau2: float, sigma2: float,
-                   draws: np.ndarray | None) -> np.ndarray:
+                   draws: np.ndarray | None, classes: np.ndarray | None = None) -> np.ndarray:
         """Posterior means (``draws`` None) or draws of the values, given prior means; ``slots[i]``
-        is the played slot of value ``i`` (-1: never played)."""
+        is the played slot of value ``i`` (-1: never played); ``classes`` (pooling) the class of
+        each value, whose played episodes all count for it."""
         precision = np.full(prior_mean.shape, 1.0 / tau2)
         mean = prior_mean.copy()
+        if classes is not None and self.counts.size:
+            n, sums, own = self._pooled_evidence(slots, classes, sigma2)
+            seen = n > 0
+            precision[seen] = 1.0 / tau2 + n[seen] / own[seen]
+            mean[seen] = (prior_mean[seen] / tau2 + sums[seen] / own[seen]) / precision[seen]
+            return mean if draws is None else mean + draws / np.sqrt(precision)
         played = slots >= 0
         if played.any():
             n = self.counts[slots[played]]
@@ -347,12 +406,14 @@ class EmpiricalBayesTrace(Learner):
         beta, tau2, sigma2 = self.fit()
         if self.enumerated:
             prior = beta[0] + beta[1:] @ self._full_means()
-            choice = self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, None), None)
+            choice = self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, None,
+                                                self._classes(None) if self.pooling else None), None)
         else:
             tables = self._mean_tables()
             candidates = self._candidates([self._oracle("zo", tables[0]), self._oracle("fo", tables[1])])
             prior = beta[0] + beta[1:] @ self._predictions(candidates, tables)
-            choice = self._best(self._posterior(prior, self._slots_of(candidates), tau2, sigma2, None), candidates)
+            choice = self._best(self._posterior(prior, self._slots_of(candidates), tau2, sigma2, None,
+                                                self._classes(candidates) if self.pooling else None), candidates)
         self._cache["greedy"] = choice
         return choice
 
@@ -369,15 +430,23 @@ class EmpiricalBayesTrace(Learner):
         if self.enumerated:
             prior = beta[0] + beta[1:] @ self._predictions(None, drawn)
             draws = self.rng.standard_normal(self.n_orderings)
-            return self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, draws), None)
+            return self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, draws,
+                                              self._classes(None) if self.pooling else None), None)
         candidates = self._candidates([self._oracle("zo", drawn[0]), self._oracle("fo", drawn[1])])
         prior = beta[0] + beta[1:] @ self._predictions(candidates, drawn)
         draws = self.rng.standard_normal(candidates.shape[0])
-        return self._best(self._posterior(prior, self._slots_of(candidates), tau2, sigma2, draws), candidates)
+        return self._best(self._posterior(prior, self._slots_of(candidates), tau2, sigma2, draws,
+                                          self._classes(candidates) if self.pooling else None), candidates)
 
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         ordering = self.check_episode(ordering, reward, info)
         trace = self.episode_trace(ordering, info)
+        if self.pool is None:
+            declared = info.get("controlling_sequence_reward", False)
+            if not isinstance(declared, (bool, np.bool_)):
+                raise ValueError("info['controlling_sequence_reward'] must be a bool (the task's declaration), "
+                                 f"got {declared!r}")
+            self.pooling = bool(declared)
         beta, tau2, _ = self.fit()
         self.tau2_last = float(tau2)  # the next fit's starting weights
         if self.counts.size:  # before any return the fit has no intercept: no prediction to score
@@ -416,7 +485,7 @@ class EmpiricalBayesTrace(Learner):
 
     # ------------------------------------------------------------------ state
     def options(self) -> dict[str, Any]:
-        return {"tau0": self.tau0, "ties": self.ties}
+        return {"tau0": self.tau0, "ties": self.ties, "pool": self.pool}
 
     def state_dict(self) -> dict[str, Any]:
         state = super().state_dict()
@@ -425,15 +494,20 @@ class EmpiricalBayesTrace(Learner):
                       "counts": self.counts.copy(), "sums": self.sums.copy(), "squares": self.squares.copy(),
                       "pattern_keys": self.pattern_keys.copy(), "pattern_counts": self.pattern_counts.copy(),
                       "tau2_last": self.tau2_last, "errors": self.errors.copy(),
-                      "error_noise": self.error_noise.copy()})
+                      "error_noise": self.error_noise.copy(), "pooling": self.pooling})
         return state
 
     def _load(self, state) -> None:
         options = self._checked_options(state, ("zo", "fo", "tie_seed", "played_orderings", "counts", "sums",
                                                 "squares", "pattern_keys", "pattern_counts", "tau2_last",
-                                                "errors", "error_noise"))
+                                                "errors", "error_noise", "pooling"))
         super()._load(state)
-        self.tau0, self.ties = options["tau0"], options["ties"]
+        self.tau0, self.ties, self.pool = options["tau0"], options["ties"], options["pool"]
+        pooling = state["pooling"]
+        if not isinstance(pooling, (bool, np.bool_)) or (self.pool is not None and bool(pooling) != self.pool):
+            raise ValueError(f"state['pooling'] must be a bool{'' if self.pool is None else f' equal to pool={self.pool}'}, "
+                             f"got {pooling!r}")
+        self.pooling = bool(pooling)
         for key in ("zo", "fo"):
             inner = state[key]
             if not isinstance(inner, dict):
