@@ -54,6 +54,7 @@ per-robot reward (for lifting, paper (31)-(35); a failed episode scores its lost
 | `episode_seed`   | the seed that drew the episode (replayable with `options={"episode_seed": s}`) |
 | `episode_reward` | the step's reward (the team's mean per-step reward), repeated for learners     |
 | `n_steps`        | steps the episode ran (fewer than the horizon when it ended early)             |
+| `controlling_sequence_reward` | the task's declaration (`Task.controlling_sequence_reward`): the reward is a function of the controlling-behaviour sequence, so an episode is what every ordering that hands control to the same behaviours would have earned on it (what `trace-eb` pools on) |
 
 The outcome keys (`success`, `failed`, `max_tilt`, `final_heights` for lifting) are the task's
 declared outcome schema (`task.outcome_schema()`: name -> dtype and shape); other tasks have

@@ -54,9 +54,22 @@ other (exact for ``a`` a power of two and ``b = 0``). Exact ties (within ``1e-9 
 a random priority over the orderings drawn once from the seed, never by index, so a relabelling
 of the behaviours changes the results only in distribution.
 
-**Not used (yet).** The exact counterfactual pooling of the old learner (``"trace-v1"``) needs the
-task's ``controlling_sequence_reward`` declaration, which the meta-environment's ``info`` does not
-carry; it is not used here.
+**Pooling, where the task allows it.** A task whose reward is a function of the
+controlling-behaviour sequence declares it (``Task.controlling_sequence_reward``; the
+meta-environment and ``run_learning`` hand it on as ``info["controlling_sequence_reward"]``). There
+an episode played with ordering ``A`` is exactly what every ordering ``B`` that hands control to
+the same behaviour in every activation pattern of the episode would have earned on it (the same
+controlling behaviours, the same steps, the same reward). The learner keeps *classes*: orderings
+that hand control to the same behaviour in every pattern seen so far, in any episode
+(:meth:`EmpiricalBayesTrace._classes`); each ordering's posterior counts the episodes of every
+played ordering of its class (``n``, ``Σ y`` and the noise of the class, in place of the
+ordering's own). A class splits as soon as a pattern that tells its members apart is seen, so an
+ordering inherits only returns of situations in which it cannot be told from the played one, and
+the inheriting stops once a telling situation occurs (the bias of inheriting returns from a
+selection of episodes is bounded by how rarely that situation arises, and vanishes with it).
+Orderings that differ only in patterns no episode has shown stay one class. The affine fit and
+the prequential errors use each ordering's own returns. ``pool=True`` / ``False`` overrides the
+declaration.
 """
 
 from __future__ import annotations
@@ -160,6 +173,9 @@ class EmpiricalBayesTrace(Learner):
             episode rewards, before the fit has residuals (default 0.1).
         ties: ``"random"`` (default): exact ties by a seeded random priority over the orderings;
             ``"lowest"``: by the lowest ordering index (kept to show what it does).
+        pool: pool the returns of observationally equivalent orderings (module docstring):
+            ``None`` (default) as ``info["controlling_sequence_reward"]`` declares it (absent:
+            no), ``True`` / ``False`` regardless.
     """
 
     name = "trace-eb"
