@@ -232,3 +232,21 @@ def test_classes_are_orderings_that_give_control_to_the_same_behaviour_in_every_
     for i in range(len(orderings)):
         for j in range(i + 1, len(orderings)):
             assert (classes[i] == classes[j]) == (control[i] == control[j]), (orderings[i], orderings[j])
+
+
+def test_beyond_enumeration_the_candidates_classes_are_the_enumerated_ones(monkeypatch):
+    """Pooling among the candidates (beyond enumeration) groups them as the enumerated classes do."""
+    task = make_task("lifting")
+    enumerated = ppssa_learners.make("trace-eb", n_behaviors=5, seed=0)
+    run_learning(task, [enumerated], episode_seed_table(2, 1, 15))
+    monkeypatch.setattr(empirical_bayes, "ENUMERATED", 100)
+    large = ppssa_learners.make("trace-eb", n_behaviors=5, seed=0)
+    assert not large.enumerated
+    large.load_state_dict(enumerated.state_dict())
+    assert large.pooling
+    candidates = all_orderings(5)[::7]
+    by_candidates = large._classes(candidates)
+    by_all = enumerated._classes(None)[[encode(tuple(int(x) for x in c), 5) for c in candidates]]
+    same = by_candidates[:, None] == by_candidates[None, :]
+    np.testing.assert_array_equal(same, by_all[:, None] == by_all[None, :])
+    run_learning(task, [large], episode_seed_table(3, 1, 5))  # and it learns on with them
