@@ -150,8 +150,13 @@ def _run(args: argparse.Namespace) -> int:
 def _exit(code: int) -> None:
     """Exit with ``code``. After a Ctrl-C, CPython may still end the process by SIGINT (status
     -2, not 130) when the interrupt passed through an embedded interpreter call while a library
-    was being imported; so the exit handlers are run here and the process ends with 130 itself."""
+    was being imported; so the exit handlers are run here and the process ends with 130 itself.
+    After any other status, a Ctrl-C during the teardown is ignored."""
     if code != 130:
+        # the command has ended and its outputs are written: a Ctrl-C during the interpreter's
+        # teardown (exit handlers, module cleanup) would only add a traceback or end the process
+        # by the signal (status -2, seen when a run had just finished), so it is ignored
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         sys.exit(code)
     import atexit
 

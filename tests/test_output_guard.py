@@ -248,6 +248,23 @@ def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(tmp_path, delay, interpre
     assert "Traceback" not in err and "interrupted" in err and err.strip().count("\n") == 0, err
 
 
+def test_ctrl_c_after_the_command_ended_changes_nothing(tmp_path):
+    """A Ctrl-C during the interpreter's teardown (here from an exit handler) after a command
+    returned: the command's own status and no traceback (the compare run of the test above
+    finished once just before its 3 s interrupt and ended by the signal, status -2)."""
+    script = tmp_path / "late.py"
+    script.write_text("import atexit, os, signal, time\n"
+                      "import benchmarks.__main__ as cli\n"
+                      "def late():\n"
+                      "    os.kill(os.getpid(), signal.SIGINT)\n"
+                      "    time.sleep(0.2)\n"
+                      "atexit.register(late)\n"
+                      "cli._exit(0)\n")
+    done = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)}, timeout=60)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+
+
 def test_a_local_ray_start_up_failure_is_one_line(monkeypatch):
     pytest.importorskip("ray")
     from benchmarks.executor import ExecutorError, make_executor
