@@ -30,7 +30,7 @@ import numpy as np
 from ppssa_envs.core.ppssa import activation_patterns
 from ppssa_learners.common.batch import LearnerBatch, best_indices, enumerated_rule
 from ppssa_learners.decomposition.exploration import random_change
-from ppssa_learners.decomposition.updates import learning_rate
+from ppssa_learners.decomposition.updates import learning_rate, update_values
 
 __all__ = ["DecompositionBatch", "rule_of"]
 
@@ -176,8 +176,8 @@ class DecompositionBatch(LearnerBatch):
         flat_entries = (entries + (g_rows * size)[:, None, None])[credited]
         flat_rewards = record_reward[credited]
         alpha = learning_rate(self.options["alpha0"], self.options["decay"], self.episodes, self.options["schedule"])
-        _update_values(self.values.reshape(-1), self.visits.reshape(-1), flat_entries, flat_rewards, alpha,
-                       self.options["schedule"], g_count * size)
+        update_values(self.values.reshape(-1), self.visits.reshape(-1), flat_entries, flat_rewards, alpha,
+                      self.options["schedule"])
         # activation statistics: ActivationStats.add over the same records, as counts per run
         hit = controlling >= 0 if counted is None else counted & (controlling >= 0)
         layer_keys = (controlling + (g_rows * self.m)[:, None, None])[hit]
@@ -302,37 +302,3 @@ shared_records = _records
 def forget_records() -> None:
     """Drop the last episode batch's shared records (the loop calls it when it ends)."""
     _last_records[:] = [None, None]
-
-
-def _update_values(values: np.ndarray, visits: np.ndarray, entries: np.ndarray, rewards: np.ndarray,
-                   alpha: float, schedule: str, size: int) -> None:
-    """:func:`~ppssa_learners.decomposition.updates.update_values` on the runs' tables laid end
-    to end (``entries`` offset by each run's table, all ``< size``): one stable sort groups the
-    records by (run, entry) in time order, so every ``np.add.reduceat`` segment holds, in the same
-    order, what the run's own call sums, and every other operation is the same elementwise one.
-    (The sort keys are narrowed where they fit: a stable sort's order depends on the keys only.)"""
-    if entries.size == 0:
-        return
-    keys = entries.astype(np.int16 if size <= np.iinfo(np.int16).max else np.int32)
-    order = np.argsort(keys, kind="stable")  # records grouped by entry, in time order
-    e_sorted, r_sorted = entries[order], rewards[order]
-    start = np.flatnonzero(np.concatenate([[True], e_sorted[1:] != e_sorted[:-1]]))
-    unique = e_sorted[start]
-    count = np.diff(np.append(start, e_sorted.size))
-    if schedule == "per_episode":
-        means = np.add.reduceat(r_sorted, start) / count
-        values[unique] = (1.0 - alpha) * values[unique] + alpha * means
-        visits[unique] += 1
-        return
-    if schedule == "count":
-        sums = np.add.reduceat(r_sorted, start)
-        n_old = visits[unique]
-        values[unique] = (values[unique] * n_old + sums) / (n_old + count)
-    else:
-        # later updates of the same entry, as update_values computes it ((c - 1) - position)
-        remaining = np.repeat(start + count, count) - 1 - np.arange(e_sorted.size)
-        # (1 - α)^k read from a table of the powers: the same power, elementwise, as computing it per record
-        powers = (1.0 - alpha) ** np.arange(int(count.max()) + 1)
-        weighted = alpha * powers[remaining] * r_sorted
-        values[unique] = powers[count] * values[unique] + np.add.reduceat(weighted, start)
-    visits[unique] += count

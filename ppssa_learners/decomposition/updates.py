@@ -34,12 +34,22 @@ def update_values(values: np.ndarray, visits: np.ndarray, entries: np.ndarray, r
     records one by one: with one α per episode, ``c`` updates of an entry give
     ``(1-α)^c V + Σ_q α (1-α)^(c-1-q) r_q``; with ``"count"`` the entry becomes the mean of every
     reward it has received.
+
+    The batched learners (:mod:`ppssa_learners.decomposition.batched`) call it on all runs' tables
+    laid end to end (each run's entries offset by its table): one stable sort groups the records by
+    (run, entry) in time order, so every ``np.add.reduceat`` segment holds, in the same order, what
+    the run's own call sums, and every other operation is elementwise, so each run's table comes
+    out bit for bit as from its own call. (The sort keys are narrowed where they fit: a stable
+    sort's order depends on the keys only.)
     """
     if entries.size == 0:
         return
-    order = np.argsort(entries, kind="stable")  # records grouped by entry, in time order
+    keys = entries.astype(np.int16 if values.size <= np.iinfo(np.int16).max else np.int32)
+    order = np.argsort(keys, kind="stable")  # records grouped by entry, in time order
     e_sorted, r_sorted = entries[order], rewards[order]
-    unique, start, count = np.unique(e_sorted, return_index=True, return_counts=True)
+    start = np.flatnonzero(np.concatenate([[True], e_sorted[1:] != e_sorted[:-1]]))
+    unique = e_sorted[start]
+    count = np.diff(np.append(start, e_sorted.size))
     if schedule == "per_episode":
         means = np.add.reduceat(r_sorted, start) / count
         values[unique] = (1.0 - alpha) * values[unique] + alpha * means
@@ -50,8 +60,8 @@ def update_values(values: np.ndarray, visits: np.ndarray, entries: np.ndarray, r
         n_old = visits[unique]
         values[unique] = (values[unique] * n_old + sums) / (n_old + count)
     else:
-        position = np.arange(e_sorted.size) - np.repeat(start, count)  # index within its entry
-        remaining = np.repeat(count, count) - 1 - position  # later updates of the same entry
-        weighted = alpha * (1.0 - alpha) ** remaining * r_sorted
-        values[unique] = (1.0 - alpha) ** count * values[unique] + np.add.reduceat(weighted, start)
+        remaining = np.repeat(start + count, count) - 1 - np.arange(e_sorted.size)  # later updates of the entry
+        powers = (1.0 - alpha) ** np.arange(int(count.max()) + 1)  # (1 - α)^k, k = 0 .. the most updates
+        weighted = alpha * powers[remaining] * r_sorted
+        values[unique] = powers[count] * values[unique] + np.add.reduceat(weighted, start)
     visits[unique] += count
