@@ -426,6 +426,17 @@ def compiled_core_available() -> bool:
     return _COMPILED_CORE.get(warn=False) is not None
 
 
+def _check_against_reference(order: np.ndarray, config: EpisodeConfig, params: LiftingParams, record: str,
+                             kernel: tuple[Any, tuple[Any, ...]], case: str) -> None:
+    """Raise unless the kernel gives the numpy reference's results on every field, bit for bit."""
+    reference = _simulate_numpy(order, config, params, record)
+    compiled = _simulate_compiled(order, config, params, record, kernel)
+    differing = [name for name in RESULT_FIELDS
+                 if not _identical(getattr(reference, name), getattr(compiled, name))]
+    if differing:
+        raise RuntimeError(f"the compiled kernel differs from the numpy reference{case} in {differing}")
+
+
 def _load_compiled_core() -> tuple[Any, tuple[Any, ...]]:
     """Import and compile the kernel, then check it against the reference on a small batch."""
     from ppssa_envs.core.orderings import all_orderings
@@ -438,24 +449,13 @@ def _load_compiled_core() -> tuple[Any, tuple[Any, ...]]:
     order = all_orderings(N_BEHAVIORS, 4)[rng.integers(0, 120, size=(batch, N_ROBOTS))]
     params = LiftingParams()
     config = sample_episodes(rng.integers(0, 2**62, size=batch), params)
-    reference = _simulate_numpy(order, config, params, "full")
-    compiled = _simulate_compiled(order, config, params, "full", kernel)
-    differing = [name for name in RESULT_FIELDS
-                 if not _identical(getattr(reference, name), getattr(compiled, name))]
-    if differing:
-        raise RuntimeError(f"the compiled kernel differs from the numpy reference in {differing}")
+    _check_against_reference(order, config, params, "full", kernel, "")
     # every known behaviour (the extra ones' conditions and commands), on fewer episodes
     every = LiftingParams(behaviors=KNOWN_BEHAVIOR_NAMES, delta_z=0.05)
     batch = lifting_kernel.LANES + 3
     order = np.argsort(rng.random((batch, N_ROBOTS, every.n_behaviors)), axis=2)
     config = sample_episodes(rng.integers(0, 2**62, size=batch), every)
-    reference = _simulate_numpy(order, config, every, "trace")
-    compiled = _simulate_compiled(order, config, every, "trace", kernel)
-    differing = [name for name in RESULT_FIELDS
-                 if not _identical(getattr(reference, name), getattr(compiled, name))]
-    if differing:
-        raise RuntimeError(f"the compiled kernel differs from the numpy reference with the extra behaviours in "
-                           f"{differing}")
+    _check_against_reference(order, config, every, "trace", kernel, " with the extra behaviours")
     return kernel
 
 
