@@ -162,6 +162,8 @@ class _Selection:
         if not isinstance(task, str) and task_kwargs:
             raise ValueError(f"task parameters {sorted(task_kwargs)} apply to a task given by name, not to {task!r}")
         self.task: Task = make_task(task, **task_kwargs) if isinstance(task, str) else task
+        # handed on in every info (a duck-typed task without the declaration: False, as Task's default)
+        self._declared = bool(getattr(self.task, "controlling_sequence_reward", False))
         n = self.task.n_behaviors
         self.n_behaviors = n
         self.n_layers = n if n_layers is None else n_layers
@@ -262,8 +264,7 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
     def _reset_info(self) -> dict[str, Any]:
         """The step info's keys with the same types, for "no episode yet" (the module docstring)."""
         seed = -1 if self._next_episode_seed is None else self._next_episode_seed
-        return self._placeholder(1).info(0, episode_seed=seed, action=-1,
-                                         controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
+        return self._placeholder(1).info(0, episode_seed=seed, action=-1, controlling_sequence_reward=self._declared)
 
     def step(self, action: Any):
         ordering = self.decode_action(action)
@@ -275,7 +276,7 @@ class ArchitectureSelectionEnv(_Selection, gym.Env):
         batch = self.task.run(np.array([ordering]), np.array([seed]), record=record)
         self._last_batch = batch
         info = batch.info(0, episode_seed=seed, action=self._action_index(ordering),
-                          controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
+                          controlling_sequence_reward=self._declared)
         return np.zeros(1, dtype=np.float32), float(batch.episode_reward[0]), True, False, info
 
     def render(self) -> np.ndarray | None:
@@ -322,7 +323,7 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
             seeds = self._fixed_seeds(self._next_episode_seed)
         info = self._placeholder(self.num_envs).info(
             None, episode_seed=seeds, action=np.full(self.num_envs, -1, dtype=np.int64),
-            controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
+            controlling_sequence_reward=self._declared)
         return np.zeros((self.num_envs, 1), dtype=np.float32), info
 
     def _fixed_seeds(self, first: int) -> np.ndarray:
@@ -356,7 +357,7 @@ class ArchitectureSelectionVectorEnv(_Selection, VectorEnv):
             indices = [encode(tuple(int(b) for b in row), self.n_behaviors) for row in orderings]
             indices = np.array(indices, dtype=np.int64 if self.n_orderings <= _SEED_HIGH else object)
         info = batch.info(None, episode_seed=seeds, action=indices,
-                          controlling_sequence_reward=getattr(self.task, "controlling_sequence_reward", False))
+                          controlling_sequence_reward=self._declared)
         obs = np.zeros((self.num_envs, 1), dtype=np.float32)
         terminated = np.ones(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
