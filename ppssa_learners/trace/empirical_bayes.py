@@ -136,20 +136,27 @@ class _PatternCells:
     def add(self, keys: np.ndarray) -> None:
         if keys.size == 0:
             return
-        bits = ((keys[:, None] >> np.arange(self.n)) & 1).astype(bool)
-        ctrl, nxt = arbitrate_patterns(self.orderings, bits)  # (K, U_new)
-        top = np.take_along_axis(self.orderings, np.maximum(ctrl, 0), axis=1)
+        ctrl, nxt, top = _controllers(self.orderings, keys, self.n)  # (K, U_new)
         below = np.take_along_axis(self.orderings, np.maximum(nxt, 0), axis=1)
         zo = np.where(ctrl >= 0, ctrl * self.n + top, self.m * self.n)
         fo = np.where(ctrl >= 0, top * (self.n + 1) + np.where(nxt >= 0, below + 1, 0), self.n * (self.n + 1))
         self.zo = np.concatenate([self.zo, zo.astype(np.int32)], axis=1)
         self.fo = np.concatenate([self.fo, fo.astype(np.int32)], axis=1)
-        self.top = np.concatenate([self.top, np.where(ctrl >= 0, top, -1).astype(np.int8)], axis=1)
+        self.top = np.concatenate([self.top, top.astype(np.int8)], axis=1)
 
     @staticmethod
     def score(cells: np.ndarray, table: np.ndarray, probs: np.ndarray) -> np.ndarray:
         flat = np.concatenate([np.asarray(table, dtype=np.float64).ravel(), [0.0]])
         return flat[cells] @ probs
+
+
+def _controllers(orderings: np.ndarray, keys: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every ordering (K, m) in every pattern ``keys`` (U,): the controlling layer, the next
+    active layer and the controlling behaviour, each (K, U) and -1 where there is none."""
+    bits = ((keys[:, None] >> np.arange(n)) & 1).astype(bool)
+    ctrl, nxt = arbitrate_patterns(orderings, bits)
+    top = np.where(ctrl >= 0, np.take_along_axis(orderings, np.maximum(ctrl, 0), axis=1), -1)
+    return ctrl, nxt, top
 
 
 def _row_classes(top: np.ndarray) -> np.ndarray:
@@ -364,10 +371,7 @@ class EmpiricalBayesTrace(Learner):
                 top = self._cells.top
                 self._classes_all = (self.pattern_keys.size, _row_classes(top))
             return self._classes_all[1]
-        bits = ((self.pattern_keys[:, None] >> np.arange(self.n_behaviors)) & 1).astype(bool)
-        ctrl, _ = arbitrate_patterns(candidates, bits)
-        top = np.where(ctrl >= 0, np.take_along_axis(candidates, np.maximum(ctrl, 0), axis=1), -1)
-        return _row_classes(top)
+        return _row_classes(_controllers(candidates, self.pattern_keys, self.n_behaviors)[2])
 
     def _pooled_evidence(self, slots: np.ndarray, classes: np.ndarray, sigma2: float
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
