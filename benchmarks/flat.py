@@ -282,7 +282,7 @@ def trace_learner_runs(name: str, n_episodes: int, config: dict[str, Any], param
     for r in range(n_runs):
         greedy = tuple(int(b) for b in result.greedy[r, -1])
         index = encode(greedy, lifting_task.N_BEHAVIORS)
-        curve = [float(ranking.mean[encode(tuple(g), lifting_task.N_BEHAVIORS)]) for g in result.greedy[r]]
+        curve = ranking.mean[ranking.indices_of(result.greedy[r])].tolist()
         runs.append({
             "method": name, "run": r, "lifting_episodes": n_episodes,
             "env_steps": n_episodes * N_ROBOTS * params.horizon, "train_wall_s": wall / n_runs,

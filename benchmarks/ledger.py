@@ -37,13 +37,11 @@ def run_lines(key: Key, rewards: np.ndarray, chosen: np.ndarray, greedy: np.ndar
     ordering after it and the greedy ordering's true value (``oracle``: a
     :class:`~benchmarks.oracle.Ranking`)."""
     method, seed, run_budget = key
-    lines = []
-    for e in range(len(rewards)):
-        g = oracle.index_of(tuple(int(b) for b in greedy[e]))
-        lines.append(",".join([method, str(seed), str(run_budget), str(e + 1),
-                               oracle.label(chosen[e]), repr(float(rewards[e])), oracle.label(greedy[e]),
-                               repr(float(oracle.mean[g]))]) + "\n")
-    return "".join(lines)
+    labels = oracle.labels()
+    chosen_rows, greedy_rows = oracle.indices_of(chosen), oracle.indices_of(greedy)
+    prefix = f"{method},{seed},{run_budget},"
+    return "".join(f"{prefix}{e + 1},{labels[c]},{float(r)!r},{labels[g]},{float(oracle.mean[g])!r}\n"
+                   for e, (c, r, g) in enumerate(zip(chosen_rows.tolist(), rewards.tolist(), greedy_rows.tolist())))
 
 
 def sha256_text(text: str) -> str:
@@ -164,7 +162,7 @@ def recover(out: Path, identity: dict[str, Any], planned: Sequence[Key], done: d
 
 def parse_lines(lines: list[str], oracle: Any) -> dict[str, np.ndarray]:
     """A run's ``runs.csv`` lines as arrays: ``reward``, ``chosen`` and ``greedy`` (ordering indices)."""
-    index = {oracle.label(o): i for i, o in enumerate(oracle.orderings)}
+    index = {label: i for i, label in enumerate(oracle.labels())}
     parts = [line.rstrip("\n").split(",") for line in lines]
     return {"reward": np.array([float(p[5]) for p in parts]),
             "chosen": np.array([index[p[4]] for p in parts], dtype=np.int64),

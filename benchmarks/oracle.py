@@ -53,6 +53,7 @@ from benchmarks.common import (
     write_json_atomic,
 )
 from ppssa_envs import LiftingParams, all_orderings, encode
+from ppssa_envs.core.orderings import encode_array
 from ppssa_envs.core.task import Task, make_task
 from ppssa_envs.lifting.task import LiftingTask
 
@@ -244,7 +245,19 @@ class Ranking:
             raise ValueError(f"this ranking is of task {self.task!r}, not of the lifting task ({error})") from None
 
     def label(self, ordering: Any) -> str:
-        return ordering_to_str(self.orderings[self.index_of(ordering)], self.behavior_names)
+        return self.labels()[self.index_of(ordering)]
+
+    def labels(self) -> list[str]:
+        """Every row's ``"a>b>c"`` label, in row order (built once: the ledgers label every episode)."""
+        cached = self.__dict__.get("_labels")
+        if cached is None or len(cached) != len(self.orderings):
+            cached = [ordering_to_str(row, self.behavior_names) for row in self.orderings]
+            self.__dict__["_labels"] = cached
+        return cached
+
+    def indices_of(self, orderings: np.ndarray) -> np.ndarray:
+        """Rows of an ``(N, m)`` array of orderings (behaviour indices), as an ``(N,)`` int64 array."""
+        return encode_array(orderings, len(self.behavior_names))
 
 
 # --------------------------------------------------------------------------- cache

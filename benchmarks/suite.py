@@ -320,9 +320,9 @@ def _values(oracle: Oracle, task: Any, orderings: np.ndarray) -> tuple[np.ndarra
     shape = orderings.shape[:-1]
     flat = orderings.reshape(-1, orderings.shape[-1])
     if oracle.kind == "ranking":
-        from ppssa_envs.core.orderings import encode
+        from ppssa_envs.core.orderings import encode_array
 
-        index = np.array([encode(tuple(int(b) for b in o), task.n_behaviors) for o in flat])
+        index = encode_array(flat, task.n_behaviors)
         return oracle.mean[index].reshape(shape), oracle.top[index].reshape(shape)
     unique, inverse = np.unique(flat, axis=0, return_inverse=True)
     values = np.asarray(exact_value_function(task)(unique), dtype=np.float64)[inverse.reshape(-1)]

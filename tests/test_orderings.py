@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ppssa_envs.lifting.simulator import BEHAVIOR_NAMES
-from ppssa_envs.core.orderings import all_orderings, decode, encode, n_orderings, validate_ordering
+from ppssa_envs.core.orderings import all_orderings, decode, encode, encode_array, n_orderings, validate_ordering
 
 
 @st.composite
@@ -203,3 +203,46 @@ def test_validate_ordering_accepts_every_partial_permutation_and_rejects_a_repea
         broken[j] = broken[i]
         with pytest.raises(ValueError, match=rf"repeats behaviour\(s\) \[{broken[i]}\]"):
             validate_ordering(broken, n)
+
+
+# --------------------------------------------------------------------------- encode_array
+@given(st.integers(1, 7).flatmap(lambda n: st.tuples(st.just(n), st.integers(1, n))), st.data())
+def test_encode_array_is_encode_of_every_row(sizes, data):
+    n, m = sizes
+    rows = data.draw(st.lists(st.permutations(range(n)).map(lambda p: p[:m]), min_size=0, max_size=20))
+    array = np.array(rows, dtype=np.int64).reshape(len(rows), m)
+    expected = [encode(tuple(row), n) for row in rows]
+    assert encode_array(array, n).tolist() == expected
+    assert encode_array(array.astype(np.int8), n).tolist() == expected  # any integer dtype
+
+
+@pytest.mark.parametrize("n,m", [(5, 5), (6, 3), (4, 1)])
+def test_encode_array_of_all_orderings_is_their_row_index(n, m):
+    assert (encode_array(all_orderings(n, m), n) == np.arange(n_orderings(n, m))).all()
+
+
+@pytest.mark.parametrize("bad,message", [
+    ([[0, 1, 2, 3, 4], [0, 1, 1, 3, 4]], r"ordering \(0, 1, 1, 3, 4\) repeats behaviour\(s\) \[1\]"),
+    ([[0, 1, 5, 3, 4]], r"behaviour index 5 in ordering \(0, 1, 5, 3, 4\) is out of range \[0, 5\)"),
+    ([[-1, 1, 2]], r"behaviour index -1 .* out of range"),
+    ([[0, 1, 2, 3, 4, 5]], r"has 6 layers but there are only 5 behaviours"),
+    ([[0.0, 1.0]], r"expected an \(N, m\) integer array of orderings, got shape \(1, 2\) and dtype float64"),
+    ([0, 1, 2], r"expected an \(N, m\) integer array of orderings, got shape \(3,\)"),
+])
+def test_encode_array_names_the_bad_row(bad, message):
+    with pytest.raises(ValueError, match=message):
+        encode_array(np.array(bad), 5)
+
+
+@given(sized_orderings())
+def test_validate_ordering_fast_path_returns_what_the_full_checks_return(case):
+    n, m, ordering = case
+    # a tuple of plain ints takes the fast path; a list (or numpy ints) the full checks
+    assert validate_ordering(ordering, n, m) == validate_ordering(list(ordering), n, m) == ordering
+    assert validate_ordering(ordering, n, m) == validate_ordering(tuple(np.array(ordering)), n, m)
+
+
+@pytest.mark.parametrize("bad", [(0, 0, 1), (0, 5, 1), (-1, 0, 1), (True, 1, 2), (0, 1, 2, 3, 4, 0)])
+def test_validate_ordering_fast_path_lets_no_bad_tuple_through(bad):
+    with pytest.raises(ValueError):
+        validate_ordering(bad, 5)

@@ -25,6 +25,7 @@ __all__ = [
     "n_orderings",
     "validate_ordering",
     "encode",
+    "encode_array",
     "decode",
     "all_orderings",
 ]
@@ -55,6 +56,13 @@ def validate_ordering(
     Raises ``ValueError`` naming the bad value: unknown names, indices out of ``[0, n)``,
     repeated behaviours, a wrong number of layers, or an empty ordering.
     """
+    # The common case, a valid tuple of plain ints (what the learners pass), returns without
+    # building lists; anything else, and every invalid ordering, takes the checks below.
+    if type(ordering) is tuple and all(type(b) is int for b in ordering):
+        m = len(ordering)
+        if (0 < m <= n_behaviors and (n_layers is None or m == n_layers) and len(set(ordering)) == m
+                and min(ordering) >= 0 and max(ordering) < n_behaviors):
+            return ordering
     if isinstance(ordering, (str, bytes)):
         raise ValueError(f"an ordering is a sequence of behaviours, got the string {ordering!r}")
     try:
@@ -107,6 +115,37 @@ def encode(ordering: Sequence[int], n_behaviors: int) -> int:
         # each choice at this layer is followed by perm(n-layer-1, m-layer-1) completions
         index += position * math.perm(n_behaviors - layer - 1, m - layer - 1)
         remaining.pop(position)
+    return index
+
+
+def encode_array(orderings: np.ndarray | Sequence[Sequence[int]], n_behaviors: int) -> np.ndarray:
+    """:func:`encode` of every row of an ``(N, m)`` integer array, as an ``(N,)`` int64 array.
+
+    Raises ``ValueError`` naming the first bad row: indices out of ``[0, n)``, repeats, a
+    non-integer array, or more layers than behaviours.
+    """
+    check_int("n_behaviors", n_behaviors, 1)
+    rows = np.asarray(orderings)
+    if rows.ndim != 2 or (rows.size and not np.issubdtype(rows.dtype, np.integer)):
+        raise ValueError(f"expected an (N, m) integer array of orderings, got shape {rows.shape} "
+                         f"and dtype {rows.dtype}")
+    n_rows, m = rows.shape
+    if n_rows == 0:
+        return np.zeros(0, dtype=np.int64)
+    bad = (rows < 0) | (rows >= n_behaviors)
+    repeats = np.zeros(n_rows, dtype=bool)
+    if m > 1:
+        ranked = np.sort(rows, axis=1)
+        repeats = (ranked[:, 1:] == ranked[:, :-1]).any(axis=1)
+    if m > n_behaviors or bad.any() or repeats.any():
+        first = int(np.flatnonzero(bad.any(axis=1) | repeats)[0]) if m <= n_behaviors else 0
+        validate_ordering(tuple(int(b) for b in rows[first]), n_behaviors)  # raises, naming the row
+    rows = rows.astype(np.int64, copy=False)
+    index = np.zeros(n_rows, dtype=np.int64)
+    for layer in range(m):
+        # position among the behaviours not used above: the index less the smaller ones used above
+        below_used = (rows[:, :layer] < rows[:, layer:layer + 1]).sum(axis=1)
+        index += (rows[:, layer] - below_used) * math.perm(n_behaviors - layer - 1, m - layer - 1)
     return index
 
 

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from ppssa_envs.core.orderings import all_orderings, encode
+from ppssa_envs.core.orderings import all_orderings, encode, encode_array
 from ppssa_envs.core.validation import check_number, is_integer
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.batch import LearnerBatch
@@ -454,7 +454,7 @@ class BanditBatch(LearnerBatch):
             raise ValueError(f"reward must be a finite number, got {rewards[~np.isfinite(rewards)][0]!r}")
         arms = self._proposed
         if arms is None or not np.array_equal(self.orderings[arms], orderings):
-            arms = np.array([encode(tuple(int(x) for x in row), self.n) for row in orderings], dtype=np.int64)
+            arms = encode_array(orderings, self.n)
         g_rows = np.arange(self.size)
         self.counts[g_rows, arms] += 1
         self.sums[g_rows, arms] += rewards
