@@ -11,7 +11,6 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.stats import t as student_t
 
 __all__ = ["CONFIDENCE", "t_critical", "mean_ci", "mean_and_ci", "paired_difference", "top_equivalence_class"]
 
@@ -22,8 +21,10 @@ def t_critical(dof: int, confidence: float = CONFIDENCE) -> float:
     """Two-sided Student-t critical value with ``dof`` degrees of freedom."""
     if dof < 1:
         raise ValueError(f"a confidence interval needs at least 2 samples (dof >= 1), got dof={dof}")
+    from scipy.special import stdtrit  # here, not at import: scipy.stats alone takes about 1 s to import
+
     q = 0.5 + confidence / 2
-    return float(student_t.ppf(q, dof))
+    return float(stdtrit(dof, q))  # scipy.stats.t.ppf(q, dof) is this very call (t_gen._ppf), a second later
 
 
 def mean_ci(samples: np.ndarray, axis: int = -1, confidence: float = CONFIDENCE) -> tuple[np.ndarray, np.ndarray]:

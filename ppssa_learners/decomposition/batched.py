@@ -156,6 +156,7 @@ class DecompositionBatch(LearnerBatch):
             bad = rewards[~np.isfinite(rewards)][0]
             raise ValueError(f"reward must be a finite number, got {bad!r}")
         shared = _records(episodes)
+        rows = _as_slice(rows)  # a block of consecutive runs (the usual case) is read as views, not copies
         steps, ran, slip, lost = shared.steps[rows], shared.ran[rows], shared.slip[rows], shared.lost[rows]
         controlling, next_active = shared.controlling[rows], shared.next_active[rows]  # (G, H, robots)
         patterns, raw_reward = shared.patterns[rows], shared.raw_reward[rows]
@@ -236,6 +237,14 @@ class DecompositionBatch(LearnerBatch):
                 learner._greedy_cache = None
 
 
+def _as_slice(rows: np.ndarray) -> np.ndarray | slice:
+    """``rows`` as a slice when they are consecutive and ascending, else as given."""
+    rows = np.asarray(rows)
+    if rows.ndim == 1 and rows.size and rows[-1] - rows[0] == rows.size - 1 and (np.diff(rows) == 1).all():
+        return slice(int(rows[0]), int(rows[-1]) + 1)
+    return rows
+
+
 #: multiplying 8 bytes of 0/1 (as one little-endian uint64) by this gathers byte ``j``'s bit into
 #: bit ``56 + j``: no two partial products meet in the top byte, and those below it are distinct
 #: powers of two (no carry)
@@ -278,12 +287,18 @@ class _Records:
             self.raw_reward = step_reward
             return
         # the records of the steps lost after an early end repeat the slip step's (lost steps
-        # "per_step"), with the lost reward, as DecompositionLearner.learn concatenates them
-        ran, runs = self.ran[:, :, None], np.arange(b_count)
+        # "per_step"), with the lost reward, as DecompositionLearner.learn concatenates them;
+        # only the episodes that ended early are rewritten (about half of lifting's)
+        short = np.flatnonzero(self.steps < horizon)
+        lost_steps = ~self.ran[short][:, :, None]  # (S, H, 1)
+        slip = self.slip[short]
         for name in ("controlling", "next_active", "patterns"):
-            array = getattr(self, name)
-            setattr(self, name, np.where(ran, array, array[runs, self.slip][:, None, :]))
-        self.raw_reward = np.where(self.ran[:, :, None], step_reward, self.lost[:, :, None])
+            array = getattr(self, name).copy()  # never the episode batch's own arrays
+            rows = array[short]
+            array[short] = np.where(lost_steps, rows[np.arange(short.size), slip][:, None, :], rows)
+            setattr(self, name, array)
+        self.raw_reward = step_reward.copy()
+        self.raw_reward[short] = np.where(lost_steps, self.lost[short][:, :, None], step_reward[short])
 
 
 _last_records: list = [None, None]  # (episode batch, its _Records): shared by the batches of one episode
