@@ -84,6 +84,7 @@ class CompareConfig:
     progress: bool = True
     executor: ExecutorOptions = field(default_factory=ExecutorOptions)  # not in identity()
     optuna_storage: str | None = None  # where the optuna runs keep their studies; not in identity()
+    optuna_backend: str = "optuna"  # the optuna runs' TPE: Optuna's or Rustuna's (in identity() when not Optuna's)
 
     def __post_init__(self) -> None:
         if isinstance(self.task, str):
@@ -106,6 +107,13 @@ class CompareConfig:
         _require_positive("oracle_episodes", self.oracle_episodes, minimum=2)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise BenchmarkError(f"seed must be an integer >= 0, got {self.seed!r}")
+        from ppssa_learners.baselines.optuna_search import BACKENDS
+
+        if self.optuna_backend not in BACKENDS:
+            raise BenchmarkError(f"optuna_backend must be one of {', '.join(BACKENDS)}, got {self.optuna_backend!r}")
+        if self.optuna_backend != "optuna" and self.optuna_storage is not None:
+            raise BenchmarkError(f"--optuna-storage needs --optuna-backend optuna (a {self.optuna_backend} study "
+                                 f"lives in memory), got --optuna-backend {self.optuna_backend}")
 
     def make_task(self):
         """The task the comparison runs (built anew per call: on a Ray worker too)."""
@@ -118,9 +126,10 @@ class CompareConfig:
 
     def identity(self) -> dict[str, Any]:
         """What determines the results: a resumed run must have the same."""
+        backend = {} if self.optuna_backend == "optuna" else {"optuna_backend": self.optuna_backend}  # as before backends
         return {"format": FORMAT_VERSION, "methods": list(self.methods), "budgets": list(self.budgets),
                 "runs": self.runs, "sb3_runs": self.sb3_runs, "seed": int(self.seed),
-                "oracle_episodes": self.oracle_episodes, **self.task.identity()}
+                "oracle_episodes": self.oracle_episodes, **backend, **self.task.identity()}
 
 
 def _require_positive(name: str, value: Any, minimum: int = 1) -> None:
@@ -202,6 +211,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--optuna-storage", default=None, metavar="URL",
                         help="keep the optuna runs' studies in this Optuna storage (sqlite:///FILE.db or a "
                              "journal file; results do not depend on it)")
+    parser.add_argument("--optuna-backend", choices=("optuna", "rustuna"), default="optuna",
+                        help="the optuna runs' TPE: Optuna's (default) or Rustuna's, the Optuna project's in Rust "
+                             "(much faster at 1000 trials; other random numbers, so other runs)")
     add_params_arguments(parser)
     add_executor_arguments(parser)
 
@@ -211,7 +223,7 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
                          seed=args.seed, oracle_episodes=args.oracle_episodes, task=TaskChoice.from_args(args),
                          out=args.out, cache_dir=cache_dir_from_args(args), resume=args.resume, batch=args.batch,
                          progress=not args.no_progress, executor=ExecutorOptions.from_args(args),
-                         optuna_storage=args.optuna_storage)
+                         optuna_storage=args.optuna_storage, optuna_backend=args.optuna_backend)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -244,7 +256,7 @@ def plan_units(config: CompareConfig) -> list[Unit]:
     return units
 
 
-def check_extras(methods: Sequence[str]) -> None:
+def check_extras(methods: Sequence[str], optuna_backend: str = "optuna") -> None:
     """Import what the chosen methods need; a :class:`BenchmarkError` says which pip install brings it."""
     groups = {ppssa_learners.spec(m).extra for m in methods} - {None}
     for group in sorted(groups):
@@ -254,9 +266,9 @@ def check_extras(methods: Sequence[str]) -> None:
 
                 require_sb3()
             else:
-                from ppssa_learners.baselines.optuna_search import require_optuna
+                from ppssa_learners.baselines.optuna_search import require_optuna, require_rustuna
 
-                require_optuna()
+                require_optuna() if optuna_backend == "optuna" else require_rustuna()
         except ImportError as error:
             users = ", ".join(m for m in methods if ppssa_learners.spec(m).extra == group)
             raise BenchmarkError(f"methods {users} need the '{group}' extra ({EXTRA_INSTALL[group]}): {error}") from None
@@ -266,6 +278,8 @@ def make_learner(unit: Unit, config: CompareConfig, n: int):
     """The learner of ``unit`` for a task of ``n`` behaviours, seeded by :func:`learner_seed`."""
     seed = learner_seed(config.seed, unit.method, unit.seed)
     options = {"budget": unit.run_budget} if ppssa_learners.spec(unit.method).needs_budget else {}
+    if ppssa_learners.spec(unit.method).group == "optuna" and config.optuna_backend != "optuna":
+        options["backend"] = config.optuna_backend
     if ppssa_learners.spec(unit.method).group == "optuna" and config.optuna_storage is not None:
         # one study per run, replaced when the run is redone (a resume), so it learns as in memory
         options.update(storage=config.optuna_storage, study_name=optuna_study_name(unit, config),
@@ -408,7 +422,7 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
     ``on_unit`` is called after each run has been recorded (tests use it to interrupt).
     """
     started = time.perf_counter()
-    check_extras(config.methods)
+    check_extras(config.methods, config.optuna_backend)
     if config.optuna_storage is not None and any(ppssa_learners.spec(m).group == "optuna" for m in config.methods):
         from ppssa_learners.baselines.optuna_search import make_storage
 

@@ -348,6 +348,7 @@ class SuiteConfig:
     resume: bool = False
     progress: bool = True
     bootstrap_reps: int = DEFAULT_BOOTSTRAP_REPS
+    optuna_backend: str = "optuna"  # the optuna method's TPE (compare's --optuna-backend)
 
     def __post_init__(self) -> None:
         self.worlds = tuple(self.worlds)
@@ -363,6 +364,16 @@ class SuiteConfig:
                 raise BenchmarkError(f"{name} must be an integer >= 1, got {value!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise BenchmarkError(f"seed must be an integer >= 0, got {self.seed!r}")
+        from ppssa_learners.baselines.optuna_search import BACKENDS
+
+        if self.optuna_backend not in BACKENDS:
+            raise BenchmarkError(f"optuna_backend must be one of {', '.join(BACKENDS)}, got {self.optuna_backend!r}")
+
+    def learner_options(self, method: str) -> dict[str, Any]:
+        """Options the suite gives ``method``'s learners beyond its budget: the optuna backend."""
+        if ppssa_learners.spec(method).group == "optuna" and self.optuna_backend != "optuna":
+            return {"backend": self.optuna_backend}
+        return {}
 
     def world_list(self) -> list[World]:
         return [world(name) for name in self.worlds]
@@ -375,9 +386,10 @@ class SuiteConfig:
 
     def identity(self) -> dict[str, Any]:
         """What determines the results: a resumed run must have the same."""
+        backend = {} if self.optuna_backend == "optuna" else {"optuna_backend": self.optuna_backend}  # as before backends
         return {"format": FORMAT_VERSION, "worlds": [world(n).declaration() for n in self.worlds],
                 "methods": list(self.methods), "runs": self.runs, "budgets": list(self.budgets),
-                "seed": self.seed, "oracle_episodes": self.oracle_episodes, "quick": self.quick}
+                "seed": self.seed, "oracle_episodes": self.oracle_episodes, "quick": self.quick, **backend}
 
 
 def parse_list(text: str, known: Sequence[str], what: str) -> list[str]:
@@ -418,6 +430,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true",
                         help="continue an interrupted suite in --out (same options) without redoing finished units")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--optuna-backend", choices=("optuna", "rustuna"), default="optuna",
+                        help="the optuna method's TPE: Optuna's (default) or Rustuna's, the Optuna project's in Rust "
+                             "(much faster at 1000 trials; other random numbers, so other runs)")
     add_executor_arguments(parser)
 
 
@@ -440,7 +455,8 @@ def config_from_args(args: argparse.Namespace) -> SuiteConfig:
                        explicit_methods=args.methods is not None, quick=args.quick, out=args.out,
                        cache_dir=args.cache_dir, resume=args.resume, progress=not args.no_progress,
                        bootstrap_reps=args.bootstrap_reps if args.bootstrap_reps is not None else (
-                           QUICK["bootstrap_reps"] if args.quick else DEFAULT_BOOTSTRAP_REPS))
+                           QUICK["bootstrap_reps"] if args.quick else DEFAULT_BOOTSTRAP_REPS),
+                       optuna_backend=args.optuna_backend)
 
 
 # --------------------------------------------------------------------------- planning
@@ -463,14 +479,16 @@ def world_seed(seed: int, name: str) -> int:
     return int(np.random.SeedSequence([int(seed), zlib.crc32(name.encode())]).generate_state(1)[0] >> 1)
 
 
-def method_problem(method: str, n_behaviors: int) -> str | None:
+def method_problem(method: str, n_behaviors: int, optuna_backend: str = "optuna") -> str | None:
     """Why ``method`` cannot run with ``n_behaviors`` behaviours (one line), or None."""
     try:
-        check_extras([method])
+        check_extras([method], optuna_backend)
     except BenchmarkError as error:
         return str(error)
     try:
         options = {"budget": 10} if ppssa_learners.spec(method).needs_budget else {}
+        if ppssa_learners.spec(method).group == "optuna" and optuna_backend != "optuna":
+            options["backend"] = optuna_backend
         learner = ppssa_learners.make(method, n_behaviors=n_behaviors, seed=0, **options)
     except (ValueError, MemoryError) as error:
         return f"{method} cannot run with n = {n_behaviors} behaviours: {str(error).split(';')[0]}"
@@ -491,7 +509,7 @@ def plan(config: SuiteConfig, n_behaviors: dict[str, int]) -> tuple[list[Unit], 
         n = n_behaviors[w.name]
         budgets = config.budgets_of(w)
         for method in config.methods:
-            problem = checked.setdefault((method, n), method_problem(method, n))
+            problem = checked.setdefault((method, n), method_problem(method, n, config.optuna_backend))
             if problem is not None:
                 if config.explicit_methods and config.explicit_worlds:
                     raise BenchmarkError(f"{problem}; drop {method} from --methods or {w.name} from --worlds")
@@ -517,6 +535,7 @@ def run_unit(unit: Unit, config: SuiteConfig, oracles: dict[str, Oracle]) -> dic
     seeds = episode_seed_table(base, unit.seeds, max(config.budgets_of(w)))[:, :length]
     spec = ppssa_learners.spec(unit.method)
     options = {"budget": length} if spec.needs_budget else {}
+    options.update(config.learner_options(unit.method))
     learners = [ppssa_learners.make(unit.method, n_behaviors=task.n_behaviors,
                                     seed=learner_seed(config.seed, f"{w.name}/{unit.method}", s), **options)
                 for s in range(unit.seeds)]

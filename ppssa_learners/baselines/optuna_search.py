@@ -47,6 +47,17 @@ give it a study other processes are using), ``if_exists="error"`` refuses to reu
 storage the trials live in the storage: ``state_dict()`` is not supported (create a
 learner with the same storage and ``study_name`` to continue the study).
 
+**Backend** (``backend=``): ``"optuna"`` (default) runs the study in Optuna itself; ``"rustuna"``
+runs the same ask/tell study, with the same TPE settings and seed, in Rustuna (the Optuna
+project's implementation in Rust, ``pip install rustuna``). Optuna's TPE walks every earlier trial
+in Python for each parameter it samples, so a trial costs time in proportion to the trials
+before it: a 1000-trial study over the five lifting layers takes seconds in Optuna and a
+fraction of a second in Rustuna (``docs/results/optuna_backends/``). The two draw different
+random numbers, so their runs differ trial by trial; each is reproducible bit for bit from its
+seed. Rustuna studies live in memory only (``storage`` needs the ``"optuna"`` backend), and
+cannot be pickled: ``state_dict()`` then records the trials, and loading replays them into a
+fresh study with the same seed, which leaves its sampler where the saved one was.
+
 Optuna's logging is set to WARNING when a learner is created (it prints a line per trial
 otherwise). Optuna is imported lazily: without it, creating the learner raises an ``ImportError``
 that names ``pip install -e .[optuna]``.
@@ -54,6 +65,8 @@ that names ``pip install -e .[optuna]``.
 
 from __future__ import annotations
 
+import copy
+import math
 import os
 import pickle
 import re
@@ -64,13 +77,16 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import decode, encode
-from ppssa_envs.core.validation import check_bool, check_int
+from ppssa_envs.core.validation import check_bool, check_int, is_integer
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.registry import register
 
-__all__ = ["SPACES", "STUDY_ATTRIBUTE", "OptunaLearner", "make_storage", "require_optuna"]
+__all__ = ["SPACES", "BACKENDS", "STUDY_ATTRIBUTE", "OptunaLearner", "make_storage", "require_optuna",
+           "require_rustuna"]
 
 SPACES = ("layers", "index")
+BACKENDS = ("optuna", "rustuna")
+_ASK, _TELL, _ADD = 0, 1, 2  # the events of a rustuna study, replayed in order by load_state_dict
 IF_EXISTS = ("join", "replace", "error")
 #: the study's user attribute that records what a shared study was made for
 STUDY_ATTRIBUTE = "ppssa"
@@ -145,6 +161,18 @@ def require_optuna():
     return optuna
 
 
+def require_rustuna():
+    """The ``rustuna`` module, or an ``ImportError`` that says how to install it."""
+    try:
+        import rustuna
+    except ImportError as error:
+        raise ImportError(
+            "backend='rustuna' needs rustuna, an optional extra: pip install -e .[optuna] "
+            f"(or pip install rustuna==0.2.0; Python >= 3.11); import failed: {error}"
+        ) from error
+    return rustuna
+
+
 @register("optuna", group="optuna", description="Optuna TPE, one trial per episode", extra="optuna")
 class OptunaLearner(Learner):
     """A seeded TPE study over the orderings; one ``ask``/``tell`` per episode.
@@ -154,7 +182,7 @@ class OptunaLearner(Learner):
     ``storage`` (``None``: in memory; a database URL or a journal file path, see the module
     docstring), ``study_name`` (``None`` or a non-empty string: the study to create or join) and
     ``if_exists`` (``"join"``, ``"replace"`` or ``"error"``: what to do with an existing study of
-    that name).
+    that name) and ``backend`` (``"optuna"`` or ``"rustuna"``, see the module docstring).
     """
 
     name = "optuna"
@@ -162,9 +190,14 @@ class OptunaLearner(Learner):
 
     def __init__(self, n_behaviors: int, n_layers: int | None = None, seed: int | None = None, *,
                  space: str = "layers", n_startup_trials: int = 10, multivariate: bool = False,
-                 storage: Any = None, study_name: str | None = None, if_exists: str = "join") -> None:
+                 storage: Any = None, study_name: str | None = None, if_exists: str = "join",
+                 backend: str = "optuna") -> None:
         super().__init__(n_behaviors, n_layers, seed)
-        optuna = require_optuna()
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "rustuna" and storage is not None:
+            raise ValueError(f"storage={storage!r} needs backend='optuna': a rustuna study lives in memory only")
+        optuna = require_optuna() if backend == "optuna" else None
         if space not in SPACES:
             raise ValueError(f"space must be one of {SPACES}, got {space!r}")
         check_int("n_startup_trials", n_startup_trials, 1)
@@ -173,19 +206,28 @@ class OptunaLearner(Learner):
             raise ValueError(f"study_name must be None or a non-empty string, got {study_name!r}")
         if if_exists not in IF_EXISTS:
             raise ValueError(f"if_exists must be one of {IF_EXISTS}, got {if_exists!r}")
-        storage_object = make_storage(storage)
         self.space = space
         self.n_startup_trials = int(n_startup_trials)
         self.multivariate = multivariate
+        self.backend = backend
+        if space == "index":
+            self.choices = {"ordering": list(range(self.n_orderings))}
+        else:
+            self.choices = {f"layer{i}": list(range(self.n_behaviors - i)) for i in range(self.n_layers)}
+        self.sampler_seed = None if seed is None else int(np.random.SeedSequence(seed).generate_state(1)[0])
+        self._trial = None  # the asked, not yet told trial
+        self._proposal: tuple[int, ...] | None = None
+        if backend == "rustuna":
+            self.storage, self.study_name = None, study_name
+            self._history: list[tuple[int, dict[str, int], float]] = []  # (ASK / TELL / ADD, params, value)
+            self._new_rustuna_study()
+            return
+        storage_object = make_storage(storage)
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         from optuna.distributions import CategoricalDistribution
 
-        if space == "index":
-            self.distributions = {"ordering": CategoricalDistribution(list(range(self.n_orderings)))}
-        else:
-            self.distributions = {f"layer{i}": CategoricalDistribution(list(range(self.n_behaviors - i)))
-                                  for i in range(self.n_layers)}
-        sampler_seed = None if seed is None else int(np.random.SeedSequence(seed).generate_state(1)[0])
+        self.distributions = {name: CategoricalDistribution(choices) for name, choices in self.choices.items()}
+        sampler_seed = self.sampler_seed
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=self.n_startup_trials,
@@ -201,8 +243,16 @@ class OptunaLearner(Learner):
                                          study_name=study_name, load_if_exists=storage_object is not None)
         if storage_object is not None:
             self._check_shared_study(optuna)
-        self._trial = None  # the asked, not yet told trial
-        self._proposal: tuple[int, ...] | None = None
+
+    def _new_rustuna_study(self) -> None:
+        rustuna = require_rustuna()
+        from rustuna.distributions import CategoricalDistribution
+
+        self.distributions = {name: CategoricalDistribution(choices) for name, choices in self.choices.items()}
+        sampler = rustuna.samplers.TPESampler(seed=self.sampler_seed, n_startup_trials=self.n_startup_trials,
+                                              multivariate=self.multivariate)
+        self.study = rustuna.create_study(direction="maximize", sampler=sampler, study_name=self.study_name)
+        self._best: tuple[float, dict[str, int]] | None = None  # the first trial of the highest value
 
     def _check_shared_study(self, optuna) -> None:
         """Join only a maximising study made for the same search space; record it in a new one."""
@@ -241,24 +291,46 @@ class OptunaLearner(Learner):
     # ------------------------------------------------------------------ Learner
     def propose(self) -> tuple[int, ...]:
         if self._trial is None:
-            self._trial = self.study.ask(self.distributions)
-            self._proposal = self.ordering_from_params(self._trial.params)
+            if self.backend == "rustuna":  # no ask(fixed_distributions): the same choices, suggested in order
+                self._trial = self.study.ask()
+                params = {name: self._trial.suggest_categorical(name, choices) for name, choices in self.choices.items()}
+                self._history.append((_ASK, params, math.nan))  # when it asked matters: TPE sees the trials before
+            else:
+                self._trial = self.study.ask(self.distributions)
+                params = self._trial.params
+            self._proposal = self.ordering_from_params(params)
         return self._proposal
 
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any] | None = None) -> None:
         ordering = self.check_episode(ordering, reward, info)
-        if self._trial is not None and ordering == self._proposal:
-            self.study.tell(self._trial, float(reward))
-            self._trial, self._proposal = None, None
-        else:  # an episode the study did not ask for: add it as a finished trial
-            import optuna
-
-            self.study.add_trial(optuna.trial.create_trial(
-                params=self.params_from_ordering(ordering), distributions=self.distributions,
-                value=float(reward)))
+        asked = self._trial is not None and ordering == self._proposal
+        self._tell(asked, self.params_from_ordering(ordering), float(reward))
         self.episodes += 1
 
+    def _tell(self, asked: bool, params: dict[str, int], value: float) -> None:
+        """The asked trial's value, or an episode the study did not ask for as a finished trial."""
+        if self.backend == "rustuna":
+            if asked:
+                self.study.tell(self._trial.number, value)
+            else:
+                import rustuna
+
+                self.study.add_trial(rustuna.create_trial(params=params, distributions=self.distributions, value=value))
+            self._history.append((_TELL if asked else _ADD, params, value))
+            if self._best is None or value > self._best[0]:  # study.best_trial: the first of the best
+                self._best = (value, params)
+        elif asked:
+            self.study.tell(self._trial, value)
+        else:
+            import optuna
+
+            self.study.add_trial(optuna.trial.create_trial(params=params, distributions=self.distributions, value=value))
+        if asked:
+            self._trial, self._proposal = None, None
+
     def greedy(self) -> tuple[int, ...]:
+        if self.backend == "rustuna":
+            return decode(0, self.n_behaviors, self.n_layers) if self._best is None else self.ordering_from_params(self._best[1])
         import optuna
 
         if not self.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
@@ -266,8 +338,16 @@ class OptunaLearner(Learner):
         return self.ordering_from_params(self.study.best_trial.params)
 
     # ------------------------------------------------------------------ state
+    def _options(self) -> dict[str, Any]:
+        return {"space": self.space, "n_startup_trials": self.n_startup_trials, "multivariate": self.multivariate,
+                "backend": self.backend}
+
     def state_dict(self) -> dict[str, Any]:
-        """The learner's state; the study (trials and the sampler's generator) is pickled.
+        """The learner's state. Optuna: the study (trials and the sampler's generator) is pickled.
+        Rustuna: the study's events in order (``events`` (E,): 0 a trial asked, 1 told, 2 an episode
+        it did not ask for added as a finished trial; ``event_params`` (E, layers) their parameters,
+        ``event_values`` (E,) the values, NaN for an ask) and the sampler's seed: loading replays
+        them (see the module docstring).
 
         Not supported with a ``storage`` (the trials live there; see the module docstring)."""
         if self.storage is not None:
@@ -275,8 +355,15 @@ class OptunaLearner(Learner):
                 f"the study {self.study.study_name!r} lives in storage {self.storage!r}: create a learner with "
                 f"the same storage and study_name to continue it")
         state = super().state_dict()
-        state["options"] = {"space": self.space, "n_startup_trials": self.n_startup_trials,
-                            "multivariate": self.multivariate}
+        state["options"] = self._options()
+        if self.backend == "rustuna":
+            names = list(self.choices)
+            state["events"] = np.array([kind for kind, _, _ in self._history], dtype=np.int8)
+            state["event_params"] = np.array([[params[k] for k in names] for _, params, _ in self._history],
+                                             dtype=np.int64).reshape(len(self._history), len(names))
+            state["event_values"] = np.array([value for _, _, value in self._history], dtype=np.float64)
+            state["sampler_seed"] = self.sampler_seed
+            return state
         state["study"] = pickle.dumps((self.study, self._trial, self._proposal))
         return state
 
@@ -284,19 +371,34 @@ class OptunaLearner(Learner):
         if self.storage is not None:  # before the base class copies the learner, study and all
             raise NotImplementedError(f"a learner with a storage ({self.storage!r}) cannot load a state; "
                                       f"see state_dict()")
-        super().load_state_dict(state)
+        if self.backend != "rustuna":
+            super().load_state_dict(state)
+            return
+        if not isinstance(state, dict):
+            raise ValueError(f"a learner state is a mapping from state_dict(), got {type(state).__name__}")
+        # a rustuna study cannot be copied (the base class stages a deep copy): stage a shallow copy
+        # whose generator, study and trials are its own, and adopt it only when all of it loaded
+        staged = copy.copy(self)
+        staged.rng = copy.deepcopy(self.rng)
+        staged._load(state)
+        self.__dict__.update(staged.__dict__)
 
     def _load(self, state) -> None:
-        """Load a state from :meth:`state_dict` (it unpickles the study: load only your own states)."""
-        missing = [k for k in ("options", "study") if k not in state]
+        """Load a state from :meth:`state_dict` (Optuna: it unpickles the study: load only your own states)."""
+        keys = ("events", "event_params", "event_values", "sampler_seed") if self.backend == "rustuna" else ("study",)
+        missing = [k for k in ("options", *keys) if k not in state]
         if missing:
             raise ValueError(f"the learner state lacks {missing}")
         super()._load(state)
-        if state["options"] != {"space": self.space, "n_startup_trials": self.n_startup_trials,
-                                "multivariate": self.multivariate}:
+        options = dict(state["options"]) if isinstance(state["options"], dict) else state["options"]
+        if isinstance(options, dict):
+            options.setdefault("backend", "optuna")  # a state saved before there were backends
+        if options != self._options():
             raise ValueError(f"state has options {state['options']}, this learner has "
-                             f"space={self.space!r}, n_startup_trials={self.n_startup_trials}, "
-                             f"multivariate={self.multivariate}")
+                             + ", ".join(f"{k}={v!r}" for k, v in self._options().items()))
+        if self.backend == "rustuna":
+            self._replay(state)
+            return
         if not isinstance(state["study"], bytes):
             raise ValueError(f"state['study'] must be the pickled study (bytes), got {type(state['study']).__name__}")
         try:
@@ -310,3 +412,43 @@ class OptunaLearner(Learner):
         if proposal is not None:
             self.check_ordering(proposal)
         self.study, self._trial, self._proposal = study, trial, proposal
+
+    def _replay(self, state) -> None:
+        """A fresh rustuna study with the saved seed, given the saved events in their order: each
+        ask is asked again (and must come out as saved: the sampler is then where it was)."""
+        kinds = np.asarray(state["events"])
+        params = np.asarray(state["event_params"])
+        values = np.asarray(state["event_values"])
+        count = kinds.shape[0] if kinds.ndim == 1 else -1
+        finished = kinds != _ASK
+        if (count < 0 or not np.issubdtype(kinds.dtype, np.integer) or not np.isin(kinds, (_ASK, _TELL, _ADD)).all()
+                or params.shape != (count, len(self.choices)) or not np.issubdtype(params.dtype, np.integer)
+                or values.shape != (count,) or not np.isfinite(values[finished]).all()):
+            raise ValueError(f"state's study must be events (E,) of 0/1/2, event_params (E, {len(self.choices)}) "
+                             f"integers and event_values (E,) finite where told; got shapes {kinds.shape}, "
+                             f"{params.shape}, {values.shape}")
+        seed = state["sampler_seed"]
+        if not (seed is None or is_integer(seed)):
+            raise ValueError(f"state['sampler_seed'] must be None or an integer, got {seed!r}")
+        names = list(self.choices)
+        for row in params.tolist():
+            if not all(0 <= value < len(self.choices[name]) for name, value in zip(names, row)):
+                raise ValueError(f"state's trial parameters {row} are out of range for {self.choices}")
+        self.sampler_seed = None if seed is None else int(seed)
+        self._trial, self._proposal, self._history = None, None, []
+        self._new_rustuna_study()
+        for kind, row, value in zip(kinds.tolist(), params.tolist(), values.tolist()):
+            saved = dict(zip(names, row))
+            if self.sampler_seed is None:  # no replay asks the same without a seed: finished trials only
+                if kind != _ASK:
+                    self._tell(False, saved, float(value))
+                    self._history[-1] = (kind, saved, float(value))
+            elif kind == _ASK:
+                self.propose()
+                if self.params_from_ordering(self._proposal) != saved:
+                    raise ValueError("state's trials are not what this seed's sampler asks: not a state of this "
+                                     "learner (or of another rustuna version)")
+            elif kind == _TELL and self._trial is None:
+                raise ValueError("state's study tells a trial it never asked: not a state of this learner")
+            else:
+                self._tell(kind == _TELL, saved, float(value))
