@@ -63,7 +63,7 @@ def test_a_bad_state_is_refused_and_leaves_the_learner_as_it_was():
     tampered = {**state, "event_params": state["event_params"].copy()}
     tampered["event_params"][asks[-1], 0] = (tampered["event_params"][asks[-1], 0] + 1) % N
     for bad, message in [(tampered, "not what this seed's sampler asks"),
-                         ({**state, "events": np.r_[np.int8(1), state["events"][1:]],
+                         ({**state, "events": np.r_[1, state["events"][1:]],
                            "event_values": np.r_[0.5, state["event_values"][1:]]}, "never asked"),
                          ({**state, "event_values": state["event_values"][:-1]}, "event_values"),
                          ({**state, "options": {**state["options"], "backend": "optuna"}}, "backend='rustuna'"),
@@ -127,3 +127,23 @@ def test_the_suite_runs_the_optuna_method_on_rustuna_and_records_it(tmp_path):
     runs = {name: (tmp_path / name / "runs.csv").read_text() for name in ("rustuna", "optuna")}
     assert runs["rustuna"].count("\n") == runs["optuna"].count("\n") > 1
     assert runs["rustuna"] != runs["optuna"]
+
+
+def test_an_unseeded_rustuna_learner_draws_a_seed_of_its_own_and_its_state_continues_it():
+    learner = ppssa_learners.make("optuna", N, backend="rustuna")
+    assert isinstance(learner.sampler_seed, int)
+    play(learner, 15, np.random.default_rng(1))
+    other = ppssa_learners.make("optuna", N, backend="rustuna")
+    other.load_state_dict(learner.state_dict())
+    assert play(other, 15, np.random.default_rng(2)) == play(learner, 15, np.random.default_rng(2))
+
+
+def test_a_deep_copy_of_a_rustuna_learner_continues_as_the_original():
+    import copy
+
+    learner = ppssa_learners.make("optuna", N, seed=4, backend="rustuna")
+    play(learner, 20, np.random.default_rng(1))
+    learner.propose()
+    twin = copy.deepcopy(learner)
+    assert twin.study is not learner.study
+    assert play(twin, 20, np.random.default_rng(2)) == play(learner, 20, np.random.default_rng(2))

@@ -105,7 +105,13 @@ def test_a_good_state_still_loads(trained, name):
 # state as a whole) is damaged in every way that does not leave it equal: removed, of the wrong
 # kind (a float or a string for a count, an int for a flag), NaN or negative, reshaped.
 #: learners whose state holds other fields under other options (the trace learner beyond enumeration)
-VARIANTS = {"trace": [{}, {"search": "local"}]}
+try:  # the Optuna baseline on its Rustuna backend too, where rustuna is installed
+    import rustuna  # noqa: F401
+
+    _OPTUNA_VARIANTS = [{}, {"backend": "rustuna"}]
+except ImportError:
+    _OPTUNA_VARIANTS = [{}]
+VARIANTS = {"trace": [{}, {"search": "local"}], "optuna": _OPTUNA_VARIANTS}
 
 
 def _variants():

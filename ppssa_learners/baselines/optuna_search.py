@@ -218,6 +218,8 @@ class OptunaLearner(Learner):
         self._trial = None  # the asked, not yet told trial
         self._proposal: tuple[int, ...] | None = None
         if backend == "rustuna":
+            if self.sampler_seed is None:  # a seed of its own, from fresh entropy: its state replays exactly
+                self.sampler_seed = int(np.random.SeedSequence().generate_state(1)[0])
             self.storage, self.study_name = None, study_name
             self._history: list[tuple[int, dict[str, int], float]] = []  # (ASK / TELL / ADD, params, value)
             self._new_rustuna_study()
@@ -357,15 +359,31 @@ class OptunaLearner(Learner):
         state = super().state_dict()
         state["options"] = self._options()
         if self.backend == "rustuna":
-            names = list(self.choices)
-            state["events"] = np.array([kind for kind, _, _ in self._history], dtype=np.int8)
-            state["event_params"] = np.array([[params[k] for k in names] for _, params, _ in self._history],
-                                             dtype=np.int64).reshape(len(self._history), len(names))
-            state["event_values"] = np.array([value for _, _, value in self._history], dtype=np.float64)
-            state["sampler_seed"] = self.sampler_seed
+            state.update(self._events())
             return state
         state["study"] = pickle.dumps((self.study, self._trial, self._proposal))
         return state
+
+    def _events(self) -> dict[str, Any]:
+        """A rustuna study's events and its sampler's seed (see :meth:`state_dict`)."""
+        names = list(self.choices)
+        return {"events": np.array([kind for kind, _, _ in self._history], dtype=np.int64),
+                "event_params": np.array([[params[k] for k in names] for _, params, _ in self._history],
+                                         dtype=np.int64).reshape(len(self._history), len(names)),
+                "event_values": np.array([value for _, _, value in self._history], dtype=np.float64),
+                "sampler_seed": self.sampler_seed}
+
+    def __deepcopy__(self, memo: dict) -> "OptunaLearner":
+        """A copy (a rustuna study, which cannot be copied, is replayed from its events)."""
+        copied = object.__new__(type(self))
+        memo[id(self)] = copied
+        rebuilt = ("study", "_trial", "distributions", "_history", "_best") if self.backend == "rustuna" else ()
+        for key, value in self.__dict__.items():
+            if key not in rebuilt:
+                copied.__dict__[key] = copy.deepcopy(value, memo)
+        if self.backend == "rustuna":
+            copied._replay(self._events())
+        return copied
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         if self.storage is not None:  # before the base class copies the learner, study and all
@@ -390,10 +408,7 @@ class OptunaLearner(Learner):
         if missing:
             raise ValueError(f"the learner state lacks {missing}")
         super()._load(state)
-        options = dict(state["options"]) if isinstance(state["options"], dict) else state["options"]
-        if isinstance(options, dict):
-            options.setdefault("backend", "optuna")  # a state saved before there were backends
-        if options != self._options():
+        if state["options"] != self._options():
             raise ValueError(f"state has options {state['options']}, this learner has "
                              + ", ".join(f"{k}={v!r}" for k, v in self._options().items()))
         if self.backend == "rustuna":
@@ -416,34 +431,29 @@ class OptunaLearner(Learner):
     def _replay(self, state) -> None:
         """A fresh rustuna study with the saved seed, given the saved events in their order: each
         ask is asked again (and must come out as saved: the sampler is then where it was)."""
-        kinds = np.asarray(state["events"])
-        params = np.asarray(state["event_params"])
-        values = np.asarray(state["event_values"])
+        kinds, params, values = (np.asarray(state[k]) if isinstance(state[k], np.ndarray) else np.zeros((0, 0, 0))
+                                 for k in ("events", "event_params", "event_values"))
         count = kinds.shape[0] if kinds.ndim == 1 else -1
-        finished = kinds != _ASK
-        if (count < 0 or not np.issubdtype(kinds.dtype, np.integer) or not np.isin(kinds, (_ASK, _TELL, _ADD)).all()
-                or params.shape != (count, len(self.choices)) or not np.issubdtype(params.dtype, np.integer)
-                or values.shape != (count,) or not np.isfinite(values[finished]).all()):
-            raise ValueError(f"state's study must be events (E,) of 0/1/2, event_params (E, {len(self.choices)}) "
-                             f"integers and event_values (E,) finite where told; got shapes {kinds.shape}, "
-                             f"{params.shape}, {values.shape}")
+        well_formed = (count >= 0 and kinds.dtype.kind in "iu" and params.dtype.kind in "iu" and values.dtype.kind == "f"
+                       and params.shape == (count, len(self.choices)) and values.shape == (count,))
+        if not (well_formed and np.isin(kinds, (_ASK, _TELL, _ADD)).all()
+                and np.isfinite(values[kinds != _ASK]).all()):
+            raise ValueError(f"state's study must be events (E,) integers 0/1/2, event_params (E, {len(self.choices)}) "
+                             f"integers and event_values (E,) floats, finite where told; got "
+                             + ", ".join(f"{a.dtype} {a.shape}" for a in (kinds, params, values)))
         seed = state["sampler_seed"]
-        if not (seed is None or is_integer(seed)):
-            raise ValueError(f"state['sampler_seed'] must be None or an integer, got {seed!r}")
+        if not (is_integer(seed) and 0 <= seed < 2**32):
+            raise ValueError(f"state['sampler_seed'] must be an integer in [0, 2**32), got {seed!r}")
         names = list(self.choices)
         for row in params.tolist():
             if not all(0 <= value < len(self.choices[name]) for name, value in zip(names, row)):
                 raise ValueError(f"state's trial parameters {row} are out of range for {self.choices}")
-        self.sampler_seed = None if seed is None else int(seed)
+        self.sampler_seed = int(seed)
         self._trial, self._proposal, self._history = None, None, []
         self._new_rustuna_study()
         for kind, row, value in zip(kinds.tolist(), params.tolist(), values.tolist()):
             saved = dict(zip(names, row))
-            if self.sampler_seed is None:  # no replay asks the same without a seed: finished trials only
-                if kind != _ASK:
-                    self._tell(False, saved, float(value))
-                    self._history[-1] = (kind, saved, float(value))
-            elif kind == _ASK:
+            if kind == _ASK:
                 self.propose()
                 if self.params_from_ordering(self._proposal) != saved:
                     raise ValueError("state's trials are not what this seed's sampler asks: not a state of this "
