@@ -171,6 +171,40 @@ def test_score_weights_match_their_definitions(n, seed):
     np.testing.assert_allclose(zo, zo_weighted_scores(zo_values, patterns, probs, orderings), atol=1e-12)
 
 
+@pytest.mark.parametrize("options", [{}, {"selection": "weighted"}, {"table": "zo"}])
+@pytest.mark.parametrize("n, m", [(5, 5), (4, 2), (6, 6)])
+def test_the_kept_score_weights_are_score_weights_bit_for_bit(lifting, options, n, m):
+    """The learner builds W from its per-pattern arbitration and one scatter
+    (``TraceLearner._score_weights``), not by :func:`score_weights`: the two are equal bit for bit
+    at every episode (the same float operations in the same order), with patterns arriving in
+    any order."""
+    task = lifting if n == 5 else SyntheticTask(n_behaviors=n, n_layers=m, shape="fo", instance_seed=1)
+    learner = TraceLearner(n, m, seed=2, **options)
+    for seed in range(25):
+        ordering = learner.propose()
+        batch = task.run(np.array([ordering]), np.array([seed]))
+        learner.learn(ordering, float(batch.episode_reward[0]), {"architecture": ordering, "trace": batch.trace(0)})
+        patterns, probs = learner.stats.patterns()
+        expected = score_weights(learner.candidates, patterns, probs, n, learner.rule)
+        assert np.array_equal(learner._score_weights(), expected), seed
+        assert learner._score_weights().tobytes() == expected.tobytes()
+
+
+def test_the_weights_check_catches_a_reordered_sum(monkeypatch, lifting):
+    """Mutant: the weighted rule's p(s) added to each cell in reverse pattern order — equal to
+    rounding, not bit for bit; the check above must see it."""
+    learner = TraceLearner(5, seed=2, selection="weighted")
+    drive(learner, lifting, range(25))
+    keys, counts = learner.stats.pattern_keys, learner.stats.pattern_counts
+    learner.stats.pattern_keys, learner.stats.pattern_counts = keys[::-1].copy(), counts[::-1].copy()
+    reordered = learner._score_weights()
+    learner.stats.pattern_keys, learner.stats.pattern_counts = keys, counts
+    patterns, probs = learner.stats.patterns()
+    expected = score_weights(learner.candidates, patterns, probs, 5, learner.rule)
+    np.testing.assert_allclose(reordered, expected, rtol=1e-12)
+    assert not np.array_equal(reordered, expected)
+
+
 # =========================================================================== exact counterfactuals
 @settings(max_examples=6, deadline=None)
 @given(st.permutations(range(5)), st.integers(0, 2**40))

@@ -99,7 +99,7 @@ from ppssa_envs.core.validation import check_array, check_bool, check_number, is
 from ppssa_learners.common.activation_stats import ActivationStats
 from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
-from ppssa_learners.common.scores import TABLES, check_selection, direct_scores, linear_rule, score_weights
+from ppssa_learners.common.scores import TABLES, check_selection, direct_scores, linear_rule
 from ppssa_learners.common.search import TRACE_ENUMERATION_LIMIT, neighbours
 
 __all__ = ["TraceLearner", "SUPPORTED_SELECTIONS", "SEARCHES"]
@@ -177,7 +177,11 @@ class TraceLearner(Learner):
             self.seen_groups = np.zeros(0, dtype=np.int64)
         self._greedy: tuple[int, ...] | None = None
         self._greedy_valid = False
+        # what only learn() changes, computed once per episode instead of at each greedy() / propose()
         self._weights: np.ndarray | None = None
+        self._ruled: np.ndarray | None = None
+        self._layers = None if self.candidates is None else _CandidateLayers(self.candidates, n)
+        self._scatter: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ values
     def values(self) -> np.ndarray:
@@ -204,9 +208,60 @@ class TraceLearner(Learner):
 
     def _weights_all(self) -> np.ndarray:
         if self._weights is None:
-            patterns, probs = self.stats.patterns()
-            self._weights = score_weights(self.candidates, patterns, probs, self.n_behaviors, self.rule)
+            self._weights = self._score_weights()
         return self._weights
+
+    def _score_weights(self) -> np.ndarray:
+        """:func:`~ppssa_learners.common.scores.score_weights` of the candidates, bit for bit (the
+        same float operations in the same order; ``tests/test_trace_learner.py`` compares them),
+        from the candidates' layers kept per pattern key (each pattern arbitrated once, when first
+        seen) and, for the conditional rules, one scatter instead of a loop over layer pairs."""
+        _, probs = self.stats.patterns()
+        k, m = self.candidates.shape
+        n = self.n_behaviors
+        form = "zo" if self.rule == "zo_conditional" else self.rule[3:]
+        w = np.zeros((k, m * n if form == "zo" else n * (n + 1)))
+        if probs.size == 0:
+            return w
+        columns = self._layers.at(self.stats.pattern_keys)
+        if form in ("conditional", "zo"):
+            # C order, as arbitrate_patterns gives it: the product's summation order depends on the layout
+            ctrl = np.ascontiguousarray(self._layers.ctrl[:, columns])
+            layer_p = np.stack([(ctrl == i).astype(float) @ probs for i in range(m)], axis=1)  # (K, m)
+            # every cell of a row gets one layer's P(L_i controls | T), added to 0: a copy
+            destination, source = self._scatter_indices(form)
+            w.reshape(-1)[destination] = layer_p.reshape(-1)[source]
+            return w
+        entry = self._layers.entry[:, columns]  # (K, U) the FO cell credited, -1 none
+        ok = entry.T >= 0  # pattern-major, so that each cell adds its patterns' p(s) in pattern order
+        rows = np.broadcast_to(np.arange(k), (columns.size, k))[ok]
+        np.add.at(w, (rows, entry.T[ok]), np.broadcast_to(probs[:, None], ok.shape)[ok])
+        return w
+
+    def _scatter_indices(self, form: str) -> tuple[np.ndarray, np.ndarray]:
+        """Flat indices (into ``W``, into ``layer_p`` (K, m)) of the cells each layer's
+        ``P(L_i controls | T)`` weighs: ZO ``(i, T(i))`` (11); FO ``(T(i), 0)`` and ``(T(i), T(q))``
+        for ``q > i`` (22)."""
+        if self._scatter is None:
+            k, m = self.candidates.shape
+            n = self.n_behaviors
+            rows = np.arange(k)[:, None]
+            if form == "zo":
+                destination = rows * (m * n) + np.arange(m) * n + self.candidates
+                source = rows * m + np.arange(m)
+            else:
+                width = n + 1
+                destination, source = [], []
+                for i in range(m):
+                    upper = rows[:, 0] * (n * width) + self.candidates[:, i] * width
+                    destination.append(upper)
+                    source.append(rows[:, 0] * m + i)
+                    for q in range(i + 1, m):
+                        destination.append(upper + self.candidates[:, q] + 1)
+                        source.append(rows[:, 0] * m + i)
+                destination, source = np.stack(destination, axis=1), np.stack(source, axis=1)
+            self._scatter = (destination.reshape(-1), source.reshape(-1))
+        return self._scatter
 
     def scores(self, orderings: np.ndarray | None = None, table: np.ndarray | None = None) -> np.ndarray:
         """Decomposed score of each ordering (all of them by default) under ``table``
@@ -255,10 +310,13 @@ class TraceLearner(Learner):
 
     def ruled_out(self) -> np.ndarray:
         """Which candidate orderings the returns rule out (enumerated candidates only)."""
-        if not self.guard or not self.group_keys:
-            return np.zeros(self.candidates.shape[0], dtype=bool)
-        _, low, high = self._bounds(self.pooled_returns())
-        return high < low.max()
+        if self._ruled is None:  # greedy() and propose() ask between two learn() calls
+            if not self.guard or not self.group_keys:
+                self._ruled = np.zeros(self.candidates.shape[0], dtype=bool)
+            else:
+                _, low, high = self._bounds(self.pooled_returns())
+                self._ruled = high < low.max()
+        return self._ruled.copy()
 
     # ------------------------------------------------------------------ selection
     def _pick(self, scores: np.ndarray, allowed: np.ndarray, keep: int | None) -> int:
@@ -379,7 +437,7 @@ class TraceLearner(Learner):
         self.episode_count += seen.reshape(shape)
         self.reward_moments += [rewards.size, rewards.sum(), (rewards**2).sum()]
         self.stats.add(active, ctrl)
-        self._weights = None
+        self._weights = self._ruled = None
         self._add_return(ordering, float(reward), trace)
         self.episodes += 1
         self._greedy_valid = False
@@ -403,9 +461,9 @@ class TraceLearner(Learner):
                 self.group_agrees = np.vstack([self.group_agrees, np.ones(self.candidates.shape[0], dtype=bool)])
         self.group_moments[g] += [1.0, reward, reward * reward]
         if self.candidates is not None:
-            ctrl, _ = arbitrate_patterns(self.candidates, patterns)
-            chosen = np.take_along_axis(self.candidates, np.maximum(ctrl, 0), axis=1)
-            self.group_agrees[g] &= (np.where(ctrl >= 0, chosen, -1) == behaviours).all(axis=1)
+            columns = self._layers.at(keys)
+            chosen = self._layers.top[:, columns]  # (K, U) each candidate's behaviour
+            self.group_agrees[g] &= (chosen == behaviours).all(axis=1)
         else:
             self.seen_patterns = np.concatenate([self.seen_patterns, patterns])
             self.seen_behaviours = np.concatenate([self.seen_behaviours, behaviours])
@@ -506,7 +564,37 @@ class TraceLearner(Learner):
         self._greedy = None if greedy is None else self.check_ordering(_ordering_list("state['greedy']", greedy))
         # a greedy ordering computed before saving stays: recomputing it could draw a tie again
         self._greedy_valid = check_bool("state['greedy_valid']", state["greedy_valid"]) and self._greedy is not None
-        self._weights = None
+        self._weights = self._ruled = None
+
+
+class _CandidateLayers:
+    """Every candidate ordering (K, m) arbitrated in every activation pattern seen, by pattern key:
+    the controlling layer, the controlling behaviour (-1: none) and the FO cell a record credits
+    by (23)/(24) (-1: none), as (K, U) columns. A pattern is arbitrated once, when first seen
+    (arbitration is column by column, so the columns are what arbitrating all patterns at once
+    gives)."""
+
+    def __init__(self, candidates: np.ndarray, n: int) -> None:
+        self.candidates, self.n = candidates, n
+        self.column: dict[int, int] = {}  # pattern key -> its column
+        empty = np.zeros((candidates.shape[0], 0), dtype=np.int64)
+        self.ctrl, self.top, self.entry = empty, empty, empty
+
+    def at(self, keys: np.ndarray) -> np.ndarray:
+        """The columns of pattern ``keys`` (arbitrating those not seen before)."""
+        keys = keys.tolist()
+        new = list(dict.fromkeys(k for k in keys if k not in self.column))
+        if new:
+            bits = ((np.array(new, dtype=np.int64)[:, None] >> np.arange(self.n)) & 1).astype(bool)
+            ctrl, nxt = arbitrate_patterns(self.candidates, bits)
+            top = np.where(ctrl >= 0, np.take_along_axis(self.candidates, np.maximum(ctrl, 0), axis=1), -1)
+            below = np.where(nxt >= 0, np.take_along_axis(self.candidates, np.maximum(nxt, 0), axis=1) + 1, 0)
+            entry = np.where(ctrl >= 0, top * (self.n + 1) + below, -1)
+            self.column.update((k, self.ctrl.shape[1] + i) for i, k in enumerate(new))
+            self.ctrl = np.concatenate([self.ctrl, ctrl.astype(np.int64)], axis=1)
+            self.top = np.concatenate([self.top, top.astype(np.int64)], axis=1)
+            self.entry = np.concatenate([self.entry, entry.astype(np.int64)], axis=1)
+        return np.array([self.column[k] for k in keys], dtype=np.int64)
 
 
 def _ordering_list(name: str, value: Any) -> list[int]:
