@@ -179,8 +179,14 @@ class TraceLearner(Learner):
         self._greedy_valid = False
         # what only learn() changes, computed once per episode instead of at each greedy() / propose()
         self._weights: np.ndarray | None = None
-        self._ruled: np.ndarray | None = None
-        self._layers = None if self.candidates is None else _CandidateLayers(self.candidates, n)
+        self._allowed_cache: np.ndarray | None = None
+        self._draw: tuple[np.ndarray, np.ndarray] | None = None  # (means, scale) of the Thompson draws
+        self._greedy_index: int | None = None  # of the greedy ordering among the candidates, once known
+        self._buffers: dict[str, np.ndarray] = {}  # spare rows of the group arrays (_append_row)
+        # (the pattern keys, whether layer i controls each candidate in each of them), while no
+        # new pattern is seen: the stats keep their keys array then
+        self._controls: tuple[np.ndarray, list[np.ndarray]] | None = None
+        self._layers = None if self.candidates is None else _CandidateLayers.of(n, self.n_layers)
         self._scatter: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ values
@@ -197,14 +203,17 @@ class TraceLearner(Learner):
 
     def _posterior_sample(self) -> np.ndarray:
         """One draw of the whole table from its per-entry Normal posterior (part 2)."""
-        pooled = self._pooled_sd()
-        k = self.episode_count
-        safe = np.maximum(k, 1)
-        mean_of_means = self.episode_mean_sum / safe
-        var = np.maximum(self.episode_mean_sq / safe - mean_of_means**2, 0.0) * k / np.maximum(k - 1, 1)
-        spread = np.where(k >= 3, np.sqrt(var), pooled)
-        scale = self.thompson_scale * np.where(k > 0, spread / np.sqrt(safe), pooled)
-        return self.values() + scale * self.rng.standard_normal(scale.shape)
+        if self._draw is None:  # the means and scales change only in learn()
+            pooled = self._pooled_sd()
+            k = self.episode_count
+            safe = np.maximum(k, 1)
+            mean_of_means = self.episode_mean_sum / safe
+            var = np.maximum(self.episode_mean_sq / safe - mean_of_means**2, 0.0) * k / np.maximum(k - 1, 1)
+            spread = np.where(k >= 3, np.sqrt(var), pooled)
+            scale = self.thompson_scale * np.where(k > 0, spread / np.sqrt(safe), pooled)
+            self._draw = (self.values(), scale)
+        means, scale = self._draw
+        return means + scale * self.rng.standard_normal(scale.shape)
 
     def _weights_all(self) -> np.ndarray:
         if self._weights is None:
@@ -216,7 +225,9 @@ class TraceLearner(Learner):
         same float operations in the same order; ``tests/test_trace_learner.py`` compares them),
         from the candidates' layers kept per pattern key (each pattern arbitrated once, when first
         seen) and, for the conditional rules, one scatter instead of a loop over layer pairs."""
-        _, probs = self.stats.patterns()
+        counts = self.stats.pattern_counts
+        total = counts.sum()
+        probs = counts / total if total else counts.astype(float)  # as ActivationStats.patterns()
         k, m = self.candidates.shape
         n = self.n_behaviors
         form = "zo" if self.rule == "zo_conditional" else self.rule[3:]
@@ -225,12 +236,16 @@ class TraceLearner(Learner):
             return w
         columns = self._layers.at(self.stats.pattern_keys)
         if form in ("conditional", "zo"):
-            # C order, as arbitrate_patterns gives it: the product's summation order depends on the layout
-            ctrl = np.ascontiguousarray(self._layers.ctrl[:, columns])
-            layer_p = np.stack([(ctrl == i).astype(float) @ probs for i in range(m)], axis=1)  # (K, m)
+            if self._controls is None or self._controls[0] is not self.stats.pattern_keys:
+                # C order, as arbitrate_patterns gives it: the product's summation order depends on
+                # the layout; kept while no new pattern is seen
+                ctrl = np.ascontiguousarray(self._layers.ctrl[:, columns])
+                self._controls = (self.stats.pattern_keys, [(ctrl == i).astype(float) for i in range(m)])
+            # P(L_i controls | T), (m, K) laid end to end: one product per layer, as score_weights
+            layer_p = np.concatenate([controls @ probs for controls in self._controls[1]])
             # every cell of a row gets one layer's P(L_i controls | T), added to 0: a copy
             destination, source = self._scatter_indices(form)
-            w.reshape(-1)[destination] = layer_p.reshape(-1)[source]
+            w.reshape(-1)[destination] = layer_p[source]
             return w
         entry = self._layers.entry[:, columns]  # (K, U) the FO cell credited, -1 none
         ok = entry.T >= 0  # pattern-major, so that each cell adds its patterns' p(s) in pattern order
@@ -239,7 +254,7 @@ class TraceLearner(Learner):
         return w
 
     def _scatter_indices(self, form: str) -> tuple[np.ndarray, np.ndarray]:
-        """Flat indices (into ``W``, into ``layer_p`` (K, m)) of the cells each layer's
+        """Flat indices (into ``W``, into ``layer_p`` (m, K)) of the cells each layer's
         ``P(L_i controls | T)`` weighs: ZO ``(i, T(i))`` (11); FO ``(T(i), 0)`` and ``(T(i), T(q))``
         for ``q > i`` (22)."""
         if self._scatter is None:
@@ -248,17 +263,17 @@ class TraceLearner(Learner):
             rows = np.arange(k)[:, None]
             if form == "zo":
                 destination = rows * (m * n) + np.arange(m) * n + self.candidates
-                source = rows * m + np.arange(m)
+                source = np.arange(m) * k + rows
             else:
                 width = n + 1
                 destination, source = [], []
                 for i in range(m):
                     upper = rows[:, 0] * (n * width) + self.candidates[:, i] * width
                     destination.append(upper)
-                    source.append(rows[:, 0] * m + i)
+                    source.append(i * k + rows[:, 0])
                     for q in range(i + 1, m):
                         destination.append(upper + self.candidates[:, q] + 1)
-                        source.append(rows[:, 0] * m + i)
+                        source.append(i * k + rows[:, 0])
                 destination, source = np.stack(destination, axis=1), np.stack(source, axis=1)
             self._scatter = (destination.reshape(-1), source.reshape(-1))
         return self._scatter
@@ -266,7 +281,8 @@ class TraceLearner(Learner):
     def scores(self, orderings: np.ndarray | None = None, table: np.ndarray | None = None) -> np.ndarray:
         """Decomposed score of each ordering (all of them by default) under ``table``
         (default: the sample means)."""
-        table = self.values() if table is None else table
+        if table is None:
+            table = self.values() if self._draw is None else self._draw[0]  # the same sample means
         if orderings is None:
             if self.candidates is None:
                 raise ValueError(f"n={self.n_behaviors}, m={self.n_layers} has {self.n_orderings} orderings: "
@@ -310,13 +326,20 @@ class TraceLearner(Learner):
 
     def ruled_out(self) -> np.ndarray:
         """Which candidate orderings the returns rule out (enumerated candidates only)."""
-        if self._ruled is None:  # greedy() and propose() ask between two learn() calls
+        return ~self._allowed()
+
+    def _allowed(self) -> np.ndarray:
+        """The candidates not ruled out, kept until the next learn() (greedy() and propose() both
+        ask); read-only."""
+        if self._allowed_cache is None:
             if not self.guard or not self.group_keys:
-                self._ruled = np.zeros(self.candidates.shape[0], dtype=bool)
+                allowed = np.ones(self.candidates.shape[0], dtype=bool)
             else:
                 _, low, high = self._bounds(self.pooled_returns())
-                self._ruled = high < low.max()
-        return self._ruled.copy()
+                allowed = ~(high < low.max())
+            allowed.setflags(write=False)
+            self._allowed_cache = allowed
+        return self._allowed_cache
 
     # ------------------------------------------------------------------ selection
     def _pick(self, scores: np.ndarray, allowed: np.ndarray, keep: int | None) -> int:
@@ -356,9 +379,12 @@ class TraceLearner(Learner):
         if self._greedy_valid:
             return self._greedy
         if self.candidates is not None:
-            keep = None if self._greedy is None else encode(self._greedy, self.n_behaviors)
-            index = self._pick(self.scores(), ~self.ruled_out(), keep)
-            self._greedy = tuple(int(b) for b in self.candidates[index])
+            keep = self._greedy_index
+            if keep is None and self._greedy is not None:  # a loaded state's
+                keep = encode(self._greedy, self.n_behaviors)
+            index = self._pick(self.scores(), self._allowed(), keep)
+            self._greedy = tuple(self.candidates[index].tolist())
+            self._greedy_index = index
         else:
             candidate = self._local_search(self.values(), self._greedy)
             self._greedy = self._confirm(candidate)
@@ -384,7 +410,7 @@ class TraceLearner(Learner):
         greedy = self.greedy()
         uniform = self.rng.random() < self.uniform_rate()
         if self.candidates is not None:
-            allowed = ~self.ruled_out()
+            allowed = self._allowed()
             if uniform:
                 choices = np.flatnonzero(allowed)
                 return tuple(int(b) for b in self.candidates[choices[self.rng.integers(choices.size)]])
@@ -406,21 +432,20 @@ class TraceLearner(Learner):
         trace = Trace.from_mapping(ordering, info["trace"])
         if trace.n_behaviors != self.n_behaviors:
             raise ValueError(f"the trace has {trace.n_behaviors} behaviours, this learner {self.n_behaviors}")
-        order = np.asarray(ordering)
-        ctrl, nxt, active = trace.controlling, trace.next_active, trace.active
-        upper = order[np.maximum(ctrl, 0)]
-        if self.table == "zo":  # (13): layer i controls with behaviour T(i)
-            step_entries = np.where(ctrl >= 0, np.maximum(ctrl, 0) * self.n_behaviors + upper, -1)
+        cell = None if self._layers is None else self._layers.cells.get((self.table, ordering))
+        if cell is None:
+            cell = _credited_cells(ordering, self.n_behaviors, self.table)
+            if self._layers is not None:  # enumerated: at most K maps, kept for every learner
+                self._layers.cells[(self.table, ordering)] = cell
+        if self.table == "zo":
+            step_entries = cell[trace.controlling + 1]
         else:
-            column = np.where(nxt >= 0, order[np.maximum(nxt, 0)] + 1, 0)  # (24), or (23) when none
-            step_entries = np.where(ctrl >= 0, upper * (self.n_behaviors + 1) + column, -1)  # (steps, robots)
+            step_entries = cell[trace.controlling + 1, trace.next_active + 1]  # (steps, robots)
         entries, rewards = step_entries.ravel(), trace.reward.ravel()
         lost = trace.lost_reward
         if lost.size:  # each lost step: one record per robot of the slip step's entries
             entries = np.concatenate([entries, np.tile(step_entries[-1], lost.size)])
             rewards = np.concatenate([rewards, np.repeat(lost, step_entries.shape[1])])
-            active = np.concatenate([active, np.repeat(active[-1:], lost.size, axis=0)])
-            ctrl = np.concatenate([ctrl, np.repeat(ctrl[-1:], lost.size, axis=0)])
         ok = entries >= 0
         entries, rewards = entries[ok], rewards[ok]
         shape = self.record_sum.shape
@@ -430,25 +455,53 @@ class TraceLearner(Learner):
         self.record_sum += sums.reshape(shape)
         self.record_count += counts.reshape(shape)
         seen = counts > 0
-        means = np.zeros(cells)
-        means[seen] = sums[seen] / counts[seen]
+        means = np.divide(sums, counts, out=np.zeros(cells), where=seen)
         self.episode_mean_sum += means.reshape(shape)
         self.episode_mean_sq += (means**2).reshape(shape)
         self.episode_count += seen.reshape(shape)
         self.reward_moments += [rewards.size, rewards.sum(), (rewards**2).sum()]
-        self.stats.add(active, ctrl)
-        self._weights = self._ruled = None
-        self._add_return(ordering, float(reward), trace)
+        keys, first = self._count_patterns(trace)
+        self._weights = self._allowed_cache = self._draw = None
+        self._add_return(ordering, float(reward), trace, keys, first)
         self.episodes += 1
         self._greedy_valid = False
 
-    def _add_return(self, ordering: tuple[int, ...], reward: float, trace: dict[str, np.ndarray]) -> None:
-        """Group the episode under its ordering; note which orderings agree with it (part 3)."""
-        self.episode_moments += [1.0, reward, reward * reward]
-        flat_active = trace.active.reshape(-1, self.n_behaviors)
+    def _count_patterns(self, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
+        """``self.stats.add`` of the episode's records, lost steps included (each one more record
+        of the slip step's), the same counts without re-encoding the patterns; returns the
+        episode's distinct pattern keys (sorted) and the first record of each."""
         flat_ctrl = trace.controlling.reshape(-1)
-        keys, first = np.unique(activation_patterns(flat_active), return_index=True)
-        patterns = flat_active[first]
+        codes = activation_patterns(trace.active.reshape(-1, self.n_behaviors))
+        keys, first, counts = np.unique(codes, return_index=True, return_counts=True)
+        layers = np.bincount(flat_ctrl[flat_ctrl >= 0], minlength=self.n_layers)
+        lost, robots = trace.lost_reward.size, trace.controlling.shape[1]
+        if lost and codes.size:
+            last_ctrl = flat_ctrl[-robots:]
+            layers = layers + lost * np.bincount(last_ctrl[last_ctrl >= 0], minlength=self.n_layers)
+            counts = counts + lost * np.bincount(np.searchsorted(keys, codes[-robots:]), minlength=keys.size)
+        stats = self.stats
+        stats.layer_counts += layers
+        known = stats.pattern_keys
+        at = np.searchsorted(known, keys)
+        if at.size == 0 or (at[-1] < known.size and np.array_equal(known[at], keys)):  # no new pattern
+            total = stats.pattern_counts.copy()
+            total[at] += counts
+            stats.pattern_counts = total
+        else:  # ActivationStats.add's merge
+            merged = np.union1d(known, keys)
+            total = np.zeros(merged.size, dtype=np.int64)
+            total[np.searchsorted(merged, known)] += stats.pattern_counts
+            total[np.searchsorted(merged, keys)] += counts
+            stats.pattern_keys, stats.pattern_counts = merged, total
+        return keys, first
+
+    def _add_return(self, ordering: tuple[int, ...], reward: float, trace: Trace, keys: np.ndarray,
+                    first: np.ndarray) -> None:
+        """Group the episode under its ordering; note which orderings agree with it (part 3).
+        ``keys``: the episode's distinct patterns, ``first``: the first record of each."""
+        self.episode_moments += [1.0, reward, reward * reward]
+        flat_ctrl = trace.controlling.reshape(-1)
+        patterns = trace.active.reshape(-1, self.n_behaviors)[first]
         layer = flat_ctrl[first]
         behaviours = np.where(layer >= 0, np.asarray(ordering)[np.maximum(layer, 0)], -1)
         if ordering in self.group_keys:
@@ -456,9 +509,9 @@ class TraceLearner(Learner):
         else:
             g = len(self.group_keys)
             self.group_keys.append(ordering)
-            self.group_moments = np.vstack([self.group_moments, np.zeros(3)])
+            self._append_row("group_moments", 0.0)
             if self.candidates is not None:
-                self.group_agrees = np.vstack([self.group_agrees, np.ones(self.candidates.shape[0], dtype=bool)])
+                self._append_row("group_agrees", True)
         self.group_moments[g] += [1.0, reward, reward * reward]
         if self.candidates is not None:
             columns = self._layers.at(keys)
@@ -468,6 +521,19 @@ class TraceLearner(Learner):
             self.seen_patterns = np.concatenate([self.seen_patterns, patterns])
             self.seen_behaviours = np.concatenate([self.seen_behaviours, behaviours])
             self.seen_groups = np.concatenate([self.seen_groups, np.full(len(behaviours), g)])
+
+    def _append_row(self, name: str, value: Any) -> None:
+        """``self.<name>`` with one more row, filled with ``value``: a view of a buffer with spare
+        rows (doubled when full), so that a new group does not copy every earlier one."""
+        current = getattr(self, name)
+        rows = current.shape[0]
+        buffer = self._buffers.get(name)
+        if buffer is None or current.base is not buffer or buffer.shape[0] == rows:
+            buffer = np.empty((max(2 * rows, 8),) + current.shape[1:], dtype=current.dtype)
+            buffer[:rows] = current
+            self._buffers[name] = buffer
+        buffer[rows] = value
+        setattr(self, name, buffer[: rows + 1])
 
     def _load_returns(self, state) -> None:
         """Validate and adopt the returns of part 3: the groups (distinct valid orderings, their
@@ -564,19 +630,29 @@ class TraceLearner(Learner):
         self._greedy = None if greedy is None else self.check_ordering(_ordering_list("state['greedy']", greedy))
         # a greedy ordering computed before saving stays: recomputing it could draw a tie again
         self._greedy_valid = check_bool("state['greedy_valid']", state["greedy_valid"]) and self._greedy is not None
-        self._weights = self._ruled = None
+        self._weights = self._allowed_cache = self._draw = self._greedy_index = self._controls = None
 
 
 class _CandidateLayers:
-    """Every candidate ordering (K, m) arbitrated in every activation pattern seen, by pattern key:
-    the controlling layer, the controlling behaviour (-1: none) and the FO cell a record credits
-    by (23)/(24) (-1: none), as (K, U) columns. A pattern is arbitrated once, when first seen
-    (arbitration is column by column, so the columns are what arbitrating all patterns at once
-    gives)."""
+    """Every ordering of ``m`` out of ``n`` (the enumerated candidates, (K, m)) arbitrated in every
+    activation pattern seen, by pattern key: the controlling layer, the controlling behaviour (-1:
+    none) and the FO cell a record credits by (23)/(24) (-1: none), as (K, U) columns. A pattern
+    is arbitrated once, when first seen by any learner of this ``(n, m)`` in the process (a pure
+    function of the pattern; arbitration is column by column, so the columns are what arbitrating
+    all patterns at once gives). At most ``2^n`` columns."""
+
+    _shared: dict[tuple[int, int], "_CandidateLayers"] = {}
+
+    @classmethod
+    def of(cls, n: int, m: int) -> "_CandidateLayers":
+        if (n, m) not in cls._shared:
+            cls._shared[(n, m)] = cls(all_orderings(n, m), n)
+        return cls._shared[(n, m)]
 
     def __init__(self, candidates: np.ndarray, n: int) -> None:
         self.candidates, self.n = candidates, n
         self.column: dict[int, int] = {}  # pattern key -> its column
+        self.cells: dict[tuple[str, tuple[int, ...]], np.ndarray] = {}  # _credited_cells, by (table, ordering)
         empty = np.zeros((candidates.shape[0], 0), dtype=np.int64)
         self.ctrl, self.top, self.entry = empty, empty, empty
 
@@ -595,6 +671,16 @@ class _CandidateLayers:
             self.top = np.concatenate([self.top, top.astype(np.int64)], axis=1)
             self.entry = np.concatenate([self.entry, entry.astype(np.int64)], axis=1)
         return np.array([self.column[k] for k in keys], dtype=np.int64)
+
+
+def _credited_cells(ordering: tuple[int, ...], n: int, table: str) -> np.ndarray:
+    """The table entry a record credits under ``ordering``, by its controlling layer + 1 (ZO)
+    or by (controlling layer + 1, next active layer + 1) (FO); -1 where no layer controls."""
+    order = np.asarray(ordering)
+    if table == "zo":  # (13): layer i controls with behaviour T(i)
+        return np.concatenate([[-1], np.arange(order.size) * n + order])
+    below = np.concatenate([[0], order + 1])  # (24), or (23) when nobody is next active: column 0
+    return np.concatenate([np.full((1, below.size), -1), order[:, None] * (n + 1) + below], axis=0)
 
 
 def _ordering_list(name: str, value: Any) -> list[int]:
