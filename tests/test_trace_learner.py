@@ -205,6 +205,27 @@ def test_the_weights_check_catches_a_reordered_sum(monkeypatch, lifting):
     assert not np.array_equal(reordered, expected)
 
 
+def test_the_pattern_counts_are_activation_stats_add(lifting):
+    """learn() counts the patterns itself (once for the stats and the returns): the same stats
+    as ActivationStats.add fed every record, each lost step one more record of the slip step's;
+    lifting episodes slip, so lost steps are among them."""
+    from ppssa_learners.common.activation_stats import ActivationStats
+
+    learner, reference, lost = TraceLearner(5, seed=4), ActivationStats(5, 5), 0
+    for seed in range(40):
+        ordering = learner.propose()
+        batch = lifting.run(np.array([ordering]), np.array([seed]))
+        trace = batch.trace(0)
+        learner.learn(ordering, float(batch.episode_reward[0]), {"architecture": ordering, "trace": trace})
+        repeat = trace.lost_reward.size
+        lost += repeat > 0
+        reference.add(np.concatenate([trace.active, np.repeat(trace.active[-1:], repeat, axis=0)]),
+                      np.concatenate([trace.controlling, np.repeat(trace.controlling[-1:], repeat, axis=0)]))
+        for key, value in reference.state().items():
+            np.testing.assert_array_equal(learner.stats.state()[key], value)
+    assert lost >= 3
+
+
 # =========================================================================== exact counterfactuals
 @settings(max_examples=6, deadline=None)
 @given(st.permutations(range(5)), st.integers(0, 2**40))
