@@ -79,7 +79,7 @@ from typing import Any
 
 import numpy as np
 
-from ppssa_envs.core.orderings import all_orderings, encode
+from ppssa_envs.core.orderings import all_orderings
 from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
 from ppssa_envs.core.validation import check_array, check_int, check_number
 from ppssa_learners.common.base import Learner
@@ -117,6 +117,9 @@ TAU_LCB = 0.0
 HETEROSCEDASTIC = True
 #: pseudo-episodes at the pooled σ² of each ordering's own noise estimate
 OWN_NOISE_PSEUDO = 3.0
+#: the slopes' prior in the fit's normal equations: precision matrix and precision × mean
+_PRIOR_PRECISION = np.diag([0.0, SLOPE_PRIOR_PRECISION, SLOPE_PRIOR_PRECISION])
+_PRIOR_TERM = _PRIOR_PRECISION @ np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
 
 
 class _PatternCells:
@@ -233,6 +236,8 @@ class EmpiricalBayesTrace(Learner):
             if self.ties == "random":
                 self._priority = np.random.default_rng(self.tie_seed).permutation(self.n_orderings)
         self._cache: dict[str, Any] = {}
+        self._played_codes = np.zeros(0, dtype=np.int64)  # _played_index, as far as computed
+        self._pattern_index: tuple[np.ndarray, dict[int, int]] | None = None  # (pattern_keys, key -> position)
 
     # ------------------------------------------------------------------ statistics
     def pattern_probs(self) -> np.ndarray:
@@ -285,18 +290,15 @@ class EmpiricalBayesTrace(Learner):
         tau2 = tau2_prior if self.tau2_last is None else self.tau2_last
         k = self.counts.size
         if k:
-            played = np.array(self.played_orderings, dtype=np.int64)
             if self.enumerated:
                 x = self._full_means()[:, self._played_index()].T
             else:
-                x = self._predictions(played, self._mean_tables()).T
+                x = self._predictions(np.array(self.played_orderings, dtype=np.int64), self._mean_tables()).T
             y = self.sums / self.counts
             design = np.column_stack([np.ones(k), x])
             weights = 1.0 / (tau2 + self.ordering_noise2(sigma2) / self.counts)
-            prior = np.diag([0.0, SLOPE_PRIOR_PRECISION, SLOPE_PRIOR_PRECISION])
-            prior_mean = np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
-            gram = design.T @ (weights[:, None] * design) + prior
-            beta = np.linalg.solve(gram, design.T @ (weights * y) + prior @ prior_mean)
+            gram = design.T @ (weights[:, None] * design) + _PRIOR_PRECISION
+            beta = np.linalg.solve(gram, design.T @ (weights * y) + _PRIOR_TERM)
         # empirical Bayes on the prequential errors: each episode's return against the prior mean
         # the fit gave its ordering before the episode (in-sample residuals would understate the
         # models' error: their tables are credited from exactly these episodes)
@@ -328,12 +330,22 @@ class EmpiricalBayesTrace(Learner):
         return self._cache["full"]
 
     def _played_index(self) -> np.ndarray:
-        return np.array([encode(o, self.n_behaviors) for o in self.played_orderings], dtype=np.int64)
+        """The index of every played ordering among all (enumerated), in slot order: extended as
+        orderings are first played, not re-encoded at every fit and proposal."""
+        known = self._played_codes.size
+        if known < len(self.played_orderings):
+            new = [self._index_of(o) for o in self.played_orderings[known:]]
+            self._played_codes = np.concatenate([self._played_codes, np.array(new, dtype=np.int64)])
+        return self._played_codes
+
+    def _index_of(self, ordering: tuple[int, ...]) -> int:
+        """``encode(ordering)`` of a checked ordering (enumerated), by a table kept per ``(n, m)``."""
+        return _ordering_index(self.n_behaviors, self.n_layers, self._cells.orderings)[ordering]
 
     def _prior_mean_of(self, ordering: tuple[int, ...], beta: np.ndarray) -> float:
         """``m(o)`` under the model means and the fit ``beta``."""
         if self.enumerated:
-            return float(beta[0] + beta[1:] @ self._full_means()[:, encode(ordering, self.n_behaviors)])
+            return float(beta[0] + beta[1:] @ self._full_means()[:, self._index_of(ordering)])
         if self.pattern_keys.size == 0:
             return float(beta[0])
         x = self._predictions(np.array([ordering], dtype=np.int64), self._mean_tables())[:, 0]
@@ -414,10 +426,14 @@ class EmpiricalBayesTrace(Learner):
         return mean if draws is None else mean + draws / np.sqrt(precision)
 
     def _slots_all(self) -> np.ndarray:
-        slots = np.full(self.n_orderings, -1, dtype=np.int64)
-        if self.counts.size:
-            slots[self._played_index()] = np.arange(self.counts.size)
-        return slots
+        """The played slot of every ordering (-1: never played), kept until the next learn()."""
+        if "slots" not in self._cache:
+            slots = np.full(self.n_orderings, -1, dtype=np.int64)
+            if self.counts.size:
+                slots[self._played_index()] = np.arange(self.counts.size)
+            slots.setflags(write=False)
+            self._cache["slots"] = slots
+        return self._cache["slots"]
 
     # ------------------------------------------------------------------ Learner
     def greedy(self) -> tuple[int, ...]:
@@ -482,15 +498,19 @@ class EmpiricalBayesTrace(Learner):
             last = trace.active[-1].reshape(-1, self.n_behaviors)
             active = np.concatenate([active, np.tile(last, (trace.lost_reward.size, 1))])
         keys, counts = np.unique(activation_patterns(active), return_counts=True)
-        known = {int(k): i for i, k in enumerate(self.pattern_keys)}
-        new = np.array([k for k in keys if int(k) not in known], dtype=np.int64)
+        if self._pattern_index is None or self._pattern_index[0] is not self.pattern_keys:
+            self._pattern_index = (self.pattern_keys, {k: i for i, k in enumerate(self.pattern_keys.tolist())})
+        index = self._pattern_index[1]
+        keys_list = keys.tolist()
+        new = np.array([k for k in keys_list if k not in index], dtype=np.int64)
         if new.size:
+            index.update((k, self.pattern_keys.size + i) for i, k in enumerate(new.tolist()))
             self.pattern_keys = np.concatenate([self.pattern_keys, new])
             self.pattern_counts = np.concatenate([self.pattern_counts, np.zeros(new.size, dtype=np.int64)])
+            self._pattern_index = (self.pattern_keys, index)
             if self._cells is not None:
                 self._cells.add(new)
-        index = {int(k): i for i, k in enumerate(self.pattern_keys)}
-        self.pattern_counts[[index[int(k)] for k in keys]] += counts
+        self.pattern_counts[[index[k] for k in keys_list]] += counts
         slot = self.played.get(ordering)
         if slot is None:
             slot = self.played[ordering] = len(self.played_orderings)
@@ -578,6 +598,17 @@ class EmpiricalBayesTrace(Learner):
         self.pattern_keys, self.pattern_counts = keys, pattern_counts
         self.errors, self.error_noise = errors, error_noise
         self._setup_candidates()
+
+
+_ORDERING_INDEX: dict[tuple[int, int], dict[tuple[int, ...], int]] = {}
+
+
+def _ordering_index(n: int, m: int, orderings: np.ndarray) -> dict[tuple[int, ...], int]:
+    """ordering -> its index among ``orderings`` = ``all_orderings(n, m)`` (what ``encode`` gives),
+    built once per ``(n, m)``."""
+    if (n, m) not in _ORDERING_INDEX:
+        _ORDERING_INDEX[(n, m)] = {tuple(o): i for i, o in enumerate(orderings.tolist())}
+    return _ORDERING_INDEX[(n, m)]
 
 
 def _check_generator_state(name: str, state: Any) -> None:
