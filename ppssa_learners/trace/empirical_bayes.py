@@ -285,6 +285,22 @@ class EmpiricalBayesTrace(Learner):
         dof = float(self.counts.sum() - self.counts.size)
         return (within + NOISE_PSEUDO * self._spread2()) / (dof + NOISE_PSEUDO)
 
+    def _own_noise2(self, sigma2: float) -> np.ndarray:
+        """:meth:`ordering_noise2`, kept until the next learn() (the fit, the posteriors and
+        learn() read it at the fit's σ²); read-only."""
+        cached = self._cache.get("own_noise2")
+        if cached is None or cached[0] != sigma2:
+            noise = self.ordering_noise2(sigma2)
+            noise.setflags(write=False)
+            cached = self._cache["own_noise2"] = (sigma2, noise)
+        return cached[1]
+
+    def _spread2_kept(self) -> float:
+        """:meth:`_spread2`, kept until the next learn()."""
+        if "spread2" not in self._cache:
+            self._cache["spread2"] = self._spread2()
+        return self._cache["spread2"]
+
     def ordering_noise2(self, sigma2: float) -> np.ndarray:
         """``σ_o²`` of every played ordering: its own within variance with :data:`OWN_NOISE_PSEUDO`
         pseudo-episodes at the pooled ``σ²`` (the noise differs between orderings: a slip-prone
@@ -309,7 +325,7 @@ class EmpiricalBayesTrace(Learner):
         if "fit" in self._cache:
             return self._cache["fit"]
         sigma2 = self.noise2()
-        spread2 = self._spread2()
+        spread2 = self._spread2_kept()
         beta = np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
         tau2_prior = (self.tau0 ** 2) * spread2
         tau2 = tau2_prior if self.tau2_last is None else self.tau2_last
@@ -321,7 +337,7 @@ class EmpiricalBayesTrace(Learner):
                 x = self._predictions(np.array(self.played_orderings, dtype=np.int64), self._mean_tables()).T
             y = self.sums / self.counts
             design = np.column_stack([np.ones(k), x])
-            weights = 1.0 / (tau2 + self.ordering_noise2(sigma2) / self.counts)
+            weights = 1.0 / (tau2 + self._own_noise2(sigma2) / self.counts)
             gram = design.T @ (weights[:, None] * design) + _PRIOR_PRECISION
             beta = np.linalg.solve(gram, design.T @ (weights * y) + _PRIOR_TERM)
         # empirical Bayes on the prequential errors: each episode's return against the prior mean
@@ -386,7 +402,7 @@ class EmpiricalBayesTrace(Learner):
 
     def _best(self, values: np.ndarray, candidates: np.ndarray | None) -> tuple[int, ...]:
         """The argmax of ``values``; ties within tolerance by the random priority (or index)."""
-        tolerance = TIE_TOLERANCE * math.sqrt(self._spread2())
+        tolerance = TIE_TOLERANCE * math.sqrt(self._spread2_kept())
         top = np.flatnonzero(values >= values.max() - tolerance)
         if candidates is None:
             pick = top[0] if self._priority is None else top[np.argmin(self._priority[top])]
@@ -430,25 +446,45 @@ class EmpiricalBayesTrace(Learner):
         return n[classes], sums[classes], noise[classes]
 
     def _posterior(self, prior_mean: np.ndarray, slots: np.ndarray, tau2: float, sigma2: float,
-                   draws: np.ndarray | None, classes: np.ndarray | None = None) -> np.ndarray:
+                   draws: np.ndarray | None, classes: np.ndarray | None = None,
+                   evidence: tuple | None = None) -> np.ndarray:
         """Posterior means (``draws`` None) or draws of the values, given prior means; ``slots[i]``
         is the played slot of value ``i`` (-1: never played); ``classes`` (pooling) the class of
-        each value, whose played episodes all count for it."""
-        precision = np.full(prior_mean.shape, 1.0 / tau2)
+        each value, whose played episodes all count for it; ``evidence``: :meth:`_evidence` of
+        these, when already computed."""
+        mask, precision, term, root = self._evidence(slots, tau2, sigma2, classes) if evidence is None else evidence
         mean = prior_mean.copy()
+        if mask is not None:
+            mean[mask] = (prior_mean[mask] / tau2 + term) / precision[mask]
+        return mean if draws is None else mean + draws / root
+
+    def _evidence(self, slots: np.ndarray, tau2: float, sigma2: float, classes: np.ndarray | None) -> tuple:
+        """What the returns give every value's posterior, whatever its prior mean: ``(mask,
+        precision, term, sqrt(precision))``, the values with returns (None: none), every
+        value's precision ``1/τ² + n/σ_o²`` and ``Σ y / σ_o²`` of those in ``mask``."""
+        precision = np.full(slots.shape, 1.0 / tau2)
+        mask = term = None
         if classes is not None and self.counts.size:
             n, sums, own = self._pooled_evidence(slots, classes, sigma2)
-            seen = n > 0
-            precision[seen] = 1.0 / tau2 + n[seen] / own[seen]
-            mean[seen] = (prior_mean[seen] / tau2 + sums[seen] / own[seen]) / precision[seen]
-            return mean if draws is None else mean + draws / np.sqrt(precision)
-        played = slots >= 0
-        if played.any():
-            n = self.counts[slots[played]]
-            own = self.ordering_noise2(sigma2)[slots[played]]
-            precision[played] = 1.0 / tau2 + n / own
-            mean[played] = (prior_mean[played] / tau2 + self.sums[slots[played]] / own) / precision[played]
-        return mean if draws is None else mean + draws / np.sqrt(precision)
+            mask = n > 0
+            precision[mask] = 1.0 / tau2 + n[mask] / own[mask]
+            term = sums[mask] / own[mask]
+        else:
+            played = slots >= 0
+            if played.any():
+                n = self.counts[slots[played]]
+                own = self._own_noise2(sigma2)[slots[played]]
+                precision[played] = 1.0 / tau2 + n / own
+                mask, term = played, self.sums[slots[played]] / own
+        return mask, precision, term, np.sqrt(precision)
+
+    def _all_evidence(self, tau2: float, sigma2: float) -> tuple:
+        """:meth:`_evidence` of every ordering (enumerated), kept until the next learn():
+        greedy() and propose() read the same."""
+        if "evidence" not in self._cache:
+            self._cache["evidence"] = self._evidence(self._slots_all(), tau2, sigma2,
+                                                     self._classes(None) if self.pooling else None)
+        return self._cache["evidence"]
 
     def _slots_all(self) -> np.ndarray:
         """The played slot of every ordering (-1: never played), kept until the next learn()."""
@@ -468,7 +504,7 @@ class EmpiricalBayesTrace(Learner):
         if self.enumerated:
             prior = beta[0] + beta[1:] @ self._full_means()
             choice = self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, None,
-                                                self._classes(None) if self.pooling else None), None)
+                                                evidence=self._all_evidence(tau2, sigma2)), None)
         else:
             tables = self._mean_tables()
             candidates = self._candidates([self._oracle("zo", tables[0]), self._oracle("fo", tables[1])])
@@ -492,7 +528,7 @@ class EmpiricalBayesTrace(Learner):
             prior = beta[0] + beta[1:] @ self._predictions(None, drawn)
             draws = self.rng.standard_normal(self.n_orderings)
             return self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, draws,
-                                              self._classes(None) if self.pooling else None), None)
+                                              evidence=self._all_evidence(tau2, sigma2)), None)
         candidates = self._candidates([self._oracle("zo", drawn[0]), self._oracle("fo", drawn[1])])
         prior = beta[0] + beta[1:] @ self._predictions(candidates, drawn)
         draws = self.rng.standard_normal(candidates.shape[0])
@@ -513,7 +549,7 @@ class EmpiricalBayesTrace(Learner):
         if self.counts.size:  # before any return the fit has no intercept: no prediction to score
             error = float(reward) - self._prior_mean_of(ordering, beta)
             slot = self.played.get(ordering)
-            noise = self.fit()[2] if slot is None else float(self.ordering_noise2(self.fit()[2])[slot])
+            noise = self.fit()[2] if slot is None else float(self._own_noise2(self.fit()[2])[slot])
             self.errors = np.append(self.errors, error)[-ERROR_WINDOW:]
             self.error_noise = np.append(self.error_noise, noise)[-ERROR_WINDOW:]
         self.zo.learn(ordering, reward, info)
