@@ -250,3 +250,58 @@ def test_beyond_enumeration_the_candidates_classes_are_the_enumerated_ones(monke
     same = by_candidates[:, None] == by_candidates[None, :]
     np.testing.assert_array_equal(same, by_all[:, None] == by_all[None, :])
     run_learning(task, [large], episode_seed_table(3, 1, 5))  # and it learns on with them
+
+
+def test_cells_shared_between_learners_are_those_arbitrated_afresh():
+    """A pattern's cells are computed once per process and (n, m) and copied into each learner's
+    buffers (``_PatternCells``): they equal the cells of a fresh arbitration of the learner's own
+    patterns, in its first-seen order, whichever learner saw a pattern first."""
+    from ppssa_learners.trace.empirical_bayes import _PatternCells, _controllers
+
+    task = task_of("synthetic-state-feedback", {})
+    learners = [ppssa_learners.make("trace-eb", n_behaviors=5, seed=s) for s in range(3)]
+    run_learning(task, learners, episode_seed_table(2, 3, 12))
+    orderings = all_orderings(5)
+    for learner in learners:
+        ctrl, nxt, top = _controllers(orderings, learner.pattern_keys, 5)
+        below = np.take_along_axis(orderings, np.maximum(nxt, 0), axis=1)
+        np.testing.assert_array_equal(learner._cells.zo, np.where(ctrl >= 0, ctrl * 5 + top, 25))
+        np.testing.assert_array_equal(learner._cells.fo, np.where(ctrl >= 0, top * 6 + np.where(nxt >= 0, below + 1, 0), 30))
+        np.testing.assert_array_equal(learner._cells.top, top)
+    fresh = _PatternCells(orderings, 5)  # the buffers grow past their first capacity
+    for keys in np.array_split(np.arange(32, dtype=np.int64)[::-1], 5):
+        fresh.add(keys)
+    assert fresh.top.shape == (120, 32)
+    np.testing.assert_array_equal(fresh.top, _controllers(orderings, np.arange(32)[::-1], 5)[2])
+
+
+@pytest.mark.parametrize("pool", [True, False])
+def test_the_kept_evidence_gives_the_posteriors_computed_afresh(pool):
+    """greedy() and propose() share one computation of what the returns give each posterior
+    (``_all_evidence``): the posterior means and draws equal, bit for bit, the posterior written
+    out as the learner computed it before (the reference below)."""
+    task = make_task("lifting")
+    learner = ppssa_learners.make("trace-eb", n_behaviors=5, seed=1, pool=pool)
+    run_learning(task, [learner], episode_seed_table(4, 1, 25))
+    beta, tau2, sigma2 = learner.fit()
+    prior = beta[0] + beta[1:] @ learner._full_means()
+    draws = np.random.default_rng(0).standard_normal(prior.size)
+    slots = np.array(learner._slots_all())
+
+    def reference(d):
+        precision, mean = np.full(prior.shape, 1.0 / tau2), prior.copy()
+        if learner.pooling:
+            n, sums, own = learner._pooled_evidence(slots, learner._classes(None), sigma2)
+            seen = n > 0
+            precision[seen] = 1.0 / tau2 + n[seen] / own[seen]
+            mean[seen] = (prior[seen] / tau2 + sums[seen] / own[seen]) / precision[seen]
+        else:
+            played = slots >= 0
+            own = learner.ordering_noise2(sigma2)[slots[played]]
+            precision[played] = 1.0 / tau2 + learner.counts[slots[played]] / own
+            mean[played] = (prior[played] / tau2 + learner.sums[slots[played]] / own) / precision[played]
+        return mean if d is None else mean + d / np.sqrt(precision)
+
+    for d in (None, draws):
+        kept = learner._posterior(prior, slots, tau2, sigma2, d, evidence=learner._all_evidence(tau2, sigma2))
+        assert kept.tobytes() == reference(d).tobytes()
