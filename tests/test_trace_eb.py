@@ -268,7 +268,7 @@ def test_cells_shared_between_learners_are_those_arbitrated_afresh():
         np.testing.assert_array_equal(learner._cells.zo, np.where(ctrl >= 0, ctrl * 5 + top, 25))
         np.testing.assert_array_equal(learner._cells.fo, np.where(ctrl >= 0, top * 6 + np.where(nxt >= 0, below + 1, 0), 30))
         np.testing.assert_array_equal(learner._cells.top, top)
-    fresh = _PatternCells(orderings, 5)  # the buffers grow past their first capacity
+    fresh = _PatternCells(orderings, 5)  # patterns added in batches, in another order
     for keys in np.array_split(np.arange(32, dtype=np.int64)[::-1], 5):
         fresh.add(keys)
     assert fresh.top.shape == (120, 32)

@@ -128,8 +128,7 @@ class _PatternCells:
     the linear maps ``W(T)`` of (11) and weighted (22), kept as indices so that an ordering's
     score under a table ``V`` is ``Σ_s p(s) V[cell(T, s)]``, one gather. Patterns are added as
     they are first seen (a pattern's columns are a function of the pattern alone: they are
-    computed once per process and ``(n, m)``, for every learner, and kept in buffers with spare
-    columns, so that a new pattern costs neither an arbitration nor a copy of the others)."""
+    computed once per process and ``(n, m)``, for every learner, and copied in)."""
 
     #: (n, m) -> pattern key -> its (zo, fo, top) columns, (K,) each
     _arbitrated: dict[tuple[int, int], dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
@@ -137,19 +136,16 @@ class _PatternCells:
     def __init__(self, orderings: np.ndarray, n: int) -> None:
         self.orderings, self.n = orderings, n
         self.m = orderings.shape[1]
-        self.size = 0
-        self._buffers = [np.zeros((orderings.shape[0], 0), dtype=dtype) for dtype in (np.int32, np.int32, np.int8)]
-
-    # (K, U) views: the ZO and FO cells and the controlling behaviour (-1 none) in each pattern seen
-    zo = property(lambda self: self._buffers[0][:, :self.size])
-    fo = property(lambda self: self._buffers[1][:, :self.size])
-    top = property(lambda self: self._buffers[2][:, :self.size])
+        self.zo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
+        self.fo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
+        self.top = np.zeros((orderings.shape[0], 0), dtype=np.int8)  # controlling behaviour, -1 none
 
     def add(self, keys: np.ndarray) -> None:
         if keys.size == 0:
             return
         known = self._arbitrated.setdefault((self.n, self.m), {})
-        new = [k for k in dict.fromkeys(np.asarray(keys).tolist()) if k not in known]
+        keys = np.asarray(keys).tolist()
+        new = [k for k in dict.fromkeys(keys) if k not in known]
         if new:
             ctrl, nxt, top = _controllers(self.orderings, np.array(new, dtype=np.int64), self.n)  # (K, U_new)
             below = np.take_along_axis(self.orderings, np.maximum(nxt, 0), axis=1)
@@ -159,22 +155,15 @@ class _PatternCells:
             top = top.astype(np.int8)
             for j, k in enumerate(new):
                 known[k] = (zo[:, j].copy(), fo[:, j].copy(), top[:, j].copy())
-        if self.size + keys.size > self._buffers[0].shape[1]:
-            capacity = max(2 * self._buffers[0].shape[1], self.size + keys.size, 8)
-            for i, old in enumerate(self._buffers):
-                grown = np.zeros((old.shape[0], capacity), dtype=old.dtype)
-                grown[:, :self.size] = old[:, :self.size]
-                self._buffers[i] = grown
-        for j, k in enumerate(np.asarray(keys).tolist()):
-            for buffer, column in zip(self._buffers, known[k]):
-                buffer[:, self.size + j] = column
-        self.size += keys.size
+        # C-ordered (K, U) arrays, as the gather of score() and the classes read them best
+        columns = [known[k] for k in keys]
+        self.zo = np.concatenate([self.zo, np.stack([c[0] for c in columns], axis=1)], axis=1)
+        self.fo = np.concatenate([self.fo, np.stack([c[1] for c in columns], axis=1)], axis=1)
+        self.top = np.concatenate([self.top, np.stack([c[2] for c in columns], axis=1)], axis=1)
 
     @staticmethod
     def score(cells: np.ndarray, table: np.ndarray, probs: np.ndarray) -> np.ndarray:
         flat = np.concatenate([np.asarray(table, dtype=np.float64).ravel(), [0.0]])
-        # the gather is C-ordered also from a view of the buffers (never F-ordered): the product
-        # then sums as on the unbuffered cells
         return flat[cells] @ probs
 
 
