@@ -653,7 +653,7 @@ class _CandidateLayers:
         self.candidates, self.n = candidates, n
         self.column: dict[int, int] = {}  # pattern key -> its column
         self.cells: dict[tuple[str, tuple[int, ...]], np.ndarray] = {}  # _credited_cells, by (table, ordering)
-        empty = np.zeros((candidates.shape[0], 0), dtype=np.int64)
+        empty = np.zeros((candidates.shape[0], 0), dtype=np.int32)  # int32: every index fits
         self.ctrl, self.top, self.entry = empty, empty, empty
 
     def at(self, keys: np.ndarray) -> np.ndarray:
@@ -667,9 +667,9 @@ class _CandidateLayers:
             below = np.where(nxt >= 0, np.take_along_axis(self.candidates, np.maximum(nxt, 0), axis=1) + 1, 0)
             entry = np.where(ctrl >= 0, top * (self.n + 1) + below, -1)
             self.column.update((k, self.ctrl.shape[1] + i) for i, k in enumerate(new))
-            self.ctrl = np.concatenate([self.ctrl, ctrl.astype(np.int64)], axis=1)
-            self.top = np.concatenate([self.top, top.astype(np.int64)], axis=1)
-            self.entry = np.concatenate([self.entry, entry.astype(np.int64)], axis=1)
+            self.ctrl = np.concatenate([self.ctrl, ctrl.astype(np.int32)], axis=1)
+            self.top = np.concatenate([self.top, top.astype(np.int32)], axis=1)
+            self.entry = np.concatenate([self.entry, entry.astype(np.int32)], axis=1)
         return np.array([self.column[k] for k in keys], dtype=np.int64)
 
 
