@@ -305,3 +305,15 @@ def test_the_kept_evidence_gives_the_posteriors_computed_afresh(pool):
     for d in (None, draws):
         kept = learner._posterior(prior, slots, tau2, sigma2, d, evidence=learner._all_evidence(tau2, sigma2))
         assert kept.tobytes() == reference(d).tobytes()
+
+
+def test_the_median_of_the_errors_is_numpys_bit_for_bit():
+    """τ²'s robust scale reads the median of the squared errors by a partition
+    (``empirical_bayes._median``): the same float as ``np.median``, odd and even sizes, ties
+    included."""
+    rng = np.random.default_rng(0)
+    for size in list(range(1, 52)) * 40:
+        values = rng.standard_normal(size) ** 2 * 10.0 ** rng.uniform(-6, 6)
+        if rng.random() < 0.3:
+            values = np.round(values, 1)  # ties
+        assert np.float64(empirical_bayes._median(values)).tobytes() == np.float64(np.median(values)).tobytes()

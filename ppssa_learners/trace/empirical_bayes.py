@@ -270,9 +270,18 @@ class EmpiricalBayesTrace(Learner):
 
     def noise2(self) -> float:
         """``σ²``: pooled within-ordering variance with :data:`NOISE_PSEUDO` pseudo-episodes at ``s²``."""
-        within = float(np.sum(np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)))
+        within = float(np.sum(self._within()))
         dof = float(self.counts.sum() - self.counts.size)
-        return (within + NOISE_PSEUDO * self._spread2()) / (dof + NOISE_PSEUDO)
+        return (within + NOISE_PSEUDO * self._spread2_kept()) / (dof + NOISE_PSEUDO)
+
+    def _within(self) -> np.ndarray:
+        """Every played ordering's within sum of squares ``Σ y² - (Σ y)²/n`` (at least 0), kept
+        until the next learn() (σ² and every σ_o² read it); read-only."""
+        if "within" not in self._cache:
+            within = np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)
+            within.setflags(write=False)
+            self._cache["within"] = within
+        return self._cache["within"]
 
     def _own_noise2(self, sigma2: float) -> np.ndarray:
         """:meth:`ordering_noise2`, kept until the next learn() (the fit, the posteriors and
@@ -296,8 +305,7 @@ class EmpiricalBayesTrace(Learner):
         ordering's returns spread far more than a safe one's)."""
         if not HETEROSCEDASTIC:
             return np.full(self.counts.size, sigma2)
-        within = np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)
-        return (within + OWN_NOISE_PSEUDO * sigma2) / (self.counts - 1 + OWN_NOISE_PSEUDO)
+        return (self._within() + OWN_NOISE_PSEUDO * sigma2) / (self.counts - 1 + OWN_NOISE_PSEUDO)
 
     def _predictions(self, candidates: np.ndarray | None, tables: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """(2, K) ZO and FO predictions of every candidate (all orderings when enumerated)."""
@@ -337,9 +345,9 @@ class EmpiricalBayesTrace(Learner):
         if count == 0:
             excess = 0.0
         elif TAU_READING == "median":
-            excess = float(np.median(self.errors ** 2)) / 0.4549364231195724 - noise
+            excess = _median(self.errors ** 2) / 0.4549364231195724 - noise
         elif TAU_READING == "winsorised":
-            robust = float(np.median(self.errors ** 2)) / 0.4549364231195724
+            robust = _median(self.errors ** 2) / 0.4549364231195724
             capped = np.minimum(self.errors ** 2, WINSOR ** 2 * robust)
             excess = float(np.mean(capped)) - noise
             if TAU_LCB > 0 and count > 1:  # only the model error the errors show beyond their own spread
@@ -648,6 +656,16 @@ class EmpiricalBayesTrace(Learner):
         self.pattern_keys, self.pattern_counts = keys, pattern_counts
         self.errors, self.error_noise = errors, error_noise
         self._setup_candidates()
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of finite values, without its generic machinery: the middle order statistic,
+    or the mean of the two middle ones (``(a + b) / 2``, what ``np.mean`` of two gives)."""
+    half = values.size // 2
+    if values.size % 2:
+        return float(np.partition(values, half)[half])
+    low, high = np.partition(values, (half - 1, half))[half - 1:half + 1]
+    return float((low + high) / 2.0)
 
 
 _ORDERING_INDEX: dict[tuple[int, int], dict[tuple[int, ...], int]] = {}
