@@ -79,7 +79,7 @@ from typing import Any
 
 import numpy as np
 
-from ppssa_envs.core.orderings import all_orderings, encode
+from ppssa_envs.core.orderings import all_orderings
 from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
 from ppssa_envs.core.validation import check_array, check_int, check_number
 from ppssa_learners.common.base import Learner
@@ -117,6 +117,9 @@ TAU_LCB = 0.0
 HETEROSCEDASTIC = True
 #: pseudo-episodes at the pooled σ² of each ordering's own noise estimate
 OWN_NOISE_PSEUDO = 3.0
+#: the slopes' prior in the fit's normal equations: precision matrix and precision × mean
+_PRIOR_PRECISION = np.diag([0.0, SLOPE_PRIOR_PRECISION, SLOPE_PRIOR_PRECISION])
+_PRIOR_TERM = _PRIOR_PRECISION @ np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
 
 
 class _PatternCells:
@@ -124,7 +127,11 @@ class _PatternCells:
     record in that pattern credits under the ordering (``-1`` → a zero cell appended at the end):
     the linear maps ``W(T)`` of (11) and weighted (22), kept as indices so that an ordering's
     score under a table ``V`` is ``Σ_s p(s) V[cell(T, s)]``, one gather. Patterns are added as
-    they are first seen (arbitration runs once per ordering and new pattern)."""
+    they are first seen (a pattern's columns are a function of the pattern alone: they are
+    computed once per process and ``(n, m)``, for every learner, and copied in)."""
+
+    #: (n, m) -> pattern key -> its (zo, fo, top) columns, (K,) each
+    _arbitrated: dict[tuple[int, int], dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
 
     def __init__(self, orderings: np.ndarray, n: int) -> None:
         self.orderings, self.n = orderings, n
@@ -136,13 +143,23 @@ class _PatternCells:
     def add(self, keys: np.ndarray) -> None:
         if keys.size == 0:
             return
-        ctrl, nxt, top = _controllers(self.orderings, keys, self.n)  # (K, U_new)
-        below = np.take_along_axis(self.orderings, np.maximum(nxt, 0), axis=1)
-        zo = np.where(ctrl >= 0, ctrl * self.n + top, self.m * self.n)
-        fo = np.where(ctrl >= 0, top * (self.n + 1) + np.where(nxt >= 0, below + 1, 0), self.n * (self.n + 1))
-        self.zo = np.concatenate([self.zo, zo.astype(np.int32)], axis=1)
-        self.fo = np.concatenate([self.fo, fo.astype(np.int32)], axis=1)
-        self.top = np.concatenate([self.top, top.astype(np.int8)], axis=1)
+        known = self._arbitrated.setdefault((self.n, self.m), {})
+        keys = np.asarray(keys).tolist()
+        new = [k for k in dict.fromkeys(keys) if k not in known]
+        if new:
+            ctrl, nxt, top = _controllers(self.orderings, np.array(new, dtype=np.int64), self.n)  # (K, U_new)
+            below = np.take_along_axis(self.orderings, np.maximum(nxt, 0), axis=1)
+            zo = np.where(ctrl >= 0, ctrl * self.n + top, self.m * self.n).astype(np.int32)
+            fo = np.where(ctrl >= 0, top * (self.n + 1) + np.where(nxt >= 0, below + 1, 0),
+                          self.n * (self.n + 1)).astype(np.int32)
+            top = top.astype(np.int8)
+            for j, k in enumerate(new):
+                known[k] = (zo[:, j].copy(), fo[:, j].copy(), top[:, j].copy())
+        # C-ordered (K, U) arrays, as the gather of score() and the classes read them best
+        columns = [known[k] for k in keys]
+        self.zo = np.concatenate([self.zo, np.stack([c[0] for c in columns], axis=1)], axis=1)
+        self.fo = np.concatenate([self.fo, np.stack([c[1] for c in columns], axis=1)], axis=1)
+        self.top = np.concatenate([self.top, np.stack([c[2] for c in columns], axis=1)], axis=1)
 
     @staticmethod
     def score(cells: np.ndarray, table: np.ndarray, probs: np.ndarray) -> np.ndarray:
@@ -233,6 +250,8 @@ class EmpiricalBayesTrace(Learner):
             if self.ties == "random":
                 self._priority = np.random.default_rng(self.tie_seed).permutation(self.n_orderings)
         self._cache: dict[str, Any] = {}
+        self._played_codes = np.zeros(0, dtype=np.int64)  # _played_index, as far as computed
+        self._pattern_index: tuple[np.ndarray, dict[int, int]] | None = None  # (pattern_keys, key -> position)
 
     # ------------------------------------------------------------------ statistics
     def pattern_probs(self) -> np.ndarray:
@@ -251,9 +270,34 @@ class EmpiricalBayesTrace(Learner):
 
     def noise2(self) -> float:
         """``σ²``: pooled within-ordering variance with :data:`NOISE_PSEUDO` pseudo-episodes at ``s²``."""
-        within = float(np.sum(np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)))
+        within = float(np.sum(self._within()))
         dof = float(self.counts.sum() - self.counts.size)
-        return (within + NOISE_PSEUDO * self._spread2()) / (dof + NOISE_PSEUDO)
+        return (within + NOISE_PSEUDO * self._spread2_kept()) / (dof + NOISE_PSEUDO)
+
+    def _within(self) -> np.ndarray:
+        """Every played ordering's within sum of squares ``Σ y² - (Σ y)²/n`` (at least 0), kept
+        until the next learn() (σ² and every σ_o² read it); read-only."""
+        if "within" not in self._cache:
+            within = np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)
+            within.setflags(write=False)
+            self._cache["within"] = within
+        return self._cache["within"]
+
+    def _own_noise2(self, sigma2: float) -> np.ndarray:
+        """:meth:`ordering_noise2`, kept until the next learn() (the fit, the posteriors and
+        learn() read it at the fit's σ²); read-only."""
+        cached = self._cache.get("own_noise2")
+        if cached is None or cached[0] != sigma2:
+            noise = self.ordering_noise2(sigma2)
+            noise.setflags(write=False)
+            cached = self._cache["own_noise2"] = (sigma2, noise)
+        return cached[1]
+
+    def _spread2_kept(self) -> float:
+        """:meth:`_spread2`, kept until the next learn()."""
+        if "spread2" not in self._cache:
+            self._cache["spread2"] = self._spread2()
+        return self._cache["spread2"]
 
     def ordering_noise2(self, sigma2: float) -> np.ndarray:
         """``σ_o²`` of every played ordering: its own within variance with :data:`OWN_NOISE_PSEUDO`
@@ -261,8 +305,7 @@ class EmpiricalBayesTrace(Learner):
         ordering's returns spread far more than a safe one's)."""
         if not HETEROSCEDASTIC:
             return np.full(self.counts.size, sigma2)
-        within = np.maximum(self.squares - self.sums ** 2 / np.maximum(self.counts, 1), 0.0)
-        return (within + OWN_NOISE_PSEUDO * sigma2) / (self.counts - 1 + OWN_NOISE_PSEUDO)
+        return (self._within() + OWN_NOISE_PSEUDO * sigma2) / (self.counts - 1 + OWN_NOISE_PSEUDO)
 
     def _predictions(self, candidates: np.ndarray | None, tables: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """(2, K) ZO and FO predictions of every candidate (all orderings when enumerated)."""
@@ -279,24 +322,21 @@ class EmpiricalBayesTrace(Learner):
         if "fit" in self._cache:
             return self._cache["fit"]
         sigma2 = self.noise2()
-        spread2 = self._spread2()
+        spread2 = self._spread2_kept()
         beta = np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
         tau2_prior = (self.tau0 ** 2) * spread2
         tau2 = tau2_prior if self.tau2_last is None else self.tau2_last
         k = self.counts.size
         if k:
-            played = np.array(self.played_orderings, dtype=np.int64)
             if self.enumerated:
                 x = self._full_means()[:, self._played_index()].T
             else:
-                x = self._predictions(played, self._mean_tables()).T
+                x = self._predictions(np.array(self.played_orderings, dtype=np.int64), self._mean_tables()).T
             y = self.sums / self.counts
             design = np.column_stack([np.ones(k), x])
-            weights = 1.0 / (tau2 + self.ordering_noise2(sigma2) / self.counts)
-            prior = np.diag([0.0, SLOPE_PRIOR_PRECISION, SLOPE_PRIOR_PRECISION])
-            prior_mean = np.array([0.0, SLOPE_PRIOR_MEAN, SLOPE_PRIOR_MEAN])
-            gram = design.T @ (weights[:, None] * design) + prior
-            beta = np.linalg.solve(gram, design.T @ (weights * y) + prior @ prior_mean)
+            weights = 1.0 / (tau2 + self._own_noise2(sigma2) / self.counts)
+            gram = design.T @ (weights[:, None] * design) + _PRIOR_PRECISION
+            beta = np.linalg.solve(gram, design.T @ (weights * y) + _PRIOR_TERM)
         # empirical Bayes on the prequential errors: each episode's return against the prior mean
         # the fit gave its ordering before the episode (in-sample residuals would understate the
         # models' error: their tables are credited from exactly these episodes)
@@ -305,9 +345,9 @@ class EmpiricalBayesTrace(Learner):
         if count == 0:
             excess = 0.0
         elif TAU_READING == "median":
-            excess = float(np.median(self.errors ** 2)) / 0.4549364231195724 - noise
+            excess = _median(self.errors ** 2) / 0.4549364231195724 - noise
         elif TAU_READING == "winsorised":
-            robust = float(np.median(self.errors ** 2)) / 0.4549364231195724
+            robust = _median(self.errors ** 2) / 0.4549364231195724
             capped = np.minimum(self.errors ** 2, WINSOR ** 2 * robust)
             excess = float(np.mean(capped)) - noise
             if TAU_LCB > 0 and count > 1:  # only the model error the errors show beyond their own spread
@@ -328,12 +368,22 @@ class EmpiricalBayesTrace(Learner):
         return self._cache["full"]
 
     def _played_index(self) -> np.ndarray:
-        return np.array([encode(o, self.n_behaviors) for o in self.played_orderings], dtype=np.int64)
+        """The index of every played ordering among all (enumerated), in slot order: extended as
+        orderings are first played, not re-encoded at every fit and proposal."""
+        known = self._played_codes.size
+        if known < len(self.played_orderings):
+            new = [self._index_of(o) for o in self.played_orderings[known:]]
+            self._played_codes = np.concatenate([self._played_codes, np.array(new, dtype=np.int64)])
+        return self._played_codes
+
+    def _index_of(self, ordering: tuple[int, ...]) -> int:
+        """``encode(ordering)`` of a checked ordering (enumerated), by a table kept per ``(n, m)``."""
+        return _ordering_index(self.n_behaviors, self.n_layers, self._cells.orderings)[ordering]
 
     def _prior_mean_of(self, ordering: tuple[int, ...], beta: np.ndarray) -> float:
         """``m(o)`` under the model means and the fit ``beta``."""
         if self.enumerated:
-            return float(beta[0] + beta[1:] @ self._full_means()[:, encode(ordering, self.n_behaviors)])
+            return float(beta[0] + beta[1:] @ self._full_means()[:, self._index_of(ordering)])
         if self.pattern_keys.size == 0:
             return float(beta[0])
         x = self._predictions(np.array([ordering], dtype=np.int64), self._mean_tables())[:, 0]
@@ -349,7 +399,7 @@ class EmpiricalBayesTrace(Learner):
 
     def _best(self, values: np.ndarray, candidates: np.ndarray | None) -> tuple[int, ...]:
         """The argmax of ``values``; ties within tolerance by the random priority (or index)."""
-        tolerance = TIE_TOLERANCE * math.sqrt(self._spread2())
+        tolerance = TIE_TOLERANCE * math.sqrt(self._spread2_kept())
         top = np.flatnonzero(values >= values.max() - tolerance)
         if candidates is None:
             pick = top[0] if self._priority is None else top[np.argmin(self._priority[top])]
@@ -393,31 +443,55 @@ class EmpiricalBayesTrace(Learner):
         return n[classes], sums[classes], noise[classes]
 
     def _posterior(self, prior_mean: np.ndarray, slots: np.ndarray, tau2: float, sigma2: float,
-                   draws: np.ndarray | None, classes: np.ndarray | None = None) -> np.ndarray:
+                   draws: np.ndarray | None, classes: np.ndarray | None = None,
+                   evidence: tuple | None = None) -> np.ndarray:
         """Posterior means (``draws`` None) or draws of the values, given prior means; ``slots[i]``
         is the played slot of value ``i`` (-1: never played); ``classes`` (pooling) the class of
-        each value, whose played episodes all count for it."""
-        precision = np.full(prior_mean.shape, 1.0 / tau2)
+        each value, whose played episodes all count for it; ``evidence``: :meth:`_evidence` of
+        these, when already computed."""
+        mask, precision, term, root = self._evidence(slots, tau2, sigma2, classes) if evidence is None else evidence
         mean = prior_mean.copy()
+        if mask is not None:
+            mean[mask] = (prior_mean[mask] / tau2 + term) / precision[mask]
+        return mean if draws is None else mean + draws / root
+
+    def _evidence(self, slots: np.ndarray, tau2: float, sigma2: float, classes: np.ndarray | None) -> tuple:
+        """What the returns give every value's posterior, whatever its prior mean: ``(mask,
+        precision, term, sqrt(precision))``, the values with returns (None: none), every
+        value's precision ``1/τ² + n/σ_o²`` and ``Σ y / σ_o²`` of those in ``mask``."""
+        precision = np.full(slots.shape, 1.0 / tau2)
+        mask = term = None
         if classes is not None and self.counts.size:
             n, sums, own = self._pooled_evidence(slots, classes, sigma2)
-            seen = n > 0
-            precision[seen] = 1.0 / tau2 + n[seen] / own[seen]
-            mean[seen] = (prior_mean[seen] / tau2 + sums[seen] / own[seen]) / precision[seen]
-            return mean if draws is None else mean + draws / np.sqrt(precision)
-        played = slots >= 0
-        if played.any():
-            n = self.counts[slots[played]]
-            own = self.ordering_noise2(sigma2)[slots[played]]
-            precision[played] = 1.0 / tau2 + n / own
-            mean[played] = (prior_mean[played] / tau2 + self.sums[slots[played]] / own) / precision[played]
-        return mean if draws is None else mean + draws / np.sqrt(precision)
+            mask = n > 0
+            precision[mask] = 1.0 / tau2 + n[mask] / own[mask]
+            term = sums[mask] / own[mask]
+        else:
+            played = slots >= 0
+            if played.any():
+                n = self.counts[slots[played]]
+                own = self._own_noise2(sigma2)[slots[played]]
+                precision[played] = 1.0 / tau2 + n / own
+                mask, term = played, self.sums[slots[played]] / own
+        return mask, precision, term, np.sqrt(precision)
+
+    def _all_evidence(self, tau2: float, sigma2: float) -> tuple:
+        """:meth:`_evidence` of every ordering (enumerated), kept until the next learn():
+        greedy() and propose() read the same."""
+        if "evidence" not in self._cache:
+            self._cache["evidence"] = self._evidence(self._slots_all(), tau2, sigma2,
+                                                     self._classes(None) if self.pooling else None)
+        return self._cache["evidence"]
 
     def _slots_all(self) -> np.ndarray:
-        slots = np.full(self.n_orderings, -1, dtype=np.int64)
-        if self.counts.size:
-            slots[self._played_index()] = np.arange(self.counts.size)
-        return slots
+        """The played slot of every ordering (-1: never played), kept until the next learn()."""
+        if "slots" not in self._cache:
+            slots = np.full(self.n_orderings, -1, dtype=np.int64)
+            if self.counts.size:
+                slots[self._played_index()] = np.arange(self.counts.size)
+            slots.setflags(write=False)
+            self._cache["slots"] = slots
+        return self._cache["slots"]
 
     # ------------------------------------------------------------------ Learner
     def greedy(self) -> tuple[int, ...]:
@@ -427,7 +501,7 @@ class EmpiricalBayesTrace(Learner):
         if self.enumerated:
             prior = beta[0] + beta[1:] @ self._full_means()
             choice = self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, None,
-                                                self._classes(None) if self.pooling else None), None)
+                                                evidence=self._all_evidence(tau2, sigma2)), None)
         else:
             tables = self._mean_tables()
             candidates = self._candidates([self._oracle("zo", tables[0]), self._oracle("fo", tables[1])])
@@ -451,7 +525,7 @@ class EmpiricalBayesTrace(Learner):
             prior = beta[0] + beta[1:] @ self._predictions(None, drawn)
             draws = self.rng.standard_normal(self.n_orderings)
             return self._best(self._posterior(prior, self._slots_all(), tau2, sigma2, draws,
-                                              self._classes(None) if self.pooling else None), None)
+                                              evidence=self._all_evidence(tau2, sigma2)), None)
         candidates = self._candidates([self._oracle("zo", drawn[0]), self._oracle("fo", drawn[1])])
         prior = beta[0] + beta[1:] @ self._predictions(candidates, drawn)
         draws = self.rng.standard_normal(candidates.shape[0])
@@ -472,7 +546,7 @@ class EmpiricalBayesTrace(Learner):
         if self.counts.size:  # before any return the fit has no intercept: no prediction to score
             error = float(reward) - self._prior_mean_of(ordering, beta)
             slot = self.played.get(ordering)
-            noise = self.fit()[2] if slot is None else float(self.ordering_noise2(self.fit()[2])[slot])
+            noise = self.fit()[2] if slot is None else float(self._own_noise2(self.fit()[2])[slot])
             self.errors = np.append(self.errors, error)[-ERROR_WINDOW:]
             self.error_noise = np.append(self.error_noise, noise)[-ERROR_WINDOW:]
         self.zo.learn(ordering, reward, info)
@@ -482,15 +556,19 @@ class EmpiricalBayesTrace(Learner):
             last = trace.active[-1].reshape(-1, self.n_behaviors)
             active = np.concatenate([active, np.tile(last, (trace.lost_reward.size, 1))])
         keys, counts = np.unique(activation_patterns(active), return_counts=True)
-        known = {int(k): i for i, k in enumerate(self.pattern_keys)}
-        new = np.array([k for k in keys if int(k) not in known], dtype=np.int64)
+        if self._pattern_index is None or self._pattern_index[0] is not self.pattern_keys:
+            self._pattern_index = (self.pattern_keys, {k: i for i, k in enumerate(self.pattern_keys.tolist())})
+        index = self._pattern_index[1]
+        keys_list = keys.tolist()
+        new = np.array([k for k in keys_list if k not in index], dtype=np.int64)
         if new.size:
+            index.update((k, self.pattern_keys.size + i) for i, k in enumerate(new.tolist()))
             self.pattern_keys = np.concatenate([self.pattern_keys, new])
             self.pattern_counts = np.concatenate([self.pattern_counts, np.zeros(new.size, dtype=np.int64)])
+            self._pattern_index = (self.pattern_keys, index)
             if self._cells is not None:
                 self._cells.add(new)
-        index = {int(k): i for i, k in enumerate(self.pattern_keys)}
-        self.pattern_counts[[index[int(k)] for k in keys]] += counts
+        self.pattern_counts[[index[k] for k in keys_list]] += counts
         slot = self.played.get(ordering)
         if slot is None:
             slot = self.played[ordering] = len(self.played_orderings)
@@ -578,6 +656,27 @@ class EmpiricalBayesTrace(Learner):
         self.pattern_keys, self.pattern_counts = keys, pattern_counts
         self.errors, self.error_noise = errors, error_noise
         self._setup_candidates()
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median`` of finite values, without its generic machinery: the middle order statistic,
+    or the mean of the two middle ones (``(a + b) / 2``, what ``np.mean`` of two gives)."""
+    half = values.size // 2
+    if values.size % 2:
+        return float(np.partition(values, half)[half])
+    low, high = np.partition(values, (half - 1, half))[half - 1:half + 1]
+    return float((low + high) / 2.0)
+
+
+_ORDERING_INDEX: dict[tuple[int, int], dict[tuple[int, ...], int]] = {}
+
+
+def _ordering_index(n: int, m: int, orderings: np.ndarray) -> dict[tuple[int, ...], int]:
+    """ordering -> its index among ``orderings`` = ``all_orderings(n, m)`` (what ``encode`` gives),
+    built once per ``(n, m)``."""
+    if (n, m) not in _ORDERING_INDEX:
+        _ORDERING_INDEX[(n, m)] = {tuple(o): i for i, o in enumerate(orderings.tolist())}
+    return _ORDERING_INDEX[(n, m)]
 
 
 def _check_generator_state(name: str, state: Any) -> None:
