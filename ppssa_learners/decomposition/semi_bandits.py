@@ -172,8 +172,10 @@ class SemiBandit(DecompositionLearner):
             return self._select()
 
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
-        super().learn(ordering, reward, info)  # validates, credits the cells as ZO/FO do
-        self._add_rewards(Trace.from_mapping(self.check_ordering(ordering), info["trace"]))
+        ordering = self.check_episode(ordering, reward, info)
+        trace = self.episode_trace(ordering, info)  # read once, for the cells and the rewards
+        self._credit(ordering, trace)  # the cells, as ZO/FO credit them
+        self._add_rewards(trace)
 
     # ------------------------------------------------------------------ state
     def options(self) -> dict[str, Any]:

@@ -173,7 +173,10 @@ class DecompositionLearner(Learner):
 
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         ordering = self.check_episode(ordering, reward, info)
-        trace = self.episode_trace(ordering, info)
+        self._credit(ordering, self.episode_trace(ordering, info))
+
+    def _credit(self, ordering: tuple[int, ...], trace: Trace) -> None:
+        """The update (13)/(23)/(24) and the activation statistics of one checked episode."""
         step_entries = self._entries(ordering, trace)  # (steps, robots)
         entries = step_entries.ravel()  # records in time order, then robot
         rewards = trace.reward.ravel()
@@ -203,7 +206,7 @@ class DecompositionLearner(Learner):
     #: :class:`~ppssa_learners.decomposition.batched.DecompositionBatch` (a subclass must opt in
     #: itself: the batch does what this class's learn / propose / greedy do, not an override's)
     batched_form = False
-    batch_methods = ("propose", "greedy", "learn", "_select", "scores", "objective", "_entries", "tie_priority",
+    batch_methods = ("propose", "greedy", "learn", "_credit", "_select", "scores", "objective", "_entries", "tie_priority",
                      "check_episode", "episode_trace", "reward_std", "shrunk_means", "proposal_values",
                      "_add_rewards", "_table")
 
