@@ -32,11 +32,23 @@ class ActivationStats:
 
     def add(self, active: np.ndarray, controlling: np.ndarray) -> None:
         ctrl = controlling[controlling >= 0]
-        self.layer_counts += np.bincount(ctrl, minlength=self.n_layers)
         keys, counts = np.unique(activation_patterns(active.reshape(-1, self.n_behaviors)), return_counts=True)
-        merged = np.union1d(self.pattern_keys, keys)
+        self.add_counts(np.bincount(ctrl, minlength=self.n_layers), keys, counts)
+
+    def add_counts(self, layer_counts: np.ndarray, keys: np.ndarray, counts: np.ndarray) -> None:
+        """Add records already counted: ``layer_counts`` (m,) and ``counts`` of the sorted, distinct
+        pattern ``keys`` (what :meth:`add` counts from a trace; a learner that has them adds them)."""
+        self.layer_counts += layer_counts
+        known = self.pattern_keys
+        at = np.searchsorted(known, keys)
+        if at.size == 0 or (at[-1] < known.size and np.array_equal(known[at], keys)):  # no new pattern
+            total = self.pattern_counts.copy()
+            total[at] += counts
+            self.pattern_counts = total
+            return
+        merged = np.union1d(known, keys)
         total = np.zeros(merged.size, dtype=np.int64)
-        total[np.searchsorted(merged, self.pattern_keys)] += self.pattern_counts
+        total[np.searchsorted(merged, known)] += self.pattern_counts
         total[np.searchsorted(merged, keys)] += counts
         self.pattern_keys, self.pattern_counts = merged, total
 

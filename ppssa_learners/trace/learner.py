@@ -479,20 +479,7 @@ class TraceLearner(Learner):
             last_ctrl = flat_ctrl[-robots:]
             layers = layers + lost * np.bincount(last_ctrl[last_ctrl >= 0], minlength=self.n_layers)
             counts = counts + lost * np.bincount(np.searchsorted(keys, codes[-robots:]), minlength=keys.size)
-        stats = self.stats
-        stats.layer_counts += layers
-        known = stats.pattern_keys
-        at = np.searchsorted(known, keys)
-        if at.size == 0 or (at[-1] < known.size and np.array_equal(known[at], keys)):  # no new pattern
-            total = stats.pattern_counts.copy()
-            total[at] += counts
-            stats.pattern_counts = total
-        else:  # ActivationStats.add's merge
-            merged = np.union1d(known, keys)
-            total = np.zeros(merged.size, dtype=np.int64)
-            total[np.searchsorted(merged, known)] += stats.pattern_counts
-            total[np.searchsorted(merged, keys)] += counts
-            stats.pattern_keys, stats.pattern_counts = merged, total
+        self.stats.add_counts(layers, keys, counts)
         return keys, first
 
     def _add_return(self, ordering: tuple[int, ...], reward: float, trace: Trace, keys: np.ndarray,
