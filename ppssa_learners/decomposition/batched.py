@@ -30,7 +30,7 @@ import numpy as np
 from ppssa_envs.core.ppssa import activation_patterns
 from ppssa_learners.common.batch import LearnerBatch, best_indices, enumerated_rule
 from ppssa_learners.decomposition.exploration import random_change
-from ppssa_learners.decomposition.updates import learning_rate, update_values
+from ppssa_learners.decomposition.updates import credited_cells, learning_rate, update_values
 
 __all__ = ["DecompositionBatch", "rule_of"]
 
@@ -136,17 +136,9 @@ class DecompositionBatch(LearnerBatch):
         """Flat table entry credited by every record (G, H, robots), -1 none: the learners'
         ``_entries`` under each run's ordering, read from a per-run table of the ``(controlling,
         next active)`` layer pairs."""
-        g_count, m, n = orderings.shape[0], self.m, self.n
-        layer = np.arange(m)
-        if self.kind == "zo":  # (13): V[c, T(c)]
-            table = np.concatenate([np.full((g_count, 1), -1), layer * n + orderings], axis=1)  # (G, m + 1)
-            index = controlling + 1
-        else:  # (23) / (24): V[T(c), T(q) + 1], or V[T(c), 0] when nobody is next active
-            upper = orderings[:, :, None] * (n + 1)
-            column = np.concatenate([np.zeros((g_count, 1), dtype=np.int64), orderings + 1], axis=1)
-            table = np.full((g_count, m + 1, m + 1), -1, dtype=np.int64)
-            table[:, 1:, :] = upper + column[:, None, :]
-            index = (controlling + 1) * (m + 1) + (next_active + 1)
+        g_count, m = orderings.shape[0], self.m
+        table = credited_cells(orderings, self.n, self.kind)  # (G, m + 1) or (G, m + 1, m + 1)
+        index = controlling + 1 if self.kind == "zo" else (controlling + 1) * (m + 1) + (next_active + 1)
         width = table[0].size
         return table.reshape(-1)[index + (np.arange(g_count) * width)[:, None, None]]
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ppssa_envs.core.trace import Trace
+from ppssa_learners.decomposition.updates import credited_cells
 from ppssa_learners.common.registry import register
 from ppssa_learners.decomposition.value_learner import DecompositionLearner
 
@@ -30,8 +31,5 @@ class FirstOrderLearner(DecompositionLearner):
         return (self.n_behaviors, self.n_behaviors + 1)
 
     def _entries(self, ordering: tuple[int, ...], trace: Trace) -> np.ndarray:
-        order = np.asarray(ordering)
-        ctrl, nxt = trace.controlling, trace.next_active
-        upper = order[np.maximum(ctrl, 0)]
-        column = np.where(nxt >= 0, order[np.maximum(nxt, 0)] + 1, 0)  # (24), or (23) when none
-        return np.where(ctrl >= 0, upper * (self.n_behaviors + 1) + column, -1)
+        cells = credited_cells(np.array([ordering]), self.n_behaviors, "fo")[0]  # (24), or (23) when none
+        return cells[trace.controlling + 1, trace.next_active + 1]

@@ -9,13 +9,28 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SCHEDULES", "learning_rate", "update_values"]
+__all__ = ["SCHEDULES", "credited_cells", "learning_rate", "update_values"]
 
 #: "paper": α = α0 · decay^episode (36), the same α for every record of the episode;
 #: "constant": α = α0; "count": α = 1 / (visits of the entry), i.e. the running sample mean;
 #: "per_episode": (36), but each entry is updated once per episode, with the mean reward of the
 #: records it got in that episode (one observation per entry per episode).
 SCHEDULES = ("paper", "constant", "count", "per_episode")
+
+
+def credited_cells(orderings: np.ndarray, n: int, kind: str) -> np.ndarray:
+    """The flat table entry a record credits under each ordering of ``orderings`` (G, m), -1
+    where no layer controls: ZO (13) ``V[i, T(i)]``, read at ``[g, controlling + 1]`` (G, m + 1);
+    FO ``V[T(i), T(q) + 1]`` (24), or ``V[T(i), 0]`` (23) when no layer below is active, read at
+    ``[g, controlling + 1, next active + 1]`` (G, m + 1, m + 1)."""
+    orderings = np.asarray(orderings, dtype=np.int64)
+    g_count, m = orderings.shape
+    if kind == "zo":
+        return np.concatenate([np.full((g_count, 1), -1), np.arange(m) * n + orderings], axis=1)
+    column = np.concatenate([np.zeros((g_count, 1), dtype=np.int64), orderings + 1], axis=1)
+    table = np.full((g_count, m + 1, m + 1), -1, dtype=np.int64)
+    table[:, 1:, :] = orderings[:, :, None] * (n + 1) + column[:, None, :]
+    return table
 
 
 def learning_rate(alpha0: float, decay: float, episode: int, schedule: str) -> float:

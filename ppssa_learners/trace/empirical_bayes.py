@@ -85,6 +85,7 @@ from ppssa_envs.core.validation import check_array, check_int, check_number
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.objectives import make_objective
 from ppssa_learners.common.registry import register
+from ppssa_learners.trace.pattern_layers import PatternLayers
 from ppssa_learners.common.scores import direct_scores
 from ppssa_learners.common.search import select
 from ppssa_learners.decomposition.semi_bandits import CTSFirstOrder, CTSZeroOrder
@@ -127,15 +128,13 @@ class _PatternCells:
     record in that pattern credits under the ordering (``-1`` → a zero cell appended at the end):
     the linear maps ``W(T)`` of (11) and weighted (22), kept as indices so that an ordering's
     score under a table ``V`` is ``Σ_s p(s) V[cell(T, s)]``, one gather. Patterns are added as
-    they are first seen (a pattern's columns are a function of the pattern alone: they are
-    computed once per process and ``(n, m)``, for every learner, and copied in)."""
-
-    #: (n, m) -> pattern key -> its (zo, fo, top) columns, (K,) each
-    _arbitrated: dict[tuple[int, int], dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+    they are first seen, read from the trace learners' shared arbitration
+    (:class:`~ppssa_learners.trace.pattern_layers.PatternLayers`)."""
 
     def __init__(self, orderings: np.ndarray, n: int) -> None:
         self.orderings, self.n = orderings, n
         self.m = orderings.shape[1]
+        self.layers = PatternLayers.of(n, self.m)  # its orderings are these: all_orderings(n, m)
         self.zo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
         self.fo = np.zeros((orderings.shape[0], 0), dtype=np.int32)
         self.top = np.zeros((orderings.shape[0], 0), dtype=np.int8)  # controlling behaviour, -1 none
@@ -143,23 +142,14 @@ class _PatternCells:
     def add(self, keys: np.ndarray) -> None:
         if keys.size == 0:
             return
-        known = self._arbitrated.setdefault((self.n, self.m), {})
-        keys = np.asarray(keys).tolist()
-        new = [k for k in dict.fromkeys(keys) if k not in known]
-        if new:
-            ctrl, nxt, top = _controllers(self.orderings, np.array(new, dtype=np.int64), self.n)  # (K, U_new)
-            below = np.take_along_axis(self.orderings, np.maximum(nxt, 0), axis=1)
-            zo = np.where(ctrl >= 0, ctrl * self.n + top, self.m * self.n).astype(np.int32)
-            fo = np.where(ctrl >= 0, top * (self.n + 1) + np.where(nxt >= 0, below + 1, 0),
-                          self.n * (self.n + 1)).astype(np.int32)
-            top = top.astype(np.int8)
-            for j, k in enumerate(new):
-                known[k] = (zo[:, j].copy(), fo[:, j].copy(), top[:, j].copy())
+        columns = self.layers.at(keys)
+        ctrl, top, entry = self.layers.ctrl[:, columns], self.layers.top[:, columns], self.layers.entry[:, columns]
+        zo = np.where(ctrl >= 0, ctrl * self.n + top, self.m * self.n).astype(np.int32)  # (13)
+        fo = np.where(entry >= 0, entry, self.n * (self.n + 1)).astype(np.int32)  # (23) / (24)
         # C-ordered (K, U) arrays, as the gather of score() and the classes read them best
-        columns = [known[k] for k in keys]
-        self.zo = np.concatenate([self.zo, np.stack([c[0] for c in columns], axis=1)], axis=1)
-        self.fo = np.concatenate([self.fo, np.stack([c[1] for c in columns], axis=1)], axis=1)
-        self.top = np.concatenate([self.top, np.stack([c[2] for c in columns], axis=1)], axis=1)
+        self.zo = np.concatenate([self.zo, zo], axis=1)
+        self.fo = np.concatenate([self.fo, fo], axis=1)
+        self.top = np.concatenate([self.top, top.astype(np.int8)], axis=1)
 
     @staticmethod
     def score(cells: np.ndarray, table: np.ndarray, probs: np.ndarray) -> np.ndarray:

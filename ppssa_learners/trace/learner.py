@@ -88,6 +88,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -101,6 +102,8 @@ from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
 from ppssa_learners.common.scores import TABLES, check_selection, direct_scores, linear_rule
 from ppssa_learners.common.search import TRACE_ENUMERATION_LIMIT, neighbours
+from ppssa_learners.decomposition.updates import credited_cells
+from ppssa_learners.trace.pattern_layers import PatternLayers
 
 __all__ = ["TraceLearner", "SUPPORTED_SELECTIONS", "SEARCHES"]
 
@@ -186,7 +189,7 @@ class TraceLearner(Learner):
         # (the pattern keys, whether layer i controls each candidate in each of them), while no
         # new pattern is seen: the stats keep their keys array then
         self._controls: tuple[np.ndarray, list[np.ndarray]] | None = None
-        self._layers = None if self.candidates is None else _CandidateLayers.of(n, self.n_layers)
+        self._layers = None if self.candidates is None else PatternLayers.of(n, self.n_layers)
         self._scatter: tuple[np.ndarray, np.ndarray] | None = None
 
     # ------------------------------------------------------------------ values
@@ -432,11 +435,7 @@ class TraceLearner(Learner):
         trace = Trace.from_mapping(ordering, info["trace"])
         if trace.n_behaviors != self.n_behaviors:
             raise ValueError(f"the trace has {trace.n_behaviors} behaviours, this learner {self.n_behaviors}")
-        cell = None if self._layers is None else self._layers.cells.get((self.table, ordering))
-        if cell is None:
-            cell = _credited_cells(ordering, self.n_behaviors, self.table)
-            if self._layers is not None:  # enumerated: at most K maps, kept for every learner
-                self._layers.cells[(self.table, ordering)] = cell
+        cell = _credited_cells(ordering, self.n_behaviors, self.table)
         if self.table == "zo":
             step_entries = cell[trace.controlling + 1]
         else:
@@ -620,54 +619,13 @@ class TraceLearner(Learner):
         self._weights = self._allowed_cache = self._draw = self._greedy_index = self._controls = None
 
 
-class _CandidateLayers:
-    """Every ordering of ``m`` out of ``n`` (the enumerated candidates, (K, m)) arbitrated in every
-    activation pattern seen, by pattern key: the controlling layer, the controlling behaviour (-1:
-    none) and the FO cell a record credits by (23)/(24) (-1: none), as (K, U) columns. A pattern
-    is arbitrated once, when first seen by any learner of this ``(n, m)`` in the process (a pure
-    function of the pattern; arbitration is column by column, so the columns are what arbitrating
-    all patterns at once gives). At most ``2^n`` columns."""
-
-    _shared: dict[tuple[int, int], "_CandidateLayers"] = {}
-
-    @classmethod
-    def of(cls, n: int, m: int) -> "_CandidateLayers":
-        if (n, m) not in cls._shared:
-            cls._shared[(n, m)] = cls(all_orderings(n, m), n)
-        return cls._shared[(n, m)]
-
-    def __init__(self, candidates: np.ndarray, n: int) -> None:
-        self.candidates, self.n = candidates, n
-        self.column: dict[int, int] = {}  # pattern key -> its column
-        self.cells: dict[tuple[str, tuple[int, ...]], np.ndarray] = {}  # _credited_cells, by (table, ordering)
-        empty = np.zeros((candidates.shape[0], 0), dtype=np.int32)  # int32: every index fits
-        self.ctrl, self.top, self.entry = empty, empty, empty
-
-    def at(self, keys: np.ndarray) -> np.ndarray:
-        """The columns of pattern ``keys`` (arbitrating those not seen before)."""
-        keys = keys.tolist()
-        new = list(dict.fromkeys(k for k in keys if k not in self.column))
-        if new:
-            bits = ((np.array(new, dtype=np.int64)[:, None] >> np.arange(self.n)) & 1).astype(bool)
-            ctrl, nxt = arbitrate_patterns(self.candidates, bits)
-            top = np.where(ctrl >= 0, np.take_along_axis(self.candidates, np.maximum(ctrl, 0), axis=1), -1)
-            below = np.where(nxt >= 0, np.take_along_axis(self.candidates, np.maximum(nxt, 0), axis=1) + 1, 0)
-            entry = np.where(ctrl >= 0, top * (self.n + 1) + below, -1)
-            self.column.update((k, self.ctrl.shape[1] + i) for i, k in enumerate(new))
-            self.ctrl = np.concatenate([self.ctrl, ctrl.astype(np.int32)], axis=1)
-            self.top = np.concatenate([self.top, top.astype(np.int32)], axis=1)
-            self.entry = np.concatenate([self.entry, entry.astype(np.int32)], axis=1)
-        return np.array([self.column[k] for k in keys], dtype=np.int64)
-
-
+@lru_cache(maxsize=4096)
 def _credited_cells(ordering: tuple[int, ...], n: int, table: str) -> np.ndarray:
-    """The table entry a record credits under ``ordering``, by its controlling layer + 1 (ZO)
-    or by (controlling layer + 1, next active layer + 1) (FO); -1 where no layer controls."""
-    order = np.asarray(ordering)
-    if table == "zo":  # (13): layer i controls with behaviour T(i)
-        return np.concatenate([[-1], np.arange(order.size) * n + order])
-    below = np.concatenate([[0], order + 1])  # (24), or (23) when nobody is next active: column 0
-    return np.concatenate([np.full((1, below.size), -1), order[:, None] * (n + 1) + below], axis=0)
+    """:func:`~ppssa_learners.decomposition.updates.credited_cells` of one ordering (read-only,
+    kept: every learner of a run crediting the same ordering reads the same map)."""
+    cells = credited_cells(np.array([ordering]), n, table)[0]
+    cells.setflags(write=False)
+    return cells
 
 
 def _ordering_list(name: str, value: Any) -> list[int]:
