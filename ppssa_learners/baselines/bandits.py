@@ -53,7 +53,7 @@ import numpy as np
 from ppssa_envs.core.orderings import all_orderings, encode, encode_array
 from ppssa_envs.core.validation import check_number, is_integer
 from ppssa_learners.common.base import Learner
-from ppssa_learners.common.batch import LearnerBatch
+from ppssa_learners.common.batch import LearnerBatch, best_indices
 from ppssa_learners.common.registry import register
 from ppssa_learners.common.scores import TIES
 
@@ -379,15 +379,15 @@ class BanditBatch(LearnerBatch):
         self.episodes = first.episodes
         self._proposed: np.ndarray | None = None
 
-    def best_arms(self, scores: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
-        """:meth:`OrderingBandit.best_arm` of every run (G,)."""
-        scores = np.asarray(scores, dtype=np.float64)
-        if allowed is not None:
-            scores = np.where(allowed, scores, -np.inf)
-        top = scores == scores.max(axis=1, keepdims=True)
-        if allowed is not None:
-            top &= allowed
-        return np.argmin(np.where(top, self.priority, np.iinfo(np.int64).max), axis=1)
+    def best_arms(self, scores: np.ndarray, allowed: np.ndarray | None = None,
+                  rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """:meth:`OrderingBandit.best_arm` of the runs ``rows`` (default all), scores one row each."""
+        scores, priority = np.asarray(scores, dtype=np.float64), self.priority[rows]
+        if allowed is None:
+            return best_indices(scores, priority)
+        scores = np.where(allowed, scores, -np.inf)
+        top = (scores == scores.max(axis=1, keepdims=True)) & allowed  # an allowed arm, even at -inf
+        return np.argmin(np.where(top, priority, np.iinfo(priority.dtype).max), axis=1)
 
     def means(self) -> np.ndarray:
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -432,11 +432,7 @@ class BanditBatch(LearnerBatch):
                     bonus = first.c * np.sqrt(2.0 * log_t / counts)
                     means = np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
                     scores = np.where(counts > 0, means + bonus, np.inf)
-                priority, self.priority = self.priority, self.priority[rest]
-                try:
-                    arms[rest] = self.best_arms(scores)
-                finally:
-                    self.priority = priority
+                arms[rest] = self.best_arms(scores, rows=rest)
         elif self.kind is GaussianThompson:
             precision = 1.0 / first.prior_std**2 + self.counts / first.noise_std**2
             mean = (first.prior_mean / first.prior_std**2 + self.sums / first.noise_std**2) / precision
