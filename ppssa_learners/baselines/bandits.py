@@ -142,7 +142,7 @@ class OrderingBandit(Learner):
 
     def batch_key(self) -> Any:
         """Bandits of one class, size, options and episode count act as one :class:`BanditBatch`."""
-        if not type(self).__dict__.get("batched_form", False) or not self.batch_methods_intact():
+        if not self.may_batch():
             return None
         return (type(self), self.n_behaviors, self.n_layers, self.episodes, tuple(sorted(self.options().items())))
 

@@ -75,6 +75,12 @@ class Learner(ABC):
         cls = type(self)
         return all(getattr(cls, name, None) is original for name, original in cls._batch_originals.items())
 
+    def may_batch(self) -> bool:
+        """Whether this learner's own class opts into its family's batched form (``batched_form =
+        True`` in the class body itself: a subclass inherits the methods, not the opt-in) and
+        every :attr:`batch_methods` is intact."""
+        return bool(type(self).__dict__.get("batched_form", False)) and self.batch_methods_intact()
+
     def batch_key(self) -> Any:
         """A hashable key: learners with equal keys can act as one
         :class:`~ppssa_learners.common.batch.LearnerBatch` (:meth:`make_batch`), with results bit

@@ -287,11 +287,12 @@ class CascadeKLUCB(Learner):
 
     name = "cascade-klucb"
     uses_trace = True
+    batched_form = True  # CascadeBatch (a subclass acts alone unless it opts in itself)
     batch_methods = ("propose", "greedy", "learn", "indices", "attraction", "_top", "check_episode", "episode_trace")
 
     def batch_key(self) -> Any:
         """Learners of one size, tie rule and step count act as one :class:`CascadeBatch`."""
-        if type(self) is not CascadeKLUCB or not self.batch_methods_intact():
+        if not self.may_batch():
             return None
         return (type(self), self.n_behaviors, self.n_layers, self.ties, self.episodes)
 

@@ -215,7 +215,7 @@ class DecompositionLearner(Learner):
         selection enumerates (:mod:`ppssa_learners.decomposition.batched`); else ``None``."""
         from ppssa_learners.common.batch import MAX_BATCH_BEHAVIORS, MAX_INDEX_ENTRIES
 
-        if not type(self).__dict__.get("batched_form", False) or not self.batch_methods_intact():
+        if not self.may_batch():
             return None
         enumerates = self.search == "enumerate" or (self.search == "auto" and self.n_orderings <= ENUMERATION_LIMIT)
         if (not enumerates or self.n_orderings > ENUMERATION_LIMIT or self.n_behaviors > MAX_BATCH_BEHAVIORS
