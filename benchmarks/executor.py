@@ -65,6 +65,7 @@ from __future__ import annotations
 import logging
 import os
 import socket
+import sys
 import time
 import traceback
 from collections.abc import Callable, Hashable, Iterator, Sequence
@@ -75,11 +76,12 @@ from typing import Any, Generic, TypeVar
 from benchmarks.common import BenchmarkError
 
 __all__ = ["EXECUTORS", "RAY_EXTRA", "DEFAULT_MAX_RETRIES", "ExecutorError", "RayMissingError",
-           "UnitsFailedError", "UnitResult", "Executor", "LocalExecutor", "RayExecutor", "make_executor",
+           "UnitsFailedError", "UnitResult", "Executor", "LocalExecutor", "ProcessExecutor", "RayExecutor", "usable_cpus",
+           "make_executor",
            "require_ray", "resolve_address", "check_reachable", "balanced_batches", "raise_for_failures",
-           "add_executor_arguments", "executor_from_args"]
+           "add_executor_arguments", "executor_from_args", "workers_from_args"]
 
-EXECUTORS = ("local", "ray")
+EXECUTORS = ("local", "processes", "ray")
 RAY_EXTRA = "pip install -e .[ray]"
 #: resubmissions of a unit whose worker process died (Ray's ``max_retries``)
 DEFAULT_MAX_RETRIES = 2
@@ -452,6 +454,144 @@ class RayExecutor(Executor):
         return UnitResult(unit, value=value, worker=tuple(worker), seconds=seconds, cpu_seconds=cpu_seconds)
 
 
+class ProcessExecutor(Executor):
+    """Units in a pool of worker processes on this machine (the standard library's
+    :class:`concurrent.futures.ProcessPoolExecutor`), at most ``workers`` at a time; no dependency
+    beyond the project's.
+
+    Workers are started with ``"fork"`` where the platform has it and forking is safe (Linux:
+    they inherit the imported project and the compiled kernel, so they start in milliseconds),
+    else with ``"spawn"`` (macOS, Windows: each imports the project). The unit function and its
+    arguments must be picklable (a module-level function, as for Ray).
+
+    **Failures.** A unit that raises is reported as failed with the worker's traceback, not
+    retried. A worker process that dies takes the pool down with the units running beside it; they
+    are rerun one at a time in a fresh pool, so that the unit that kills its worker is told from
+    the others: it runs at most ``1 + max_retries`` times (once more with ``max_retries = 0``
+    when other units ran beside it) and is then reported as failed; the others finish.
+    ``KeyboardInterrupt`` (or closing the iterator) stops the run and terminates the workers;
+    results already yielded stay with the caller.
+
+    Args:
+        workers: processes at once (default: the CPUs this process may run on).
+        max_retries: resubmissions of a unit whose worker died (integer >= 0).
+        progress: show the progress bar.
+        start_method: ``"fork"``, ``"spawn"`` or ``"forkserver"`` (default: as above).
+    """
+
+    name = "processes"
+
+    def __init__(self, *, workers: int | None = None, max_retries: int = DEFAULT_MAX_RETRIES,
+                 progress: bool = True, start_method: str | None = None) -> None:
+        import multiprocessing
+
+        super().__init__(progress=progress)
+        self._workers = _check_workers(workers) or usable_cpus()
+        if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
+            raise ExecutorError(f"max_retries must be an integer >= 0, got {max_retries!r}")
+        self.max_retries = int(max_retries)
+        methods = multiprocessing.get_all_start_methods()
+        if start_method is None:
+            start_method = "fork" if "fork" in methods and sys.platform.startswith("linux") else "spawn"
+        if start_method not in methods:
+            raise ExecutorError(f"start_method must be one of {', '.join(methods)} here, got {start_method!r}")
+        self.start_method = start_method
+        self._context = multiprocessing.get_context(start_method)
+
+    @property
+    def workers(self) -> int:
+        return self._workers
+
+    def _pool(self, workers: int):
+        from concurrent.futures import ProcessPoolExecutor
+
+        begin = time.perf_counter()
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=self._context)
+        self.startup_s += time.perf_counter() - begin
+        return pool
+
+    def _run(self, function, units, common):
+        from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
+
+        waiting = list(range(len(units)))[::-1]
+        suspects: list[int] = []  # in flight when a worker died: rerun one at a time
+        attempts = [0] * len(units)
+        idle_breaks = 0  # pools that broke before taking a unit, in a row
+        pool = None
+        in_flight: dict[Any, int] = {}
+        try:
+            while waiting or suspects:
+                queue = suspects if suspects else waiting
+                slots = 1 if suspects else min(self._workers, len(waiting))
+                alone = slots == 1  # a worker that dies then tells which unit killed it
+                pool = self._pool(slots)
+                broken = False
+                while (queue or in_flight) and not broken:
+                    while queue and len(in_flight) < slots and not broken:
+                        index = queue.pop()
+                        try:
+                            future = pool.submit(_call_unit, function, units[index], *common)
+                        except BrokenProcessPool:  # a worker died between two units: not this unit's doing
+                            queue.append(index)
+                            broken = True
+                            idle_breaks += 1
+                            if idle_breaks > 3:
+                                raise ExecutorError("the worker processes keep dying before they run a unit "
+                                                    "(memory? a process limit?); rerun with --executor local") from None
+                            break
+                        attempts[index] += 1
+                        in_flight[future] = index
+                    if not in_flight:
+                        break
+                    done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
+                    for future in done:
+                        index = in_flight.pop(future)
+                        try:
+                            value, worker, seconds, cpu_seconds = future.result()
+                        except BrokenProcessPool:  # a worker died: every unit in flight is a suspect
+                            broken = True
+                            if alone and attempts[index] > self.max_retries:
+                                retries = f"{self.max_retries} retr{'y' if self.max_retries == 1 else 'ies'}"
+                                yield index, UnitResult(units[index], error=f"WorkerDied after {retries}: its "
+                                                        "worker process ended without a result (killed, out of "
+                                                        "memory or a crash)")
+                            else:
+                                suspects.append(index)
+                            continue
+                        except Exception as error:  # the unit raised (or its value could not be pickled)
+                            yield index, UnitResult(units[index], error=_one_line(error),
+                                                    detail="".join(traceback.format_exception(error)))
+                            continue
+                        idle_breaks = 0
+                        yield index, UnitResult(units[index], value=value, worker=tuple(worker), seconds=seconds,
+                                                cpu_seconds=cpu_seconds)
+                if broken:  # the others in flight in the broken pool (units not started stay waiting)
+                    suspects.extend(in_flight.values())
+                    in_flight.clear()
+                self._shutdown(pool)
+                pool = None
+        finally:  # interrupted or closed early: stop what still runs
+            if pool is not None:
+                self._shutdown(pool, terminate=True)
+
+    @staticmethod
+    def _shutdown(pool, terminate: bool = False) -> None:
+        workers = dict(getattr(pool, "_processes", None) or {}) if terminate else {}
+        pool.shutdown(wait=not terminate, cancel_futures=True)
+        for process in workers.values():  # shutdown() leaves a unit that is running to finish
+            if process.is_alive():
+                process.terminate()
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity where the platform tells it)."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def balanced_batches(units: Sequence[U], max_size: int, workers: int,
                      group: Callable[[U], Hashable] | None = None) -> list[list[U]]:
     """``units`` cut into batches for ``workers`` workers: per ``group(unit)`` (units of different
@@ -486,25 +626,34 @@ def balanced_batches(units: Sequence[U], max_size: int, workers: int,
 
 def make_executor(name: str = "local", *, address: str | None = None, workers: int | None = None,
                   max_retries: int = DEFAULT_MAX_RETRIES, progress: bool = True) -> Executor:
-    """The executor ``name`` (``"local"`` or ``"ray"``). ``address``, ``workers`` and
-    ``max_retries`` are the Ray executor's options; the local executor ignores them (they come
-    from ``--ray-*`` options and ``RAY_ADDRESS``, which a local run need not clear)."""
+    """The executor ``name`` (:data:`EXECUTORS`). ``workers`` and ``max_retries`` are the process
+    pool's and Ray's options, ``address`` Ray's; the local executor ignores them (they come from
+    ``--workers``, the ``--ray-*`` options and ``RAY_ADDRESS``, which a local run need not clear)."""
     if name not in EXECUTORS:
         raise ExecutorError(f"executor must be one of {', '.join(EXECUTORS)}, got {name!r}")
     if name == "local":
         return LocalExecutor(progress=progress)
+    if name == "processes":
+        return ProcessExecutor(workers=workers, max_retries=max_retries, progress=progress)
     return RayExecutor(address=address, workers=workers, max_retries=max_retries, progress=progress)
 
 
 # --------------------------------------------------------------------------- command line
-def add_executor_arguments(parser) -> None:
-    """``--executor {local,ray}``, ``--ray-address``, ``--ray-workers``, ``--ray-retries``."""
+def add_executor_arguments(parser, default: str = "local") -> None:
+    """``--executor`` (default ``default``), ``--workers``, ``--ray-address``, ``--ray-workers``,
+    ``--ray-retries``."""
     from benchmarks.common import positive_int
 
+    if default not in EXECUTORS:
+        raise ExecutorError(f"default must be one of {', '.join(EXECUTORS)}, got {default!r}")
+    said = {name: " (default)" if name == default else "" for name in EXECUTORS}
     group = parser.add_argument_group("executor (where the units run; results do not depend on it)")
-    group.add_argument("--executor", choices=EXECUTORS, default="local",
-                       help="local: one after another in this process (default); ray: as Ray tasks "
-                            f"on a local Ray instance or a cluster (needs {RAY_EXTRA})")
+    group.add_argument("--executor", choices=EXECUTORS, default=default,
+                       help=f"local: one after another in this process{said['local']}; processes: a pool of "
+                            f"worker processes on this machine{said['processes']}; ray: as Ray tasks on a local "
+                            f"Ray instance or a cluster (needs {RAY_EXTRA}){said['ray']}")
+    group.add_argument("--workers", type=positive_int, default=None, metavar="N",
+                       help="worker processes of --executor processes (default: every CPU this process may use)")
     group.add_argument("--ray-address", default=None, metavar="ADDRESS",
                        help="Ray cluster to join ('auto', HOST:6379 or ray://HOST:10001); default: "
                             "$RAY_ADDRESS, else a local Ray instance is started for the run")
@@ -512,10 +661,17 @@ def add_executor_arguments(parser) -> None:
                        help="CPUs of the local Ray instance / units at once on a cluster "
                             "(default: every CPU)")
     group.add_argument("--ray-retries", type=int, default=DEFAULT_MAX_RETRIES, metavar="N",
-                       help=f"resubmissions of a unit whose worker died (default {DEFAULT_MAX_RETRIES})")
+                       help="resubmissions of a unit whose worker died, with --executor ray or processes "
+                            f"(default {DEFAULT_MAX_RETRIES})")
 
 
 def executor_from_args(args, progress: bool = True) -> Executor:
     """The executor the ``add_executor_arguments`` options ask for (not started yet)."""
-    return make_executor(args.executor, address=args.ray_address, workers=args.ray_workers,
+    return make_executor(args.executor, address=args.ray_address, workers=workers_from_args(args),
                          max_retries=args.ray_retries, progress=progress)
+
+
+def workers_from_args(args) -> int | None:
+    """The worker count the options give the chosen executor: ``--workers`` for the process pool,
+    ``--ray-workers`` for Ray."""
+    return getattr(args, "workers", None) if args.executor == "processes" else args.ray_workers

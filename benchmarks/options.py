@@ -118,7 +118,8 @@ class TaskChoice:
 
 @dataclass(frozen=True)
 class ExecutorOptions:
-    """``--executor`` and the ``--ray-*`` options (where the units run; results do not depend on it)."""
+    """``--executor``, ``--workers`` and the ``--ray-*`` options (where the units run; results do not
+    depend on it)."""
 
     name: str = "local"
     address: str | None = None
@@ -127,7 +128,9 @@ class ExecutorOptions:
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> "ExecutorOptions":
-        return cls(args.executor, args.ray_address, args.ray_workers, args.ray_retries)
+        from benchmarks.executor import workers_from_args
+
+        return cls(args.executor, args.ray_address, workers_from_args(args), args.ray_retries)
 
     def make(self, progress: bool = True) -> Any:
         """The executor (not started yet)."""

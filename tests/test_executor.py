@@ -1,6 +1,7 @@
-"""``benchmarks.executor``: local and Ray executors give the same results; failures, retries, interrupts.
+"""``benchmarks.executor``: the local, process-pool and Ray executors give the same results;
+failures, retries, interrupts.
 
-The Ray tests share one local Ray instance of 2 workers (started once for the module, shut down at
+The process-pool tests start pools of 2 workers (forked on Linux; one test spawns). The Ray tests share one local Ray instance of 2 workers (started once for the module, shut down at
 its end) and are skipped when Ray is not installed.
 """
 
@@ -21,7 +22,7 @@ from hypothesis import strategies as st
 from benchmarks import executor as ex
 from benchmarks.common import BenchmarkError
 from benchmarks.compare import learner_seed
-from benchmarks.executor import (ExecutorError, LocalExecutor, RayMissingError, UnitsFailedError,
+from benchmarks.executor import (ExecutorError, LocalExecutor, ProcessExecutor, RayMissingError, UnitsFailedError,
                                  make_executor, raise_for_failures, resolve_address)
 from ppssa_envs import LiftingParams
 from ppssa_envs.lifting import simulator as lifting_task
@@ -124,7 +125,7 @@ def ray_executor():
 
 # --------------------------------------------------------------------------- options, no Ray needed
 def test_bad_options_are_clear_value_errors():
-    with pytest.raises(ValueError, match="executor must be one of local, ray, got 'dask'"):
+    with pytest.raises(ValueError, match="executor must be one of local, processes, ray, got 'dask'"):
         make_executor("dask")
     for workers in (0, -1, 1.5, True, "2"):
         with pytest.raises(ExecutorError, match="workers must be an integer >= 1"):
@@ -158,8 +159,18 @@ def test_command_line_options():
     assert isinstance(ex.executor_from_args(args), LocalExecutor)
     args = parser.parse_args(["--executor", "ray", "--ray-address", "auto", "--ray-workers", "3"])
     assert (args.executor, args.ray_address, args.ray_workers) == ("ray", "auto", 3)
+    args = parser.parse_args(["--executor", "processes", "--workers", "3", "--ray-retries", "0"])
+    executor = ex.executor_from_args(args)
+    assert isinstance(executor, ProcessExecutor) and (executor.workers, executor.max_retries) == (3, 0)
     with pytest.raises(SystemExit):
         parser.parse_args(["--executor", "dask"])
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--workers", "0"])
+    parser = argparse.ArgumentParser()
+    ex.add_executor_arguments(parser, default="processes")  # a command whose default is the pool
+    assert parser.parse_args([]).executor == "processes"
+    with pytest.raises(ExecutorError, match="default must be one of local, processes, ray, got 'dask'"):
+        ex.add_executor_arguments(argparse.ArgumentParser(), default="dask")
 
 
 # --------------------------------------------------------------------------- local executor
@@ -186,6 +197,143 @@ def test_local_keyboard_interrupt_stops_the_run_and_keeps_what_was_yielded():
         for result in make_executor("local", progress=False).run(interrupting_unit, range(5)):
             seen.append(result.value)
     assert seen == [0, 1]
+
+
+# --------------------------------------------------------------------------- process pool against local
+def pool(**options) -> ProcessExecutor:
+    return make_executor("processes", progress=False, **{"workers": 2, "max_retries": 1, **options})
+
+
+def test_processes_give_the_local_results_in_any_finishing_order():
+    units = list(range(6))
+    delays = {0: 0.4, 1: 0.0, 2: 0.2, 3: 0.0, 4: 0.1, 5: 0.0}  # unit 0 finishes late
+    _, local_values = collect(make_executor("local", progress=False), toy_unit, units, common=(0.5, delays))
+    executor = pool()
+    with executor:
+        results, values = collect(executor, toy_unit, units, common=(0.5, delays))
+    assert sorted(r.unit for r in results) == units and [r.unit for r in results] != units
+    assert same_values(local_values, values)
+    assert all(r.ok for r in results) and len({r.worker for r in results}) == 2  # both workers ran units
+    assert all(r.worker[1] != os.getpid() for r in results)
+    report = executor.report()
+    assert report["executor"] == "processes" and report["workers"] == 2 and report["worker_processes"] == 2
+    assert report["units"] == 6 and report["failed_units"] == 0 and report["unit_cpu_s"] >= 0
+
+
+def test_processes_run_real_learning_units_bit_for_bit_as_locally():
+    units = [(method, index) for method in LEARNING_METHODS for index in range(2)]
+    _, local = collect(make_executor("local", progress=False), learning_unit, units, common=(PARAMS, 3))
+    results, values = collect(pool(), learning_unit, units, common=(PARAMS, 3))
+    assert all(r.ok for r in results), [r.error for r in results if not r.ok]
+    assert same_values(local, values)
+
+
+def test_spawned_workers_give_the_same_results():
+    # the start method of platforms without fork (macOS, Windows): the workers import the project
+    units = [("zo", 0), ("thompson", 1)]
+    _, local = collect(make_executor("local", progress=False), learning_unit, units, common=(PARAMS, 3))
+    results, values = collect(ProcessExecutor(workers=2, progress=False, start_method="spawn"), learning_unit, units,
+                              common=(PARAMS, 3))
+    assert all(r.ok for r in results), [r.error for r in results if not r.ok]
+    assert same_values(local, values)
+
+
+def test_processes_unit_that_raises_is_reported_with_its_traceback_and_not_retried():
+    results, values = collect(pool(), failing_unit, [0, 1, 2, 3])
+    assert values == {0: 0, 1: 10, 3: 30}
+    (bad,) = [r for r in results if not r.ok]
+    assert bad.unit == 2 and bad.error == "ValueError: unit 2 cannot be run"
+    assert "failing_unit" in bad.detail  # the worker's own traceback
+    with pytest.raises(UnitsFailedError, match=r"\(2: ValueError: unit 2 cannot be run\)"):
+        raise_for_failures(results)
+
+
+def test_processes_worker_that_dies_is_retried(tmp_path):
+    results, values = collect(pool(), dying_unit, [1, 2, 3, 4], common=(str(tmp_path), False))
+    assert (tmp_path / "died-once").exists()  # unit 3's first worker died ...
+    assert values == {1: 10, 2: 20, 3: 30, 4: 40} and all(r.ok for r in results)  # ... its retry succeeded
+
+
+def test_processes_worker_that_keeps_dying_loses_only_its_unit(tmp_path):
+    # the units that ran beside it in the broken pool are rerun and finish
+    results, values = collect(pool(), dying_unit, [1, 2, 3, 4, 5], common=(str(tmp_path), True))
+    assert values == {1: 10, 2: 20, 4: 40, 5: 50}
+    (lost,) = [r for r in results if not r.ok]
+    assert lost.unit == 3 and lost.error.startswith("WorkerDied after 1 retry") and lost.worker is None
+    _, values = collect(pool(max_retries=0), dying_unit, [3, 4], common=(str(tmp_path), True))
+    assert values == {4: 40}
+
+
+def test_processes_interrupt_stops_the_workers_and_keeps_what_was_yielded():
+    import multiprocessing
+
+    seen = []
+    with pytest.raises(KeyboardInterrupt):  # a unit's KeyboardInterrupt stops the run, as locally
+        for result in pool(workers=1).run(interrupting_unit, range(5)):
+            seen.append(result.value)
+    assert seen == [0, 1]
+    units = list(range(8))
+    recorded = {}
+    run = pool().run(toy_unit, units, common=(1.0, {u: 60.0 for u in units[2:]}))  # the rest take a minute
+    for result in run:
+        recorded[result.unit] = result.value
+        if len(recorded) == 2:
+            break  # e.g. Ctrl-C between two units, while units 2 and 3 run
+    run.close()
+    deadline = time.monotonic() + 10
+    while multiprocessing.active_children() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not multiprocessing.active_children()  # the running workers were stopped, not waited for
+    _, rest = collect(pool(), toy_unit, [u for u in units if u not in recorded], common=(1.0,))
+    _, expected = collect(make_executor("local", progress=False), toy_unit, units, common=(1.0,))
+    assert same_values({**recorded, **rest}, expected)
+
+
+def test_processes_survive_a_pool_that_breaks_between_units(monkeypatch):
+    from concurrent.futures.process import BrokenProcessPool
+
+    executor = pool()
+    real = ProcessExecutor._pool
+    breaks = {"left": 2}
+
+    def flaky(self, workers):  # the first two pools break at their first submit (no unit to blame)
+        made = real(self, workers)
+        if breaks["left"] > 0:
+            breaks["left"] -= 1
+            made.submit = lambda *args, **kwargs: (_ for _ in ()).throw(BrokenProcessPool("a worker died"))
+        return made
+
+    monkeypatch.setattr(ProcessExecutor, "_pool", flaky)
+    results, values = collect(executor, failing_unit, [0, 1, 3, 4])
+    assert values == {0: 0, 1: 10, 3: 30, 4: 40} and all(r.ok for r in results)
+    breaks["left"] = 10**6  # pools that never take a unit: one clear error, not a loop
+    with pytest.raises(ExecutorError, match="worker processes keep dying before they run a unit"):
+        collect(pool(), failing_unit, [0, 1])
+
+
+def test_process_options_are_checked():
+    with pytest.raises(ExecutorError, match="start_method must be one of .* got 'thread'"):
+        ProcessExecutor(start_method="thread")
+    with pytest.raises(ExecutorError, match="max_retries must be an integer >= 0, got -1"):
+        ProcessExecutor(max_retries=-1)
+    with pytest.raises(ExecutorError, match="workers must be an integer >= 1"):
+        ProcessExecutor(workers=0)
+    assert ProcessExecutor().workers >= 1
+
+
+def test_reproduce_on_processes_writes_the_local_curves(tmp_path):
+    import json
+
+    from benchmarks.__main__ import main as cli
+
+    argv = ["reproduce", "--runs", "4", "--episodes", "3", "--chunk", "2", "--oracle-episodes", "4", "--eval-episodes",
+            "2", "--horizon", "30", "--no-sensitivity", "--no-progress", "--cache-dir", str(tmp_path / "cache")]
+    assert cli([*argv, "--executor", "local", "--out", str(tmp_path / "local")]) == 0
+    assert cli([*argv, "--executor", "processes", "--workers", "2", "--out", str(tmp_path / "pool")]) == 0
+    assert (tmp_path / "local" / "curves.csv").read_bytes() == (tmp_path / "pool" / "curves.csv").read_bytes()
+    local, pooled = (json.loads((tmp_path / name / "summary.json").read_text()) for name in ("local", "pool"))
+    assert local["methods"] == pooled["methods"] and pooled["execution"]["executor"] == "processes"
+    assert local["execution"]["executor"] == "local" and pooled["execution"]["worker_processes"] == 2
 
 
 # --------------------------------------------------------------------------- Ray against local
