@@ -478,6 +478,28 @@ def test_compare_on_ray_writes_the_local_files_and_resumes(ray_executor, tmp_pat
     assert len(redone) == 4 * 3 - 3 and not set(redone) & set(finished)
 
 
+def test_compare_and_suite_on_processes_write_the_local_files(tmp_path):
+    from benchmarks.__main__ import main as cli
+    from benchmarks.compare import CompareConfig, run_compare
+    from benchmarks.options import ExecutorOptions, TaskChoice
+
+    def tiny(name: str, executor: ExecutorOptions) -> CompareConfig:
+        return CompareConfig(methods=("zo", "trace", "ucb1", "cts-zo"), budgets=(3, 6), runs=3, oracle_episodes=4,
+                             task=TaskChoice("lifting", {"horizon": PARAMS.horizon}), out=tmp_path / name,
+                             cache_dir=tmp_path / "cache", batch=2, progress=False, executor=executor)
+
+    run_compare(tiny("local", ExecutorOptions("local")))
+    summary = run_compare(tiny("pool", ExecutorOptions("processes", workers=2)))
+    assert (tmp_path / "pool" / "runs.csv").read_bytes() == (tmp_path / "local" / "runs.csv").read_bytes()
+    assert summary["execution"]["executor"] == "processes" and summary["execution"]["worker_processes"] == 2
+    argv = ["suite", "--worlds", "synthetic-zo-n5-noise0.5,higher-order-n5", "--methods", "zo,cts-fo,thompson",
+            "--runs", "2", "--budgets", "5,10", "--bootstrap-reps", "20", "--no-progress",
+            "--cache-dir", str(tmp_path / "cache")]
+    assert cli([*argv, "--out", str(tmp_path / "suite_local")]) == 0
+    assert cli([*argv, "--executor", "processes", "--workers", "2", "--out", str(tmp_path / "suite_pool")]) == 0
+    assert (tmp_path / "suite_pool" / "runs.csv").read_bytes() == (tmp_path / "suite_local" / "runs.csv").read_bytes()
+
+
 @needs_ray
 def test_speedup_benchmark_writes_its_json(ray_executor, tmp_path):
     import json
