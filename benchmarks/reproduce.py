@@ -5,7 +5,9 @@ each episode from a random object configuration; α0 = 0.1 decaying by (36); per
 episode's mean per-step reward. ZO runs with δz = 0.2 and FO with δz = 0.05 as in the paper, and
 both again under the other δz, so that the methods are also compared under the same reward. The
 hand-designed ordering is evaluated on the same episodes. Every method sees the same episode
-seeds (run ``r``, episode ``e``), so curves are paired.
+seeds (run ``r``, episode ``e``), so curves are paired. The chunks of runs go to a pool of worker
+processes on this machine (``--executor processes``, the default; ``local``: one after another in
+this process; ``ray``): the files are the same byte for byte whichever runs them.
 
 Writes to ``--out``: ``curves.csv`` (appended per finished chunk of runs, so an interrupted run
 leaves the finished runs readable), ``summary.json`` (rewritten atomically after each method),
@@ -107,7 +109,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="runs per batch; curves.csv is appended after each (default 50)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_params_arguments(parser)
-    add_executor_arguments(parser)  # --delta-z: every method under that δz only (default: both, crossed)
+    add_executor_arguments(parser, default="processes")  # --delta-z: every method under that δz only (default: both, crossed)
 
 
 def _methods(sensitivity: bool, delta_z: float | None = None) -> list[Method]:

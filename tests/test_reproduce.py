@@ -178,7 +178,8 @@ def test_unwritable_out_exits_nonzero_naming_the_path(tmp_path, cache_dir):
 
 # --------------------------------------------------------------------------- interruption
 def interrupt_on_call(monkeypatch, call: int) -> list[int]:
-    """Make the ``call``-th run_learning call (1-based) raise KeyboardInterrupt."""
+    """Make the ``call``-th run_learning call (1-based) raise KeyboardInterrupt (in this process:
+    the runs that use it pass ``--executor local``)."""
     calls = []
     real = reproduce.run_learning
 
@@ -197,7 +198,7 @@ def test_interrupted_run_leaves_finished_group_readable(monkeypatch, tmp_path, c
     complete row of the first group (δz = 0.05), and nothing of the second."""
     calls = interrupt_on_call(monkeypatch, 2)
     out = tmp_path / "interrupted"
-    status = cli_main(["reproduce", *TINY, "--no-sensitivity", "--out", str(out),
+    status = cli_main(["reproduce", *TINY, "--no-sensitivity", "--executor", "local", "--out", str(out),
                        "--cache-dir", str(cache_dir)])
     assert status == 130 and calls == [1, 2]
     assert "interrupted" in capsys.readouterr().err
@@ -224,7 +225,7 @@ def test_interrupted_mid_group_keeps_finished_chunks(monkeypatch, tmp_path, cach
     """With one run per chunk, an interrupt in the second chunk keeps run 0 of the first group."""
     interrupt_on_call(monkeypatch, 2)
     out = tmp_path / "chunked"
-    status = cli_main(["reproduce", *TINY, "--no-sensitivity", "--chunk", "1", "--out", str(out),
+    status = cli_main(["reproduce", *TINY, "--no-sensitivity", "--chunk", "1", "--executor", "local", "--out", str(out),
                        "--cache-dir", str(cache_dir)])
     assert status == 130
     _, records = read_records(out / "curves.csv")
