@@ -119,6 +119,8 @@ TIE_TOLERANCE = 1e-12
 UNIFORM_HALF_LIFE = 100.0
 #: local search (large n) restarts from a random ordering every this many episodes
 RESTART_EVERY = 10
+#: up to this many behaviours an episode's patterns are counted in a table of all 2^n of them
+DENSE_PATTERNS = 12
 
 
 @register("trace", group="trace",
@@ -468,10 +470,20 @@ class TraceLearner(Learner):
     def _count_patterns(self, trace: Trace) -> tuple[np.ndarray, np.ndarray]:
         """``self.stats.add`` of the episode's records, lost steps included (each one more record
         of the slip step's), the same counts without re-encoding the patterns; returns the
-        episode's distinct pattern keys (sorted) and the first record of each."""
+        episode's distinct pattern keys (sorted) and a record of each (any one: the records of a
+        pattern have the same activations and, under the episode's ordering, the same
+        controlling layer, which is all that is read of it)."""
         flat_ctrl = trace.controlling.reshape(-1)
         codes = activation_patterns(trace.active.reshape(-1, self.n_behaviors))
-        keys, first, counts = np.unique(codes, return_index=True, return_counts=True)
+        if self.n_behaviors <= DENSE_PATTERNS:  # counted in a table of every pattern: no sort
+            counts = np.bincount(codes, minlength=1 << self.n_behaviors)
+            keys = np.flatnonzero(counts)
+            counts = counts[keys]
+            record = np.empty(1 << self.n_behaviors, dtype=np.intp)
+            record[codes] = np.arange(codes.size)
+            first = record[keys]
+        else:
+            keys, first, counts = np.unique(codes, return_index=True, return_counts=True)
         layers = np.bincount(flat_ctrl[flat_ctrl >= 0], minlength=self.n_layers)
         lost, robots = trace.lost_reward.size, trace.controlling.shape[1]
         if lost and codes.size:
@@ -484,7 +496,7 @@ class TraceLearner(Learner):
     def _add_return(self, ordering: tuple[int, ...], reward: float, trace: Trace, keys: np.ndarray,
                     first: np.ndarray) -> None:
         """Group the episode under its ordering; note which orderings agree with it (part 3).
-        ``keys``: the episode's distinct patterns, ``first``: the first record of each."""
+        ``keys``: the episode's distinct patterns, ``first``: a record of each."""
         self.episode_moments += [1.0, reward, reward * reward]
         flat_ctrl = trace.controlling.reshape(-1)
         patterns = trace.active.reshape(-1, self.n_behaviors)[first]
