@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ppssa_envs.core.ppssa import activation_patterns
-from ppssa_learners.common.activation_stats import ActivationStats
+from ppssa_learners.common.activation_stats import ActivationStats, count_patterns
 
 N, M, ROBOTS = 4, 3, 2
 
@@ -37,3 +37,18 @@ def test_episode_by_episode_counts_are_the_counts_of_every_record(records):
     assert stats.pattern_keys.tolist() == keys.tolist()
     assert stats.pattern_counts.tolist() == counts.tolist()
     assert stats.layer_counts.tolist() == np.bincount(controlling[controlling >= 0], minlength=M).tolist()
+
+
+@settings(max_examples=200, deadline=None)
+@given(n=st.sampled_from([1, 3, 5, 12, 13, 20]), data=st.data())
+def test_count_patterns_is_np_unique(n, data):
+    # dense counting up to DENSE_PATTERNS behaviours, np.unique beyond: the same keys and counts,
+    # and a record of each key that holds that key
+    codes = np.array(data.draw(st.lists(st.integers(0, 2**n - 1), max_size=40)), dtype=np.int64)
+    keys, counts = np.unique(codes, return_counts=True)
+    got_keys, got_counts = count_patterns(codes, n)
+    assert got_keys.dtype == np.int64 and got_keys.tolist() == keys.tolist()
+    assert got_counts.tolist() == counts.tolist()
+    got_keys, record, got_counts = count_patterns(codes, n, with_record=True)
+    assert got_keys.tolist() == keys.tolist() and got_counts.tolist() == counts.tolist()
+    assert codes[record].tolist() == keys.tolist()

@@ -10,7 +10,27 @@ import numpy as np
 from ppssa_envs.core.ppssa import activation_patterns
 from ppssa_envs.core.validation import check_array
 
-__all__ = ["ActivationStats"]
+__all__ = ["ActivationStats", "DENSE_PATTERNS", "count_patterns"]
+
+#: up to this many behaviours, patterns are counted in a table of all 2^n of them (no sort)
+DENSE_PATTERNS = 12
+
+
+def count_patterns(codes: np.ndarray, n_behaviors: int, with_record: bool = False) -> tuple[np.ndarray, ...]:
+    """The distinct pattern keys among ``codes`` (sorted, int64) and how often each occurs: what
+    ``np.unique(codes, return_counts=True)`` gives; with ``with_record``, also the index of a
+    record of each key (any one of its records; ``np.unique``'s first beyond
+    :data:`DENSE_PATTERNS` behaviours)."""
+    codes = np.asarray(codes, dtype=np.int64).reshape(-1)
+    if n_behaviors > DENSE_PATTERNS:
+        return np.unique(codes, return_index=with_record, return_counts=True)
+    table = np.bincount(codes, minlength=1 << n_behaviors)
+    keys = np.flatnonzero(table).astype(np.int64)
+    if not with_record:
+        return keys, table[keys]
+    record = np.empty(table.size, dtype=np.intp)
+    record[codes] = np.arange(codes.size)
+    return keys, record[keys], table[keys]
 
 
 class ActivationStats:
@@ -32,7 +52,7 @@ class ActivationStats:
 
     def add(self, active: np.ndarray, controlling: np.ndarray) -> None:
         ctrl = controlling[controlling >= 0]
-        keys, counts = np.unique(activation_patterns(active.reshape(-1, self.n_behaviors)), return_counts=True)
+        keys, counts = count_patterns(activation_patterns(active.reshape(-1, self.n_behaviors)), self.n_behaviors)
         self.add_counts(np.bincount(ctrl, minlength=self.n_layers), keys, counts)
 
     def add_counts(self, layer_counts: np.ndarray, keys: np.ndarray, counts: np.ndarray) -> None:

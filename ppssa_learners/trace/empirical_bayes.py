@@ -82,6 +82,7 @@ import numpy as np
 from ppssa_envs.core.orderings import all_orderings
 from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
 from ppssa_envs.core.validation import check_array, check_int, check_number
+from ppssa_learners.common.activation_stats import count_patterns
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.objectives import make_objective
 from ppssa_learners.common.registry import register
@@ -545,7 +546,7 @@ class EmpiricalBayesTrace(Learner):
         if trace.lost_reward.size:  # lost steps are records of the slip step, as the tables credit them
             last = trace.active[-1].reshape(-1, self.n_behaviors)
             active = np.concatenate([active, np.tile(last, (trace.lost_reward.size, 1))])
-        keys, counts = np.unique(activation_patterns(active), return_counts=True)
+        keys, counts = count_patterns(activation_patterns(active), self.n_behaviors)
         if self._pattern_index is None or self._pattern_index[0] is not self.pattern_keys:
             self._pattern_index = (self.pattern_keys, {k: i for i, k in enumerate(self.pattern_keys.tolist())})
         index = self._pattern_index[1]

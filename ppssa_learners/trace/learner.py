@@ -97,7 +97,7 @@ from ppssa_envs.core.orderings import all_orderings, encode
 from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
 from ppssa_envs.core.trace import Trace
 from ppssa_envs.core.validation import check_array, check_bool, check_number, is_integer
-from ppssa_learners.common.activation_stats import ActivationStats
+from ppssa_learners.common.activation_stats import ActivationStats, count_patterns
 from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
 from ppssa_learners.common.scores import TABLES, check_selection, direct_scores, linear_rule
@@ -119,8 +119,6 @@ TIE_TOLERANCE = 1e-12
 UNIFORM_HALF_LIFE = 100.0
 #: local search (large n) restarts from a random ordering every this many episodes
 RESTART_EVERY = 10
-#: up to this many behaviours an episode's patterns are counted in a table of all 2^n of them
-DENSE_PATTERNS = 12
 
 
 @register("trace", group="trace",
@@ -475,15 +473,7 @@ class TraceLearner(Learner):
         controlling layer, which is all that is read of it)."""
         flat_ctrl = trace.controlling.reshape(-1)
         codes = activation_patterns(trace.active.reshape(-1, self.n_behaviors))
-        if self.n_behaviors <= DENSE_PATTERNS:  # counted in a table of every pattern: no sort
-            counts = np.bincount(codes, minlength=1 << self.n_behaviors)
-            keys = np.flatnonzero(counts)
-            counts = counts[keys]
-            record = np.empty(1 << self.n_behaviors, dtype=np.intp)
-            record[codes] = np.arange(codes.size)
-            first = record[keys]
-        else:
-            keys, first, counts = np.unique(codes, return_index=True, return_counts=True)
+        keys, first, counts = count_patterns(codes, self.n_behaviors, with_record=True)
         layers = np.bincount(flat_ctrl[flat_ctrl >= 0], minlength=self.n_layers)
         lost, robots = trace.lost_reward.size, trace.controlling.shape[1]
         if lost and codes.size:
