@@ -174,7 +174,15 @@ class SemiBandit(DecompositionLearner):
     def learn(self, ordering: tuple[int, ...], reward: float, info: dict[str, Any]) -> None:
         ordering = self.check_episode(ordering, reward, info)
         trace = self.episode_trace(ordering, info)  # read once, for the cells and the rewards
-        self._credit(ordering, trace)  # the cells, as ZO/FO credit them
+        self.learn_trace(ordering, trace)
+
+    def learn_trace(self, ordering: tuple[int, ...], trace: Trace, counted: tuple | None = None) -> None:
+        """:meth:`learn` of an episode already checked (:meth:`check_episode`) and its trace read
+        (:meth:`episode_trace`), its activation statistics ``counted`` where the caller has them
+        (``(layer counts, pattern keys, pattern counts)``, lost steps counted as repeats of the
+        slip step's records, as :meth:`ActivationStats.add` counts them here): how trace-eb feeds
+        the two tables it keeps, which read the same trace."""
+        self._credit(ordering, trace, counted)  # the cells, as ZO/FO credit them
         self._add_rewards(trace)
 
     # ------------------------------------------------------------------ state

@@ -175,8 +175,10 @@ class DecompositionLearner(Learner):
         ordering = self.check_episode(ordering, reward, info)
         self._credit(ordering, self.episode_trace(ordering, info))
 
-    def _credit(self, ordering: tuple[int, ...], trace: Trace) -> None:
-        """The update (13)/(23)/(24) and the activation statistics of one checked episode."""
+    def _credit(self, ordering: tuple[int, ...], trace: Trace, counted: tuple | None = None) -> None:
+        """The update (13)/(23)/(24) and the activation statistics of one checked episode;
+        ``counted``: the episode's ``(layer counts, pattern keys, pattern counts)`` as
+        :meth:`ActivationStats.add` would count them here, where the caller has them already."""
         step_entries = self._entries(ordering, trace)  # (steps, robots)
         entries = step_entries.ravel()  # records in time order, then robot
         rewards = trace.reward.ravel()
@@ -189,15 +191,19 @@ class DecompositionLearner(Learner):
             # fixed horizon. The lost steps count in the statistics as repeats of the slip step.
             entries = np.concatenate([entries, np.tile(step_entries[-1], lost.size)])
             rewards = np.concatenate([rewards, np.repeat(lost, step_entries.shape[1])])
-            active = np.concatenate([active, np.repeat(active[-1:], lost.size, axis=0)])
-            controlling = np.concatenate([controlling, np.repeat(controlling[-1:], lost.size, axis=0)])
+            if counted is None:
+                active = np.concatenate([active, np.repeat(active[-1:], lost.size, axis=0)])
+                controlling = np.concatenate([controlling, np.repeat(controlling[-1:], lost.size, axis=0)])
         elif lost.size and self.lost_steps == "lump":
             rewards = rewards.copy()
             rewards[-step_entries.shape[1]:] += lost.sum()  # the slip step's records, one per robot
         credited = entries >= 0
         update_values(self.values.reshape(-1), self.visits.reshape(-1), entries[credited],
                       rewards[credited], self.alpha, self.schedule)
-        self.stats.add(active, controlling)
+        if counted is None:
+            self.stats.add(active, controlling)
+        else:
+            self.stats.add_counts(*counted)
         self.episodes += 1
         self._greedy_cache = None
 

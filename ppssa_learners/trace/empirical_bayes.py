@@ -540,13 +540,18 @@ class EmpiricalBayesTrace(Learner):
             noise = self.fit()[2] if slot is None else float(self._own_noise2(self.fit()[2])[slot])
             self.errors = np.append(self.errors, error)[-ERROR_WINDOW:]
             self.error_noise = np.append(self.error_noise, noise)[-ERROR_WINDOW:]
-        self.zo.learn(ordering, reward, info)
-        self.fo.learn(ordering, reward, info)
         active = trace.active.reshape(-1, self.n_behaviors)
-        if trace.lost_reward.size:  # lost steps are records of the slip step, as the tables credit them
-            last = trace.active[-1].reshape(-1, self.n_behaviors)
-            active = np.concatenate([active, np.tile(last, (trace.lost_reward.size, 1))])
+        controlling = trace.controlling.reshape(-1)
+        lost = trace.lost_reward.size
+        if lost:  # lost steps are records of the slip step, as the tables credit them
+            robots = trace.controlling.shape[1]
+            active = np.concatenate([active, np.tile(active[-robots:], (lost, 1))])
+            controlling = np.concatenate([controlling, np.tile(controlling[-robots:], lost)])
         keys, counts = count_patterns(activation_patterns(active), self.n_behaviors)
+        # the two tables' statistics are these counts (ActivationStats.add of the same records)
+        counted = (np.bincount(controlling[controlling >= 0], minlength=self.n_layers), keys, counts)
+        self.zo.learn_trace(ordering, trace, counted)
+        self.fo.learn_trace(ordering, trace, counted)
         if self._pattern_index is None or self._pattern_index[0] is not self.pattern_keys:
             self._pattern_index = (self.pattern_keys, {k: i for i, k in enumerate(self.pattern_keys.tolist())})
         index = self._pattern_index[1]
