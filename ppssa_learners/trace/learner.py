@@ -167,6 +167,7 @@ class TraceLearner(Learner):
         self.stats = ActivationStats(n, self.n_layers)
         # returns: one group per played ordering
         self.group_keys: list[tuple[int, ...]] = []
+        self._group_index: dict[tuple[int, ...], int] = {}  # ordering -> its group (row)
         self.group_moments = np.zeros((0, 3))  # count, sum, sum of squares of the group's rewards
         self.episode_moments = np.zeros(3)  # of every episode reward
         if self.enumerate:
@@ -492,10 +493,11 @@ class TraceLearner(Learner):
         patterns = trace.active.reshape(-1, self.n_behaviors)[first]
         layer = flat_ctrl[first]
         behaviours = np.where(layer >= 0, np.asarray(ordering)[np.maximum(layer, 0)], -1)
-        if ordering in self.group_keys:
-            g = self.group_keys.index(ordering)
-        else:
-            g = len(self.group_keys)
+        if len(self._group_index) != len(self.group_keys):  # (re)built after a state was loaded
+            self._group_index = {key: g for g, key in enumerate(self.group_keys)}
+        g = self._group_index.get(ordering)
+        if g is None:
+            g = self._group_index[ordering] = len(self.group_keys)
             self.group_keys.append(ordering)
             self._append_row("group_moments", 0.0)
             if self.candidates is not None:
@@ -560,6 +562,7 @@ class TraceLearner(Learner):
             self.seen_groups = check_array("state['seen_groups']", state["seen_groups"], np.int64, (count,),
                                            minimum=0, maximum=groups - 1)
         self.group_keys, self.group_moments = group_keys, moments
+        self._group_index = {key: g for g, key in enumerate(group_keys)}
 
     # ------------------------------------------------------------------ state
     def options(self) -> dict[str, Any]:
