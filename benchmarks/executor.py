@@ -461,8 +461,9 @@ class ProcessExecutor(Executor):
 
     Workers are started with ``"fork"`` where the platform has it and forking is safe (Linux:
     they inherit the imported project and the compiled kernel, so they start in milliseconds),
-    else with ``"spawn"`` (macOS, Windows: each imports the project). The unit function and its
-    arguments must be picklable (a module-level function, as for Ray).
+    else with ``"spawn"`` (macOS, Windows: each imports the project). The unit function and the
+    shared arguments travel by value (cloudpickle, as Ray sends them: a task whose behaviours are
+    lambdas or local functions is fine), once per worker; units and results by pickle.
 
     **Failures.** A unit that raises is reported as failed with the worker's traceback, not
     retried. A worker process that dies takes the pool down with the units running beside it; they
@@ -511,8 +512,15 @@ class ProcessExecutor(Executor):
         return pool
 
     def _run(self, function, units, common):
+        import uuid
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
+
+        import cloudpickle
+
+        # the function and the shared arguments by value (a task may hold lambdas), loaded once per
+        # worker: a token names them
+        shared = (uuid.uuid4().hex, cloudpickle.dumps((function, common)))
 
         waiting = list(range(len(units)))[::-1]
         suspects: list[int] = []  # in flight when a worker died: rerun one at a time
@@ -531,7 +539,7 @@ class ProcessExecutor(Executor):
                     while queue and len(in_flight) < slots and not broken:
                         index = queue.pop()
                         try:
-                            future = pool.submit(_call_unit, function, units[index], *common)
+                            future = pool.submit(_call_shared, shared, units[index])
                         except BrokenProcessPool:  # a worker died between two units: not this unit's doing
                             queue.append(index)
                             broken = True
@@ -582,6 +590,22 @@ class ProcessExecutor(Executor):
         for process in workers.values():  # shutdown() leaves a unit that is running to finish
             if process.is_alive():
                 process.terminate()
+
+
+_WORKER_SHARED: dict[str, tuple] = {}  # in a pool's worker: the run's (function, common), by token
+
+
+def _call_shared(shared: tuple[str, bytes], unit: Any) -> tuple[Any, tuple[str, int], float, float]:
+    """:func:`_call_unit` in a process pool's worker, the function and shared arguments
+    unpickled once per worker and run (the last run's only)."""
+    import pickle
+
+    token, payload = shared
+    if token not in _WORKER_SHARED:
+        _WORKER_SHARED.clear()
+        _WORKER_SHARED[token] = pickle.loads(payload)
+    function, common = _WORKER_SHARED[token]
+    return _call_unit(function, unit, *common)
 
 
 def usable_cpus() -> int:

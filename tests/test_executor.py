@@ -311,6 +311,31 @@ def test_processes_survive_a_pool_that_breaks_between_units(monkeypatch):
         collect(pool(), failing_unit, [0, 1])
 
 
+def apply_unit(unit: int, function) -> int:
+    return function(unit)
+
+
+def test_processes_take_lambdas_and_local_functions_by_value(tmp_path):
+    # a user's BehaviorTask holds lambdas; pickle alone refuses them, cloudpickle (as Ray) sends them
+    offset = 7
+    _, values = collect(pool(), apply_unit, [1, 2, 3], common=(lambda x: x * 10 + offset,))
+    assert values == {1: 17, 2: 27, 3: 37}
+
+    def local_unit(unit: int) -> int:
+        return unit - offset
+
+    _, values = collect(pool(), local_unit, [10, 20])
+    assert values == {10: 3, 20: 13}
+    from benchmarks.__main__ import main as cli
+
+    # CartPole's behaviours (the README's, a BehaviorTask) are lambdas: its oracle and runs on the pool
+    argv = ["suite", "--worlds", "cartpole", "--methods", "zo,thompson", "--runs", "2", "--budgets", "3",
+            "--oracle-episodes", "2", "--bootstrap-reps", "20", "--no-progress"]
+    assert cli([*argv, "--cache-dir", str(tmp_path / "c1"), "--out", str(tmp_path / "local")]) == 0
+    assert cli([*argv, "--cache-dir", str(tmp_path / "c2"), "--executor", "processes", "--out", str(tmp_path / "pool")]) == 0
+    assert (tmp_path / "pool" / "runs.csv").read_bytes() == (tmp_path / "local" / "runs.csv").read_bytes()
+
+
 def test_process_options_are_checked():
     with pytest.raises(ExecutorError, match="start_method must be one of .* got 'thread'"):
         ProcessExecutor(start_method="thread")
