@@ -71,9 +71,10 @@ import traceback
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import Any, Generic, TypeVar
+from typing import Any, TypeVar
 
 from benchmarks.common import BenchmarkError
+from benchmarks.units import UnitResult, call_shared, call_unit, one_line, usable_cpus
 
 __all__ = ["EXECUTORS", "RAY_EXTRA", "DEFAULT_MAX_RETRIES", "ExecutorError", "RayMissingError",
            "UnitsFailedError", "UnitResult", "Executor", "LocalExecutor", "ProcessExecutor", "RayExecutor", "usable_cpus",
@@ -103,29 +104,6 @@ class UnitsFailedError(BenchmarkError):
     def __init__(self, message: str, failures: Sequence[UnitResult]) -> None:
         super().__init__(message)
         self.failures = list(failures)
-
-
-@dataclass(frozen=True)
-class UnitResult(Generic[U]):
-    """One finished unit: ``value`` (what the unit function returned) or ``error``.
-
-    ``error`` is one line, ``"ExceptionType: message"`` (``None`` when the unit succeeded);
-    ``detail`` the traceback or Ray's report; ``worker`` the ``(host, pid)`` that ran it (``None``
-    when its worker died); ``seconds`` and ``cpu_seconds`` the wall and CPU time (of the whole
-    worker process) the unit took: a CPU share well below 1 means the worker waited for a core.
-    """
-
-    unit: U
-    value: Any = None
-    error: str | None = None
-    detail: str | None = None
-    worker: tuple[str, int] | None = None
-    seconds: float | None = None
-    cpu_seconds: float | None = None
-
-    @property
-    def ok(self) -> bool:
-        return self.error is None
 
 
 def require_ray():
@@ -168,6 +146,16 @@ def _check_workers(workers: Any) -> int | None:
     return int(workers)
 
 
+def _check_retries(max_retries: Any) -> int:
+    if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
+        raise ExecutorError(f"max_retries must be an integer >= 0, got {max_retries!r}")
+    return int(max_retries)
+
+
+def _after_retries(count: int) -> str:
+    return f"after {count} retr{'y' if count == 1 else 'ies'}"
+
+
 def _label(unit: Any) -> str:
     """A unit for a message: its ``key`` when it has one; a batch (list or tuple) by its first few."""
     if isinstance(unit, list) or (isinstance(unit, tuple) and any(hasattr(u, "key") for u in unit)):
@@ -189,18 +177,6 @@ def raise_for_failures(results: Sequence[UnitResult], what: str = "units", resum
     after = ("the others were recorded and --resume reruns only the failed ones" if resumable else
              "fix the cause and rerun")
     raise UnitsFailedError(f"{len(failures)} of the {what} failed ({shown}{more}); {after}", failures)
-
-
-def _one_line(error: BaseException) -> str:
-    text = str(error).strip().splitlines()
-    return f"{type(error).__name__}: {text[0]}" if text and text[0] else type(error).__name__
-
-
-def _call_unit(function: Callable[..., Any], unit: Any, *common: Any) -> tuple[Any, tuple[str, int], float, float]:
-    """Run one unit; return its value, the ``(host, pid)`` that ran it, its wall and CPU seconds."""
-    start, cpu = time.perf_counter(), time.process_time()
-    value = function(unit, *common)
-    return value, (socket.gethostname(), os.getpid()), time.perf_counter() - start, time.process_time() - cpu
 
 
 @dataclass
@@ -321,9 +297,9 @@ class LocalExecutor(Executor):
         for index, unit in enumerate(units):
             start = time.perf_counter()
             try:
-                value, worker, seconds, cpu_seconds = _call_unit(function, unit, *common)
+                value, worker, seconds, cpu_seconds = call_unit(function, unit, *common)
             except Exception as error:  # a failed unit; KeyboardInterrupt and SystemExit stop the run
-                yield index, UnitResult(unit, error=_one_line(error), detail=traceback.format_exc(),
+                yield index, UnitResult(unit, error=one_line(error), detail=traceback.format_exc(),
                                         worker=(socket.gethostname(), os.getpid()),
                                         seconds=time.perf_counter() - start)
                 continue
@@ -348,9 +324,7 @@ class RayExecutor(Executor):
         super().__init__(progress=progress)
         self.address = resolve_address(address)
         self._requested_workers = _check_workers(workers)
-        if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
-            raise ExecutorError(f"max_retries must be an integer >= 0, got {max_retries!r}")
-        self.max_retries = int(max_retries)
+        self.max_retries = _check_retries(max_retries)
         self._ray = require_ray()
         if self.address is not None:
             check_reachable(self.address)  # now, before the caller spends time on anything else
@@ -385,21 +359,21 @@ class RayExecutor(Executor):
             try:
                 ray.init(address="local", num_cpus=cpus, **quiet)
             except Exception as error:  # a local start-up failure (ports, /tmp, memory): one line of ours
-                raise ExecutorError(f"cannot start a local Ray instance: {_one_line(error)}") from None
+                raise ExecutorError(f"cannot start a local Ray instance: {one_line(error)}") from None
             self._owns_connection = self._started_instance = True
         else:
             try:
                 ray.init(address=self.address, **quiet)
             except (ConnectionError, ValueError, RuntimeError) as error:
                 raise ExecutorError(f"cannot join the Ray cluster at {self.address!r} (from --ray-address or "
-                                    f"RAY_ADDRESS; start one with 'ray start --head'): {_one_line(error)}") from None
+                                    f"RAY_ADDRESS; start one with 'ray start --head'): {one_line(error)}") from None
             self._owns_connection = True
         cluster_cpus = int(ray.cluster_resources().get("CPU", 0))
         if cluster_cpus < 1:
             self.close()
             raise ExecutorError(f"the Ray cluster at {self.address or 'this machine'} has no CPUs to run units on")
         self._slots = min(self._requested_workers or cluster_cpus, cluster_cpus)
-        self._remote = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)(_call_unit)
+        self._remote = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)(call_unit)
         self.startup_s = time.perf_counter() - begin
         return self
 
@@ -446,11 +420,10 @@ class RayExecutor(Executor):
             value, worker, seconds, cpu_seconds = ray.get(ref)
         except ray.exceptions.RayTaskError as error:  # the unit function raised
             cause = error.cause if isinstance(getattr(error, "cause", None), BaseException) else error
-            return UnitResult(unit, error=_one_line(cause), detail=str(error))
+            return UnitResult(unit, error=one_line(cause), detail=str(error))
         except ray.exceptions.RayError as error:  # its worker died (retries used up), a node was lost, ...
-            retries = f" after {self.max_retries} retr{'y' if self.max_retries == 1 else 'ies'}"
-            return UnitResult(unit, error=f"{type(error).__name__}{retries}: {str(error).strip().splitlines()[0]}",
-                              detail=str(error))
+            return UnitResult(unit, error=f"{type(error).__name__} {_after_retries(self.max_retries)}: "
+                                          f"{str(error).strip().splitlines()[0]}", detail=str(error))
         return UnitResult(unit, value=value, worker=tuple(worker), seconds=seconds, cpu_seconds=cpu_seconds)
 
 
@@ -488,9 +461,7 @@ class ProcessExecutor(Executor):
 
         super().__init__(progress=progress)
         self._workers = _check_workers(workers) or usable_cpus()
-        if isinstance(max_retries, bool) or not isinstance(max_retries, int) or max_retries < 0:
-            raise ExecutorError(f"max_retries must be an integer >= 0, got {max_retries!r}")
-        self.max_retries = int(max_retries)
+        self.max_retries = _check_retries(max_retries)
         methods = multiprocessing.get_all_start_methods()
         if start_method is None:
             start_method = "fork" if "fork" in methods and sys.platform.startswith("linux") else "spawn"
@@ -539,7 +510,7 @@ class ProcessExecutor(Executor):
                     while queue and len(in_flight) < slots and not broken:
                         index = queue.pop()
                         try:
-                            future = pool.submit(_call_shared, shared, units[index])
+                            future = pool.submit(call_shared, shared, units[index])
                         except BrokenProcessPool:  # a worker died between two units: not this unit's doing
                             queue.append(index)
                             broken = True
@@ -560,15 +531,14 @@ class ProcessExecutor(Executor):
                         except BrokenProcessPool:  # a worker died: every unit in flight is a suspect
                             broken = True
                             if alone and attempts[index] > self.max_retries:
-                                retries = f"{self.max_retries} retr{'y' if self.max_retries == 1 else 'ies'}"
-                                yield index, UnitResult(units[index], error=f"WorkerDied after {retries}: its "
-                                                        "worker process ended without a result (killed, out of "
-                                                        "memory or a crash)")
+                                yield index, UnitResult(units[index], error=f"WorkerDied {_after_retries(self.max_retries)}: "
+                                                        "its worker process ended without a result (killed, out "
+                                                        "of memory or a crash)")
                             else:
                                 suspects.append(index)
                             continue
                         except Exception as error:  # the unit raised (or its value could not be pickled)
-                            yield index, UnitResult(units[index], error=_one_line(error),
+                            yield index, UnitResult(units[index], error=one_line(error),
                                                     detail="".join(traceback.format_exception(error)))
                             continue
                         idle_breaks = 0
@@ -590,30 +560,6 @@ class ProcessExecutor(Executor):
         for process in workers.values():  # shutdown() leaves a unit that is running to finish
             if process.is_alive():
                 process.terminate()
-
-
-_WORKER_SHARED: dict[str, tuple] = {}  # in a pool's worker: the run's (function, common), by token
-
-
-def _call_shared(shared: tuple[str, bytes], unit: Any) -> tuple[Any, tuple[str, int], float, float]:
-    """:func:`_call_unit` in a process pool's worker, the function and shared arguments
-    unpickled once per worker and run (the last run's only)."""
-    import pickle
-
-    token, payload = shared
-    if token not in _WORKER_SHARED:
-        _WORKER_SHARED.clear()
-        _WORKER_SHARED[token] = pickle.loads(payload)
-    function, common = _WORKER_SHARED[token]
-    return _call_unit(function, unit, *common)
-
-
-def usable_cpus() -> int:
-    """The CPUs this process may run on (its affinity where the platform tells it)."""
-    try:
-        return max(len(os.sched_getaffinity(0)), 1)
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def balanced_batches(units: Sequence[U], max_size: int, workers: int,
