@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -246,6 +247,32 @@ def test_ctrl_c_at_any_moment_is_one_line_and_exit_130(tmp_path, delay, interpre
         pytest.skip("the run finished before the interrupt")
     assert process.returncode == 130, err
     assert "Traceback" not in err and "interrupted" in err and err.strip().count("\n") == 0, err
+
+
+@pytest.mark.skipif(not hasattr(os, "killpg") or shutil.which("pgrep") is None,
+                    reason="process groups are POSIX; pgrep lists a group's processes")
+def test_ctrl_c_to_reproduce_on_its_pool_stops_every_worker(tmp_path, interpreter_start_s):
+    """Ctrl-C in a terminal reaches the whole process group, the pool's workers too: one line,
+    exit 130, the finished chunks kept, and no worker left behind."""
+    process = subprocess.Popen([sys.executable, "-m", "benchmarks", "reproduce", "--runs", "200", "--chunk", "25",
+                                "--oracle-episodes", "10", "--eval-episodes", "2", "--no-progress",
+                                "--out", str(tmp_path / "o"), "--cache-dir", str(tmp_path / "c")],
+                               cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
+                               env={**os.environ, "PYTHONPATH": str(ROOT)}, start_new_session=True)
+    deadline = time.monotonic() + 60 + 10 * interpreter_start_s
+    while not (tmp_path / "o" / "curves.csv").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)  # the hand-designed rows are written: the chunks are about to start
+    time.sleep(1.0)
+    os.killpg(process.pid, signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    if process.returncode == 0:
+        pytest.skip("the run finished before the interrupt")
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and err.strip().endswith("interrupted") and err.strip().count("\n") == 0, err
+    time.sleep(0.5)
+    left = subprocess.run(["pgrep", "-g", str(process.pid)], capture_output=True, text=True).stdout.split()
+    assert left == [], f"processes left in the group: {left}"
+    assert (tmp_path / "o" / "curves.csv").read_text().startswith("method,")
 
 
 def test_ctrl_c_after_the_command_ended_changes_nothing(tmp_path):
