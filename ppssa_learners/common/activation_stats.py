@@ -8,9 +8,10 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.ppssa import activation_patterns
+from ppssa_envs.core.trace import Trace
 from ppssa_envs.core.validation import check_array
 
-__all__ = ["ActivationStats", "DENSE_PATTERNS", "count_patterns"]
+__all__ = ["ActivationStats", "DENSE_PATTERNS", "count_patterns", "episode_counts"]
 
 #: up to this many behaviours, patterns are counted in a table of all 2^n of them (no sort)
 DENSE_PATTERNS = 12
@@ -31,6 +32,26 @@ def count_patterns(codes: np.ndarray, n_behaviors: int, with_record: bool = Fals
     record = np.empty(table.size, dtype=np.intp)
     record[codes] = np.arange(codes.size)
     return keys, record[keys], table[keys]
+
+
+def episode_counts(trace: Trace, n_layers: int, repeat_lost: bool = True,
+                   with_record: bool = False) -> tuple[np.ndarray, ...]:
+    """What :meth:`ActivationStats.add` counts of one episode's records, ``(layer counts, pattern
+    keys, pattern counts)``, with the steps lost after an early end counted as repeats of the
+    slip step's records (``repeat_lost``: how the decompositions credit them, ``"per_step"``);
+    with ``with_record``, also a record of each key (:func:`count_patterns`)."""
+    n = trace.active.shape[-1]
+    flat_ctrl = trace.controlling.reshape(-1)
+    codes = activation_patterns(trace.active.reshape(-1, n))
+    counted = count_patterns(codes, n, with_record)
+    keys, counts = counted[0], counted[-1]
+    layers = np.bincount(flat_ctrl[flat_ctrl >= 0], minlength=n_layers)
+    lost, robots = trace.lost_reward.size, trace.controlling.shape[1]
+    if repeat_lost and lost and codes.size:  # each lost step: the slip step's records once more
+        last_ctrl = flat_ctrl[-robots:]
+        layers = layers + lost * np.bincount(last_ctrl[last_ctrl >= 0], minlength=n_layers)
+        counts = counts + lost * np.bincount(np.searchsorted(keys, codes[-robots:]), minlength=keys.size)
+    return (layers, keys, counts, counted[1]) if with_record else (layers, keys, counts)
 
 
 class ActivationStats:

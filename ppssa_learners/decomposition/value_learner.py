@@ -18,7 +18,7 @@ import numpy as np
 from ppssa_envs.core.orderings import all_orderings
 from ppssa_envs.core.trace import Trace
 from ppssa_envs.core.validation import check_choice, check_int, check_number
-from ppssa_learners.common.activation_stats import ActivationStats
+from ppssa_learners.common.activation_stats import ActivationStats, episode_counts
 from ppssa_learners.common.base import Learner
 from ppssa_learners.decomposition.exploration import random_change
 from ppssa_learners.common.objectives import Objective, make_objective
@@ -177,13 +177,12 @@ class DecompositionLearner(Learner):
 
     def _credit(self, ordering: tuple[int, ...], trace: Trace, counted: tuple | None = None) -> None:
         """The update (13)/(23)/(24) and the activation statistics of one checked episode;
-        ``counted``: the episode's ``(layer counts, pattern keys, pattern counts)`` as
-        :meth:`ActivationStats.add` would count them here, where the caller has them already."""
+        ``counted``: the episode's :func:`~ppssa_learners.common.activation_stats.episode_counts`
+        under this learner's ``lost_steps``, where the caller has them already."""
         step_entries = self._entries(ordering, trace)  # (steps, robots)
         entries = step_entries.ravel()  # records in time order, then robot
         rewards = trace.reward.ravel()
         lost = trace.lost_reward
-        active, controlling = trace.active, trace.controlling
         if lost.size and self.lost_steps == "per_step":
             # Each step lost after the object slipped is a record of its own, credited to what
             # controlled each robot when it slipped: the per-step expectations (6)/(16)/(19) then
@@ -191,9 +190,6 @@ class DecompositionLearner(Learner):
             # fixed horizon. The lost steps count in the statistics as repeats of the slip step.
             entries = np.concatenate([entries, np.tile(step_entries[-1], lost.size)])
             rewards = np.concatenate([rewards, np.repeat(lost, step_entries.shape[1])])
-            if counted is None:
-                active = np.concatenate([active, np.repeat(active[-1:], lost.size, axis=0)])
-                controlling = np.concatenate([controlling, np.repeat(controlling[-1:], lost.size, axis=0)])
         elif lost.size and self.lost_steps == "lump":
             rewards = rewards.copy()
             rewards[-step_entries.shape[1]:] += lost.sum()  # the slip step's records, one per robot
@@ -201,9 +197,8 @@ class DecompositionLearner(Learner):
         update_values(self.values.reshape(-1), self.visits.reshape(-1), entries[credited],
                       rewards[credited], self.alpha, self.schedule)
         if counted is None:
-            self.stats.add(active, controlling)
-        else:
-            self.stats.add_counts(*counted)
+            counted = episode_counts(trace, self.n_layers, repeat_lost=self.lost_steps == "per_step")
+        self.stats.add_counts(*counted)
         self.episodes += 1
         self._greedy_cache = None
 

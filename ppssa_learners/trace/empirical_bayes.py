@@ -80,9 +80,9 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import all_orderings
-from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
+from ppssa_envs.core.ppssa import arbitrate_patterns
 from ppssa_envs.core.validation import check_array, check_int, check_number
-from ppssa_learners.common.activation_stats import count_patterns
+from ppssa_learners.common.activation_stats import episode_counts
 from ppssa_learners.common.base import Learner
 from ppssa_learners.common.objectives import make_objective
 from ppssa_learners.common.registry import register
@@ -540,16 +540,10 @@ class EmpiricalBayesTrace(Learner):
             noise = self.fit()[2] if slot is None else float(self._own_noise2(self.fit()[2])[slot])
             self.errors = np.append(self.errors, error)[-ERROR_WINDOW:]
             self.error_noise = np.append(self.error_noise, noise)[-ERROR_WINDOW:]
-        active = trace.active.reshape(-1, self.n_behaviors)
-        controlling = trace.controlling.reshape(-1)
-        lost = trace.lost_reward.size
-        if lost:  # lost steps are records of the slip step, as the tables credit them
-            robots = trace.controlling.shape[1]
-            active = np.concatenate([active, np.tile(active[-robots:], (lost, 1))])
-            controlling = np.concatenate([controlling, np.tile(controlling[-robots:], lost)])
-        keys, counts = count_patterns(activation_patterns(active), self.n_behaviors)
-        # the two tables' statistics are these counts (ActivationStats.add of the same records)
-        counted = (np.bincount(controlling[controlling >= 0], minlength=self.n_layers), keys, counts)
+        # lost steps are records of the slip step, as the tables ("per_step") credit them; the two
+        # tables' statistics are these counts
+        counted = episode_counts(trace, self.n_layers)
+        _, keys, counts = counted
         self.zo.learn_trace(ordering, trace, counted)
         self.fo.learn_trace(ordering, trace, counted)
         if self._pattern_index is None or self._pattern_index[0] is not self.pattern_keys:

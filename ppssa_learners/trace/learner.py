@@ -94,10 +94,10 @@ from typing import Any
 import numpy as np
 
 from ppssa_envs.core.orderings import all_orderings, encode
-from ppssa_envs.core.ppssa import activation_patterns, arbitrate_patterns
+from ppssa_envs.core.ppssa import arbitrate_patterns
 from ppssa_envs.core.trace import Trace
 from ppssa_envs.core.validation import check_array, check_bool, check_number, is_integer
-from ppssa_learners.common.activation_stats import ActivationStats, count_patterns
+from ppssa_learners.common.activation_stats import ActivationStats, episode_counts
 from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
 from ppssa_learners.common.scores import TABLES, check_selection, direct_scores, linear_rule
@@ -472,15 +472,7 @@ class TraceLearner(Learner):
         episode's distinct pattern keys (sorted) and a record of each (any one: the records of a
         pattern have the same activations and, under the episode's ordering, the same
         controlling layer, which is all that is read of it)."""
-        flat_ctrl = trace.controlling.reshape(-1)
-        codes = activation_patterns(trace.active.reshape(-1, self.n_behaviors))
-        keys, first, counts = count_patterns(codes, self.n_behaviors, with_record=True)
-        layers = np.bincount(flat_ctrl[flat_ctrl >= 0], minlength=self.n_layers)
-        lost, robots = trace.lost_reward.size, trace.controlling.shape[1]
-        if lost and codes.size:
-            last_ctrl = flat_ctrl[-robots:]
-            layers = layers + lost * np.bincount(last_ctrl[last_ctrl >= 0], minlength=self.n_layers)
-            counts = counts + lost * np.bincount(np.searchsorted(keys, codes[-robots:]), minlength=keys.size)
+        layers, keys, counts, first = episode_counts(trace, self.n_layers, with_record=True)
         self.stats.add_counts(layers, keys, counts)
         return keys, first
 
