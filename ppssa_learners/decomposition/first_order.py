@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ppssa_envs.core.trace import Trace
-from ppssa_learners.decomposition.updates import credited_cells
+from ppssa_learners.decomposition.updates import ordering_cells
 from ppssa_learners.common.registry import register
 from ppssa_learners.decomposition.value_learner import DecompositionLearner
 
@@ -31,5 +31,5 @@ class FirstOrderLearner(DecompositionLearner):
         return (self.n_behaviors, self.n_behaviors + 1)
 
     def _entries(self, ordering: tuple[int, ...], trace: Trace) -> np.ndarray:
-        cells = credited_cells(np.array([ordering]), self.n_behaviors, "fo")[0]  # (24), or (23) when none
+        cells = ordering_cells(ordering, self.n_behaviors, "fo")  # (24), or (23) when none
         return cells[trace.controlling + 1, trace.next_active + 1]

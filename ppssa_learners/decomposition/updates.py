@@ -7,9 +7,11 @@ sum is finite (see ``docs/design.md`` §5 for what that implies).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-__all__ = ["SCHEDULES", "credited_cells", "learning_rate", "update_values"]
+__all__ = ["SCHEDULES", "credited_cells", "ordering_cells", "learning_rate", "update_values"]
 
 #: "paper": α = α0 · decay^episode (36), the same α for every record of the episode;
 #: "constant": α = α0; "count": α = 1 / (visits of the entry), i.e. the running sample mean;
@@ -31,6 +33,15 @@ def credited_cells(orderings: np.ndarray, n: int, kind: str) -> np.ndarray:
     table = np.full((g_count, m + 1, m + 1), -1, dtype=np.int64)
     table[:, 1:, :] = orderings[:, :, None] * (n + 1) + column[:, None, :]
     return table
+
+
+@lru_cache(maxsize=4096)
+def ordering_cells(ordering: tuple[int, ...], n: int, kind: str) -> np.ndarray:
+    """:func:`credited_cells` of one ordering (a tuple), read-only and kept: every learner of a
+    run that credits the same ordering, episode after episode, reads the same map."""
+    cells = credited_cells(np.array([ordering]), n, kind)[0]
+    cells.setflags(write=False)
+    return cells
 
 
 def learning_rate(alpha0: float, decay: float, episode: int, schedule: str) -> float:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ppssa_envs.core.trace import Trace
-from ppssa_learners.decomposition.updates import credited_cells
+from ppssa_learners.decomposition.updates import ordering_cells
 from ppssa_learners.common.registry import register
 from ppssa_learners.decomposition.value_learner import DecompositionLearner
 
@@ -29,4 +29,4 @@ class ZeroOrderLearner(DecompositionLearner):
         return (self.n_layers, self.n_behaviors)
 
     def _entries(self, ordering: tuple[int, ...], trace: Trace) -> np.ndarray:
-        return credited_cells(np.array([ordering]), self.n_behaviors, "zo")[0][trace.controlling + 1]  # (13)
+        return ordering_cells(ordering, self.n_behaviors, "zo")[trace.controlling + 1]  # (13)

@@ -88,7 +88,6 @@ from __future__ import annotations
 
 import math
 import warnings
-from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -102,7 +101,7 @@ from ppssa_learners.common.base import Learner, _checked_array
 from ppssa_learners.common.registry import register
 from ppssa_learners.common.scores import TABLES, check_selection, direct_scores, linear_rule
 from ppssa_learners.common.search import TRACE_ENUMERATION_LIMIT, neighbours
-from ppssa_learners.decomposition.updates import credited_cells
+from ppssa_learners.decomposition.updates import ordering_cells
 from ppssa_learners.trace.pattern_layers import PatternLayers
 
 __all__ = ["TraceLearner", "SUPPORTED_SELECTIONS", "SEARCHES"]
@@ -436,7 +435,7 @@ class TraceLearner(Learner):
         trace = Trace.from_mapping(ordering, info["trace"])
         if trace.n_behaviors != self.n_behaviors:
             raise ValueError(f"the trace has {trace.n_behaviors} behaviours, this learner {self.n_behaviors}")
-        cell = _credited_cells(ordering, self.n_behaviors, self.table)
+        cell = ordering_cells(ordering, self.n_behaviors, self.table)
         if self.table == "zo":
             step_entries = cell[trace.controlling + 1]
         else:
@@ -614,15 +613,6 @@ class TraceLearner(Learner):
         # a greedy ordering computed before saving stays: recomputing it could draw a tie again
         self._greedy_valid = check_bool("state['greedy_valid']", state["greedy_valid"]) and self._greedy is not None
         self._weights = self._allowed_cache = self._draw = self._greedy_index = self._controls = None
-
-
-@lru_cache(maxsize=4096)
-def _credited_cells(ordering: tuple[int, ...], n: int, table: str) -> np.ndarray:
-    """:func:`~ppssa_learners.decomposition.updates.credited_cells` of one ordering (read-only,
-    kept: every learner of a run crediting the same ordering reads the same map)."""
-    cells = credited_cells(np.array([ordering]), n, table)[0]
-    cells.setflags(write=False)
-    return cells
 
 
 def _ordering_list(name: str, value: Any) -> list[int]:
