@@ -30,8 +30,9 @@ from benchmarks.executor import add_executor_arguments, balanced_batches, raise_
 from benchmarks.ledger import (LEDGER, RUNS_HEADER, append_synced, load_ledger, parse_lines, read_runs, recover,
                                run_lines, sha256_text, start_fresh)
 from benchmarks.metrics import budget_metrics, episodes_to_reach, fastest, summarize  # noqa: F401  (re-exported)
-from benchmarks.options import (ExecutorOptions, TaskChoice, add_deprecated_alias, add_task_arguments,
-                                learner_seed)
+from benchmarks.options import (ExecutorOptions, TaskChoice, add_deprecated_alias, add_optuna_backend_argument,
+                                add_task_arguments, check_optuna_backend, learner_seed,
+                                optuna_backend_identity, optuna_backend_options)
 from benchmarks.oracle import DEFAULT_CACHE_DIR, Ranking, add_cache_arguments, cache_dir_from_args, exhaustive_ranking
 from benchmarks.report import plot, render_table
 from ppssa_learners.common.batch import LearnerBatch
@@ -107,10 +108,7 @@ class CompareConfig:
         _require_positive("oracle_episodes", self.oracle_episodes, minimum=2)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise BenchmarkError(f"seed must be an integer >= 0, got {self.seed!r}")
-        from ppssa_learners.baselines.optuna_search import BACKENDS
-
-        if self.optuna_backend not in BACKENDS:
-            raise BenchmarkError(f"optuna_backend must be one of {', '.join(BACKENDS)}, got {self.optuna_backend!r}")
+        check_optuna_backend(self.optuna_backend)
         if self.optuna_backend != "optuna" and self.optuna_storage is not None:
             raise BenchmarkError(f"--optuna-storage needs --optuna-backend optuna (a {self.optuna_backend} study "
                                  f"lives in memory), got --optuna-backend {self.optuna_backend}")
@@ -126,10 +124,10 @@ class CompareConfig:
 
     def identity(self) -> dict[str, Any]:
         """What determines the results: a resumed run must have the same."""
-        backend = {} if self.optuna_backend == "optuna" else {"optuna_backend": self.optuna_backend}  # as before backends
         return {"format": FORMAT_VERSION, "methods": list(self.methods), "budgets": list(self.budgets),
                 "runs": self.runs, "sb3_runs": self.sb3_runs, "seed": int(self.seed),
-                "oracle_episodes": self.oracle_episodes, **backend, **self.task.identity()}
+                "oracle_episodes": self.oracle_episodes, **optuna_backend_identity(self.optuna_backend),
+                **self.task.identity()}
 
 
 def _require_positive(name: str, value: Any, minimum: int = 1) -> None:
@@ -211,9 +209,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--optuna-storage", default=None, metavar="URL",
                         help="keep the optuna runs' studies in this Optuna storage (sqlite:///FILE.db or a "
                              "journal file; results do not depend on it)")
-    parser.add_argument("--optuna-backend", choices=("optuna", "rustuna"), default="optuna",
-                        help="the optuna runs' TPE: Optuna's (default) or Rustuna's, the Optuna project's in Rust "
-                             "(much faster at 1000 trials; other random numbers, so other runs)")
+    add_optuna_backend_argument(parser)
     add_params_arguments(parser)
     add_executor_arguments(parser)
 
@@ -278,8 +274,7 @@ def make_learner(unit: Unit, config: CompareConfig, n: int):
     """The learner of ``unit`` for a task of ``n`` behaviours, seeded by :func:`learner_seed`."""
     seed = learner_seed(config.seed, unit.method, unit.seed)
     options = {"budget": unit.run_budget} if ppssa_learners.spec(unit.method).needs_budget else {}
-    if ppssa_learners.spec(unit.method).group == "optuna" and config.optuna_backend != "optuna":
-        options["backend"] = config.optuna_backend
+    options.update(optuna_backend_options(unit.method, config.optuna_backend))
     if ppssa_learners.spec(unit.method).group == "optuna" and config.optuna_storage is not None:
         # one study per run, replaced when the run is redone (a resume), so it learns as in memory
         options.update(storage=config.optuna_storage, study_name=optuna_study_name(unit, config),

@@ -7,7 +7,9 @@ commands take live here so that each is spelled and checked once:
   ``--horizon``, ``--delta-z``, ``--hurry-up-literal``, ``--param``, which become keyword
   arguments of the task like ``--task-arg``): builds the task through
   :func:`ppssa_envs.core.task.make_task`, whatever the task;
-* :class:`ExecutorOptions` (``--executor``, ``--ray-*``);
+* :class:`ExecutorOptions` (``--executor``, ``--workers``, ``--ray-*``);
+* ``--optuna-backend`` (:func:`add_optuna_backend_argument`, :func:`check_optuna_backend`,
+  :func:`optuna_backend_options`, :func:`optuna_backend_identity`): the optuna method's TPE;
 * :func:`add_deprecated_alias`: an old flag spelling that still works and says its new name;
 * :func:`learner_seed`: the learner's seed of a learning run;
 * :func:`command_config`: a command's frozen config dataclass made from its own options (one
@@ -35,7 +37,8 @@ import numpy as np
 from benchmarks.common import BenchmarkError
 
 __all__ = ["TaskChoice", "ExecutorOptions", "add_task_arguments", "add_deprecated_alias", "learner_seed",
-           "command_config"]
+           "command_config", "add_optuna_backend_argument", "check_optuna_backend", "optuna_backend_options",
+           "optuna_backend_identity"]
 
 
 def learner_seed(seed: int, method: str, index: int) -> int:
@@ -138,6 +141,37 @@ class ExecutorOptions:
 
         return make_executor(self.name, address=self.address, workers=self.workers, max_retries=self.retries,
                              progress=progress)
+
+
+def add_optuna_backend_argument(parser: argparse.ArgumentParser) -> None:
+    """``--optuna-backend {optuna,rustuna}`` (default ``optuna``)."""
+    from ppssa_learners.baselines.optuna_search import BACKENDS
+
+    parser.add_argument("--optuna-backend", choices=BACKENDS, default="optuna",
+                        help="the optuna method's TPE: Optuna's (default) or Rustuna's, the Optuna project's in Rust "
+                             "(much faster at 1000 trials; other random numbers, so other runs)")
+
+
+def check_optuna_backend(backend: str) -> None:
+    """A :class:`BenchmarkError` unless ``backend`` is one of the optuna method's backends."""
+    from ppssa_learners.baselines.optuna_search import BACKENDS
+
+    if backend not in BACKENDS:
+        raise BenchmarkError(f"optuna_backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
+def optuna_backend_options(method: str, backend: str) -> dict[str, Any]:
+    """The learner options ``method`` takes for ``backend``: ``backend=`` for the optuna method
+    on another backend than Optuna's (its default), else none."""
+    import ppssa_learners
+
+    return {"backend": backend} if backend != "optuna" and ppssa_learners.spec(method).group == "optuna" else {}
+
+
+def optuna_backend_identity(backend: str) -> dict[str, Any]:
+    """What the backend adds to a command's identity: nothing for Optuna's, as before backends
+    existed (so earlier results still resume), else its name."""
+    return {} if backend == "optuna" else {"optuna_backend": backend}
 
 
 class _DeprecatedAlias(argparse.Action):

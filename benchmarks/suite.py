@@ -50,7 +50,8 @@ from benchmarks.common import (BenchmarkError, machine_info, nonnegative_int, po
                                write_text_atomic)
 from benchmarks.compare import check_extras, learner_seed, parse_budgets
 from benchmarks.ledger import append_synced, ledger_lines
-from benchmarks.options import add_deprecated_alias
+from benchmarks.options import (add_deprecated_alias, add_optuna_backend_argument, check_optuna_backend,
+                                optuna_backend_identity, optuna_backend_options)
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from ppssa_envs.core.orderings import all_orderings, n_orderings
 from ppssa_envs.core.task import TASKS, make_task
@@ -364,16 +365,11 @@ class SuiteConfig:
                 raise BenchmarkError(f"{name} must be an integer >= 1, got {value!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise BenchmarkError(f"seed must be an integer >= 0, got {self.seed!r}")
-        from ppssa_learners.baselines.optuna_search import BACKENDS
-
-        if self.optuna_backend not in BACKENDS:
-            raise BenchmarkError(f"optuna_backend must be one of {', '.join(BACKENDS)}, got {self.optuna_backend!r}")
+        check_optuna_backend(self.optuna_backend)
 
     def learner_options(self, method: str) -> dict[str, Any]:
         """Options the suite gives ``method``'s learners beyond its budget: the optuna backend."""
-        if ppssa_learners.spec(method).group == "optuna" and self.optuna_backend != "optuna":
-            return {"backend": self.optuna_backend}
-        return {}
+        return optuna_backend_options(method, self.optuna_backend)
 
     def world_list(self) -> list[World]:
         return [world(name) for name in self.worlds]
@@ -386,10 +382,10 @@ class SuiteConfig:
 
     def identity(self) -> dict[str, Any]:
         """What determines the results: a resumed run must have the same."""
-        backend = {} if self.optuna_backend == "optuna" else {"optuna_backend": self.optuna_backend}  # as before backends
         return {"format": FORMAT_VERSION, "worlds": [world(n).declaration() for n in self.worlds],
                 "methods": list(self.methods), "runs": self.runs, "budgets": list(self.budgets),
-                "seed": self.seed, "oracle_episodes": self.oracle_episodes, "quick": self.quick, **backend}
+                "seed": self.seed, "oracle_episodes": self.oracle_episodes, "quick": self.quick,
+                **optuna_backend_identity(self.optuna_backend)}
 
 
 def parse_list(text: str, known: Sequence[str], what: str) -> list[str]:
@@ -430,9 +426,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true",
                         help="continue an interrupted suite in --out (same options) without redoing finished units")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--optuna-backend", choices=("optuna", "rustuna"), default="optuna",
-                        help="the optuna method's TPE: Optuna's (default) or Rustuna's, the Optuna project's in Rust "
-                             "(much faster at 1000 trials; other random numbers, so other runs)")
+    add_optuna_backend_argument(parser)
     add_executor_arguments(parser)
 
 
@@ -487,8 +481,7 @@ def method_problem(method: str, n_behaviors: int, optuna_backend: str = "optuna"
         return str(error)
     try:
         options = {"budget": 10} if ppssa_learners.spec(method).needs_budget else {}
-        if ppssa_learners.spec(method).group == "optuna" and optuna_backend != "optuna":
-            options["backend"] = optuna_backend
+        options.update(optuna_backend_options(method, optuna_backend))
         learner = ppssa_learners.make(method, n_behaviors=n_behaviors, seed=0, **options)
     except (ValueError, MemoryError) as error:
         return f"{method} cannot run with n = {n_behaviors} behaviours: {str(error).split(';')[0]}"
