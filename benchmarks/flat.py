@@ -87,6 +87,7 @@ from ppssa_envs.lifting.training import evaluate as _evaluate
 from ppssa_envs.lifting.training import (flat_command, model_chooser, observation_scale, ordering_chooser,  # noqa: F401
                                          sb3_training_env)
 from ppssa_envs.lifting.vector import N_ROBOTS
+from ppssa_learners.baselines.sb3_baselines import without_log_folder
 
 HELP = "flat baselines (PPO end to end, PPO learned arbiters) against the fixed orderings and ZO/FO"
 DESCRIPTION = ("Train PPO end to end on the lifting task (a flat policy, and arbiters that pick the "
@@ -207,7 +208,7 @@ def train_run(method: str, run: int, config: dict[str, Any], params: LiftingPara
     seed = learner_seed(config["seed"], method, run)
     fallback = method_fallback(method, config)
     venv = make_training_env(method, params, fallback, config["num_copies"])
-    model = sb3.PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **ppo_settings(config))
+    model = without_log_folder(sb3.PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **ppo_settings(config)))
     budget = config["budget"]
     marks = sorted({int(round(budget * (k + 1) / config["checkpoints"])) for k in range(config["checkpoints"])})
     curve: list[dict[str, Any]] = []

@@ -106,3 +106,18 @@ def test_compare_with_sb3_resumes_identically(tmp_path):
         run_compare(config("cut"), on_unit=stop)
     run_compare(config("cut", resume=True))
     assert (tmp_path / "cut" / "runs.csv").read_bytes() == (tmp_path / "whole" / "runs.csv").read_bytes()
+
+
+def test_runs_leave_no_log_folder_in_the_temporary_directory(task, tmp_path, monkeypatch):
+    # SB3's quiet logger makes an empty SB3-<timestamp> folder per learn(): one per run of a suite
+    import tempfile
+
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    seeds = episode_seed_table(1, 1, 6)
+    run_learning(task, [SB3Learner(5, seed=1, algorithm="a2c", budget=6)], seeds)
+    run_on_meta_env("ppo", 1, 6, seeds[0], horizon=HORIZON)
+    assert list(tmp_path.iterdir()) == []
+    # a user who asks for output still gets SB3's logger (and its folder)
+    run_on_meta_env("a2c", 1, 6, seeds[0], horizon=HORIZON, hyperparameters={"verbose": 1})
+    assert [p.name[:4] for p in tmp_path.iterdir()] == ["SB3-"]

@@ -76,6 +76,7 @@ __all__ = [
     "make_model",
     "SB3Learner",
     "run_on_meta_env",
+    "without_log_folder",
 ]
 
 ALGORITHMS = ("ppo", "a2c", "dqn")
@@ -130,7 +131,8 @@ def _sb3_seed(seed: int | None) -> int | None:
 
 def make_model(algorithm: str, env: Any, seed: int | None, hyperparameters: dict[str, Any] | None = None):
     """An SB3 model of ``algorithm`` on ``env`` with :data:`HYPERPARAMETERS` (``hyperparameters``
-    overrides them), ``device="cpu"``, ``verbose=0``."""
+    overrides them), ``device="cpu"``, ``verbose=0`` (unless overridden), and no log folder unless
+    ``verbose`` or ``tensorboard_log`` asks for output."""
     sb3 = require_sb3()
     import torch
 
@@ -139,7 +141,25 @@ def make_model(algorithm: str, env: Any, seed: int | None, hyperparameters: dict
     kwargs = copy.deepcopy(HYPERPARAMETERS[algorithm])
     kwargs.update(hyperparameters or {})
     cls = {"ppo": sb3.PPO, "a2c": sb3.A2C, "dqn": sb3.DQN}[algorithm]
-    return cls("MlpPolicy", env, seed=_sb3_seed(seed), device="cpu", verbose=0, **kwargs)
+    kwargs.setdefault("verbose", 0)
+    model = cls("MlpPolicy", env, seed=_sb3_seed(seed), device="cpu", **kwargs)
+    return without_log_folder(model)
+
+
+def without_log_folder(model):
+    """``model`` with a logger that writes nothing, when it has no log output to write
+    (``verbose=0``, no ``tensorboard_log``); returns ``model``.
+
+    SB3's quiet logger still makes an empty folder in the temporary directory per ``learn()``
+    (``configure(None, [""])`` makes ``SB3-<timestamp>``): one per run, thousands in a suite.
+    A logger with no outputs records the same values and makes nothing; learning is unchanged.
+    """
+    if model.verbose or model.tensorboard_log is not None:
+        return model
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
+    return model
 
 
 def _budget_callback(budget: int):
