@@ -51,8 +51,11 @@ learner with the same storage and ``study_name`` to continue the study).
 runs the same ask/tell study, with the same TPE settings and seed, in Rustuna (the Optuna
 project's implementation in Rust, ``pip install rustuna``). Optuna's TPE walks every earlier trial
 in Python for each parameter it samples, so a trial costs time in proportion to the trials
-before it: a 1000-trial study over the five lifting layers takes seconds in Optuna and a
-fraction of a second in Rustuna (``docs/results/optuna_backends/``). The two draw different
+before it. In memory the learner's study therefore samples with
+:class:`~ppssa_learners.baselines.optuna_tpe.IncrementalTPESampler`, Optuna's ``TPESampler``
+with that walk kept as arrays between asks: the same proposals for the same seed, trial by
+trial, several times faster at 1000 trials; a study in a ``storage`` uses ``TPESampler`` itself.
+Rustuna is faster still (``docs/results/optuna_backends/``). The two backends draw different
 random numbers, so their runs differ trial by trial; each is reproducible bit for bit from its
 seed. Rustuna studies live in memory only (``storage`` needs the ``"optuna"`` backend), and
 cannot be pickled: ``state_dict()`` then records the trials, and loading replays them into a
@@ -232,8 +235,12 @@ class OptunaLearner(Learner):
         sampler_seed = self.sampler_seed
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            sampler = optuna.samplers.TPESampler(seed=sampler_seed, n_startup_trials=self.n_startup_trials,
-                                                 multivariate=multivariate)
+            # in memory, the same sampler with its per-trial walk kept as arrays (optuna_tpe)
+            sampler_class = optuna.samplers.TPESampler
+            if storage_object is None:
+                from ppssa_learners.baselines.optuna_tpe import IncrementalTPESampler as sampler_class
+            sampler = sampler_class(seed=sampler_seed, n_startup_trials=self.n_startup_trials,
+                                    multivariate=multivariate)
         self.storage, self.study_name = storage, study_name
         if storage_object is not None and study_name is not None and if_exists != "join":
             existing = set(optuna.get_all_study_names(storage_object))
@@ -333,11 +340,11 @@ class OptunaLearner(Learner):
     def greedy(self) -> tuple[int, ...]:
         if self.backend == "rustuna":
             return decode(0, self.n_behaviors, self.n_layers) if self._best is None else self.ordering_from_params(self._best[1])
-        import optuna
-
-        if not self.study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)):
+        try:  # study.best_trial without its deep copy (read only here)
+            best = self.study._get_best_trial(deepcopy=False)
+        except ValueError:  # no trial completed yet
             return decode(0, self.n_behaviors, self.n_layers)
-        return self.ordering_from_params(self.study.best_trial.params)
+        return self.ordering_from_params(best.params)
 
     # ------------------------------------------------------------------ state
     def _options(self) -> dict[str, Any]:
