@@ -40,6 +40,7 @@ class IncrementalTPESampler(TPESampler):
         super().__init__(**kwargs)
         self._values: list[float] = []  # trial number -> value, for the complete trials 0..N-1
         self._params: dict[str, list[Any]] = {}  # parameter -> internal values, per trial number
+        self._arrays: dict[str, np.ndarray] = {}  # the same as arrays
         self._split: tuple[int, np.ndarray, np.ndarray] | None = None  # (N, below, above), last computed
 
     def _sample(self, study, trial, search_space: dict[str, Any]) -> dict[str, Any]:
@@ -77,11 +78,14 @@ class IncrementalTPESampler(TPESampler):
         for name in names:
             column = self._params.setdefault(name, [])
             distribution = search_space[name]
-            for earlier in complete[len(column):]:
-                if name not in earlier.params:
-                    self._params.pop(name)
-                    return None  # a trial without this parameter (a search space that changed)
-                column.append(distribution.to_internal_repr(earlier.params[name]))
+            if len(column) < n:
+                for earlier in complete[len(column):]:
+                    if name not in earlier.params:
+                        self._params.pop(name)
+                        self._arrays.pop(name, None)
+                        return None  # a trial without this parameter (a search space that changed)
+                    column.append(distribution.to_internal_repr(earlier.params[name]))
+                self._arrays[name] = np.asarray(column)  # what np.asarray of _get_internal_repr's list gives
         if self._split is None or self._split[0] != n:
             if self._gamma is None:
                 self._gamma = default_gamma  # what _sample sets for one objective
@@ -92,10 +96,11 @@ class IncrementalTPESampler(TPESampler):
             n_below = min(self._gamma(n), n)
             self._split = (n, np.sort(order[:n_below]), np.sort(order[n_below:]))
         _, below, above = self._split
-        return ({name: _as_observed(self._params[name], below) for name in names},
-                {name: _as_observed(self._params[name], above) for name in names})
+        return ({name: _as_observed(self._arrays[name], below) for name in names},
+                {name: _as_observed(self._arrays[name], above) for name in names})
 
 
-def _as_observed(column: list[Any], rows: np.ndarray) -> np.ndarray:
-    """``np.asarray`` of the column's values at ``rows``, as ``_get_internal_repr`` builds it."""
-    return np.asarray([column[i] for i in rows.tolist()])
+def _as_observed(column: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The column's values at ``rows``, as ``_get_internal_repr`` builds them (``np.asarray`` of a
+    list: an empty one is float64)."""
+    return column[rows] if rows.size else np.asarray([])
