@@ -229,6 +229,26 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", **open_kwargs: Any) -
         raise
 
 
+def start_pyplot_import() -> None:
+    """Import matplotlib's pyplot (Agg) in a daemon thread, so that the import (about a second
+    here) overlaps a wait on worker processes instead of following it.
+
+    Call it only once the workers exist: a fork while the import runs would copy its module locks
+    into the child. An import error is left to the drawing code, which imports pyplot again."""
+    import threading
+
+    def run() -> None:
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot  # noqa: F401
+        except Exception:  # reported where the plots are drawn
+            pass
+
+    threading.Thread(target=run, name="import-pyplot", daemon=True).start()
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     with atomic_write(path, "w") as handle:
         handle.write(text)

@@ -474,12 +474,13 @@ def run_compare(config: CompareConfig, on_unit: Callable[[Unit], None] | None = 
     if config.sb3_runs is not None and config.sb3_runs != config.runs:
         notes.append(f"the SB3 methods ran {config.sb3_runs} runs, the others {config.runs}")
     summary["notes"] = notes + summary["notes"]
-    summary["elapsed_s"] = time.perf_counter() - started
     summary["execution"] = execution
     summary["machine"] = machine_info()
+    write_json_atomic(out / "summary.json", summary)
+    plot(out, config, oracle, data)
+    summary["elapsed_s"] = time.perf_counter() - started  # the whole command but Python's start-up
     text = render_table(summary)
     summary["text"] = text
     write_json_atomic(out / "summary.json", {k: v for k, v in summary.items() if k != "text"})
     write_text_atomic(out / "table.md", text)
-    plot(out, config, oracle, data)
     return summary

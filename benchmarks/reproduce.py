@@ -29,7 +29,7 @@ import numpy as np
 
 import ppssa_learners
 from benchmarks.common import (add_params_arguments, at_least_two, machine_info, nonnegative_int, ordering_to_str, params_from_args,
-                               positive_int, probability, write_json_atomic, write_text_atomic)
+                               positive_int, probability, start_pyplot_import, write_json_atomic, write_text_atomic)
 from benchmarks.options import command_config
 from benchmarks.executor import add_executor_arguments, executor_from_args, raise_for_failures
 from benchmarks.oracle import add_cache_arguments, cache_dir_from_args, exhaustive_ranking
@@ -196,6 +196,8 @@ def main(args: argparse.Namespace) -> int:
                                  weight=lambda unit: sum(m.delta_z == unit[0] for m in methods)
                                  * (min(unit[1] + args.chunk, n_runs) - unit[1]) * n_episodes, bar_unit="episode"):
             finished.append(done)
+            if len(finished) == 1 and args.executor != "local":
+                start_pyplot_import()  # the workers exist now; the plots need it after the last chunk
             if not done.ok:
                 continue
             chunks[done.unit] = done.value
@@ -220,9 +222,10 @@ def main(args: argparse.Namespace) -> int:
 
     summary["early_fo_minus_zo"] = _early_differences(methods, results)
     summary["claims"] = _claims(summary, methods)
-    summary["elapsed_s"] = time.perf_counter() - started
     write_json_atomic(out / "summary.json", summary)
     _plots(out, [m for m in methods if m.change is None], results, hand, tasks, args)
+    summary["elapsed_s"] = time.perf_counter() - started  # the whole command but Python's start-up
+    write_json_atomic(out / "summary.json", summary)
     write_text_atomic(out / "report.md", _report(summary, methods))
     print(_report_short(summary, methods))
     print(f"wrote {out}/curves.csv, summary.json, fig3.png, fig4.png, fig5.png, report.md "
