@@ -211,7 +211,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "journal file; results do not depend on it)")
     add_optuna_backend_argument(parser)
     add_params_arguments(parser)
-    add_executor_arguments(parser)
+    add_executor_arguments(parser, default="processes")  # as reproduce: both cores, the same files
 
 
 def config_from_args(args: argparse.Namespace) -> CompareConfig:

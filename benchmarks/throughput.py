@@ -109,19 +109,19 @@ CARTPOLE_VECTOR = "gymnasium.envs.classic_control.cartpole.CartPoleVectorEnv"
 
 #: the runs profiled by default: a reproduce and a compare run at small settings (a few seconds
 #: each unprofiled), SB3's PPO among compare's methods where stable-baselines3 is installed;
-#: reproduce in this process (``--executor local``: the profiler sees only its own process)
+#: both in this process (``--executor local``: the profiler sees only its own process)
 PROFILED_RUNS: dict[str, tuple[str, ...]] = {
     "reproduce": ("reproduce", "--runs", "50", "--episodes", "50", "--no-sensitivity", "--oracle-episodes", "200",
                   "--eval-episodes", "20", "--no-progress", "--executor", "local"),
     "compare": ("compare", "--methods", "zo,fo,trace,ucb1,cts-zo,ppo", "--budgets", "50", "--runs", "5",
-                "--sb3-runs", "1", "--oracle-episodes", "200", "--no-progress"),
+                "--sb3-runs", "1", "--oracle-episodes", "200", "--no-progress", "--executor", "local"),
 }
 #: ``--quick``: the same commands, tiny, without SB3 (torch's import alone takes seconds)
 QUICK_PROFILED_RUNS: dict[str, tuple[str, ...]] = {
     "reproduce": ("reproduce", "--runs", "2", "--episodes", "3", "--no-sensitivity", "--oracle-episodes", "10",
                   "--eval-episodes", "2", "--no-progress", "--executor", "local"),
     "compare": ("compare", "--methods", "zo,ucb1", "--budgets", "4", "--runs", "1", "--oracle-episodes", "10",
-                "--no-progress"),
+                "--no-progress", "--executor", "local"),
 }
 
 

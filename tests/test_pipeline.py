@@ -192,7 +192,7 @@ def test_rank_and_compare_take_the_same_functions_for_a_behavior_task_and_liftin
         assert json.loads((out / "rank.json").read_text())["task"] == name
         out = tmp_path / f"compare_{name}"
         assert cli(["compare", "--task", name, "--horizon", horizon, "--methods", "zo,fo,ucb1", "--budgets", "4",
-                    "--runs", "2", "--oracle-episodes", "3", "--out", str(out), *cache]) == 0
+                    "--runs", "2", "--oracle-episodes", "3", "--out", str(out), "--executor", "local", *cache]) == 0
         summary = json.loads((out / "summary.json").read_text())
         assert summary["config"]["task"] == name and summary["oracle"]["from_cache"] is True  # rank's oracle
         assert set(summary["methods"]) == {"zo", "fo", "ucb1"}
