@@ -26,6 +26,7 @@ command. Ctrl-C at any moment, start-up included, is one line and exit status 13
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -42,6 +43,9 @@ def _interrupted_while_starting(signum, frame):  # noqa: ARG001 - a signal handl
 
 if __name__ == "__main__":  # only when run as the CLI: importing this module installs nothing
     signal.signal(signal.SIGINT, _interrupted_while_starting)
+    # no garbage collection while the command loads: the imports make some 10^5 long-lived
+    # objects, which each full collection would walk (70 ms at start-up); main() freezes them
+    gc.disable()
 
 import argparse  # noqa: E402 - after the handler, so that Ctrl-C during the imports is ours
 import importlib  # noqa: E402
@@ -116,6 +120,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         only = chosen if chosen in COMMANDS and not {"-h", "--help"} & set(argv[: argv.index(chosen)]) else None
         parser = build_parser(only)
         args = parser.parse_args(argv)
+        if not gc.isenabled():  # as the CLI left it: what the imports made stays, unwalked
+            gc.freeze()
+            gc.enable()
         return _run(args)
     except KeyboardInterrupt:
         command = f" {args.command}" if args is not None else ""
@@ -157,6 +164,10 @@ def _exit(code: int) -> None:
         # teardown (exit handlers, module cleanup) would only add a traceback or end the process
         # by the signal (status -2, seen when a run had just finished), so it is ignored
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        # the interpreter's teardown would walk every object the command made (numba's types,
+        # matplotlib's artists) in its final garbage collections, some 0.1-0.3 s after the work
+        # is done; frozen, they are freed by reference counts alone, cyclic garbage by the OS
+        gc.freeze()
         sys.exit(code)
     import atexit
 
