@@ -1,0 +1,30 @@
+"""The CLI's garbage collection: off while ``python -m benchmarks`` loads a command (its imports'
+long-lived objects are then frozen), on while the command runs, untouched by an in-process call."""
+
+from __future__ import annotations
+
+import gc
+
+import benchmarks.__main__ as cli_module
+
+ARGV = ["rank", "--no-progress"]
+
+
+def test_the_command_runs_with_garbage_collection_on(monkeypatch, tmp_path):
+    seen = []
+    monkeypatch.setattr(cli_module, "_run", lambda args: seen.append(gc.isenabled()) or 0)
+    gc.disable()  # as the CLI leaves it while the command loads
+    try:
+        assert cli_module.main([*ARGV, "--out", str(tmp_path / "out")]) == 0
+    finally:
+        gc.enable()
+        gc.unfreeze()
+    assert seen == [True]  # a long suite run must not pile up its cyclic garbage
+
+
+def test_an_in_process_call_freezes_nothing(monkeypatch, tmp_path):
+    monkeypatch.setattr(cli_module, "_run", lambda args: 0)
+    assert gc.isenabled()
+    before = gc.get_freeze_count()
+    assert cli_module.main([*ARGV, "--out", str(tmp_path / "out")]) == 0
+    assert gc.get_freeze_count() == before and gc.isenabled()
