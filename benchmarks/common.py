@@ -22,7 +22,9 @@ import json
 import math
 import os
 import platform
+import sys
 import tempfile
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
@@ -247,6 +249,45 @@ def start_pyplot_import() -> None:
             pass
 
     threading.Thread(target=run, name="import-pyplot", daemon=True).start()
+
+
+def run_forked_alongside(tasks: Sequence[Callable[[], None]]) -> None:
+    """Run ``tasks[0]`` here while each of ``tasks[1:]`` runs in a child process forked from this
+    one (so it has every module and array this process has), then wait for them. For work that
+    only writes files, atomically: the plots, whose figures take as long to draw as the rest of a
+    small ``reproduce``. A task whose child did not end with status 0 is run again here, so that
+    its error is raised as any other. Where ``os.fork`` is missing or unsafe (not Linux), or with
+    one task, they all run here, in order.
+
+    Call it only where no other thread holds a lock the tasks take (a fork copies the lock, not
+    the thread that would release it)."""
+    if len(tasks) < 2 or sys.platform != "linux":
+        for task in tasks:
+            task()
+        return
+    sys.stdout.flush()  # else the children would write what is buffered here once more
+    sys.stderr.flush()
+    children = []
+    for task in tasks[1:]:
+        with warnings.catch_warnings():  # Python 3.12+ warns of any thread; see above
+            warnings.filterwarnings("ignore", r"This process .* is multi-threaded", DeprecationWarning)
+            pid = os.fork()
+        if pid == 0:  # the child: run the task and end, never return into the caller
+            status = 1
+            try:
+                task()
+                status = 0
+            except BaseException:  # noqa: BLE001 - reported by the rerun in the parent
+                pass
+            finally:
+                os._exit(status)
+        children.append((pid, task))
+    try:
+        tasks[0]()
+    finally:
+        failed = [task for pid, task in children if os.waitpid(pid, 0)[1] != 0]
+    for task in failed:
+        task()
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:

@@ -394,19 +394,28 @@ def _band(rewards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _plots(out: Path, methods, results, hand, tasks, args) -> None:
+    """Fig. 3 here and Figs. 4/5 in a forked child at the same time (``run_forked_alongside``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from benchmarks.common import run_forked_alongside
+
+    run_forked_alongside([lambda: _fig3(plt, out, methods, results, hand, args),
+                          lambda: _fig45(plt, out, methods, results, tasks, args)])
+
+
+def _save(plt, fig, path: Path) -> None:
     from benchmarks.common import write_bytes_atomic
 
-    def save(fig, name):
-        buffer = io.BytesIO()
-        fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
-        plt.close(fig)
-        write_bytes_atomic(out / name, buffer.getvalue())
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
+    plt.close(fig)
+    write_bytes_atomic(path, buffer.getvalue())
 
+
+def _fig3(plt, out: Path, methods, results, hand, args) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.6), squeeze=False)
     colors = {"zo": "tab:blue", "fo": "tab:red"}
     panels = [("the paper's settings: ZO with δz=0.2, FO with δz=0.05", [m for m in methods if m.uses_paper_delta_z])]
@@ -430,8 +439,10 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
         ax.legend(fontsize=8, loc="lower right")
     fig.suptitle(f"Fig. 3 — learning curves, {args.runs} runs, 95% confidence bands")
     fig.tight_layout()
-    save(fig, "fig3.png")
+    _save(plt, fig, out / "fig3.png")
 
+
+def _fig45(plt, out: Path, methods, results, tasks, args) -> None:
     # Fig. 4/5: a learned ordering (the paper used ZO), on a fresh episode
     zo = next(m for m in methods if m.learner == "zo")
     learned = results[zo]["greedy_final"]
@@ -468,7 +479,7 @@ def _plots(out: Path, methods, results, hand, tasks, args) -> None:
         ax.set_title(f"{title} under the learned ordering (most common final ZO greedy)\n{caption}", fontsize=10)
         ax.legend()
         ax.grid(alpha=0.3)
-        save(fig, name)
+        _save(plt, fig, out / name)
 
 
 def _fmt(stat: dict[str, float]) -> str:
