@@ -2,7 +2,7 @@
 
 Scratch experiment, not part of the package: apply ``variants.patch`` to
 ``ppssa_learners/trace/empirical_bayes.py`` of commit 9c7f185 (it adds the switches, all off by
-default), or ``variants_2.patch`` to that of a3b2e27 (TABLE_VARIANCE, ERROR_WINDOW, TAU_DRAW),
+default), or ``variants_2.patch`` to that of a3b2e27 (TABLE_VARIANCE, TAU_DRAW; REC_Z for ../recommend),
 then, from the repository's root:
 
     python docs/results/trace_eb/cumulative/run_variant.py NAME "eb.TAU_LCB = 2.0"
