@@ -9,8 +9,10 @@ then, from the repository's root:
 
 runs ``python -m benchmarks suite`` in this process with the module's switches set by the
 statement, into /tmp/exp_NAME. ``score.py`` reads the outputs against docs/results/suite/main20.
+The budgets are ``$BUDGETS`` where set (``../recommend`` ran ``BUDGETS=50,200,1000``).
 """
 
+import os
 import runpy
 import sys
 
@@ -23,6 +25,7 @@ WORLDS = ("lifting-dz0.2,synthetic-zo-n5-noise0.5,synthetic-zo-n5-noise2,synthet
 
 name, setup = sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else ""
 exec(setup)
-sys.argv = ["benchmarks", "suite", "--worlds", WORLDS, "--methods", "trace-eb", "--runs", "20", "--budgets", "50,200",
-            "--out", f"/tmp/exp_{name}", "--no-progress", "--force", "--bootstrap-reps", "50"]
+sys.argv = ["benchmarks", "suite", "--worlds", WORLDS, "--methods", "trace-eb", "--runs", "20",
+            "--budgets", os.environ.get("BUDGETS", "50,200"), "--out", f"/tmp/exp_{name}", "--no-progress", "--force",
+            "--bootstrap-reps", "50"]
 runpy.run_module("benchmarks", run_name="__main__")
