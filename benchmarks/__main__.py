@@ -41,10 +41,15 @@ def _interrupted_while_starting(signum, frame):  # noqa: ARG001 - a signal handl
     os._exit(130)
 
 
+#: whether the garbage collection is off while the command loads (only as the CLI: main() freezes
+#: what the imports made, then turns it on again)
+_LOADING_WITHOUT_GC = False
+
 if __name__ == "__main__":  # only when run as the CLI: importing this module installs nothing
     signal.signal(signal.SIGINT, _interrupted_while_starting)
     # no garbage collection while the command loads: the imports make some 10^5 long-lived
     # objects, which each full collection would walk (70 ms at start-up); main() freezes them
+    _LOADING_WITHOUT_GC = True
     gc.disable()
 
 import argparse  # noqa: E402 - after the handler, so that Ctrl-C during the imports is ours
@@ -120,7 +125,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         only = chosen if chosen in COMMANDS and not {"-h", "--help"} & set(argv[: argv.index(chosen)]) else None
         parser = build_parser(only)
         args = parser.parse_args(argv)
-        if not gc.isenabled():  # as the CLI left it: what the imports made stays, unwalked
+        global _LOADING_WITHOUT_GC
+        if _LOADING_WITHOUT_GC:  # what the imports made stays, unwalked by every later collection
+            _LOADING_WITHOUT_GC = False
             gc.freeze()
             gc.enable()
         return _run(args)
