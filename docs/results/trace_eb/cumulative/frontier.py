@@ -7,6 +7,8 @@ folders named on the command line), against the 14 other methods of docs/results
   lowest other method's, and the worlds where that ratio is at most 1.1 (the issue's target);
 * its largest excess of mean simple regret at 200 over the best other method's, and the world.
 
+With no arguments the corral of ``../corral`` is placed beside the variants (a method of its own).
+
 Writes ``frontier.csv`` and ``frontier.png`` here (only with no arguments).
 
     python docs/results/trace_eb/cumulative/frontier.py
@@ -27,10 +29,15 @@ LOWEST = others.cumulative_regret.groupby("world").min()
 
 if len(sys.argv) > 1:
     runs = pd.concat([pd.read_csv(f"/tmp/exp_{n}/runs.csv").assign(variant=n) for n in sys.argv[1:]])
+    runs = runs[runs.method == "trace-eb"]
 else:
     runs = pd.read_csv(HERE / "runs.csv")
+    runs = runs[runs.method == "trace-eb"]
+    # the corral of ../corral (its own methods, not variants of trace-eb): each method a point
+    corral = pd.read_csv(HERE.parent / "corral" / "runs.csv")
+    runs = pd.concat([runs, corral.assign(variant=corral.method)])
 rows = []
-for variant, d in runs[(runs.method == "trace-eb") & (runs.budget == 200)].groupby("variant", sort=False):
+for variant, d in runs[runs.budget == 200].groupby("variant", sort=False):
     mean = d.groupby("world").mean(numeric_only=True)
     ratio = mean.cumulative_regret / LOWEST[mean.index]
     excess = mean.simple_regret - BEST[mean.index]
@@ -56,7 +63,7 @@ if len(sys.argv) == 1:
     ax.axhline(0.01, color="grey", ls=":", lw=1, label="simple-regret target (0.01 over the best)")
     ax.set_xlabel("median over 13 worlds: cumulative regret at 200 ÷ the lowest other method's")
     ax.set_ylabel("worst world: simple regret at 200 − the best other method's")
-    ax.set_title("trace-eb variants (the ids of frontier.csv), 13 worlds, 20 runs: lower left is better",
+    ax.set_title("trace-eb variants and the corral (the ids of frontier.csv), 13 worlds, 20 runs: lower left is better",
                  fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
