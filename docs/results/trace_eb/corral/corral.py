@@ -7,7 +7,10 @@ repository's root:
 
     python docs/results/trace_eb/corral/corral.py /tmp/exp_corral 0.98 --worlds WORLDS --runs 20 --budgets 50,200
 
-registers ``corral-GAMMA`` for each comma-separated discount GAMMA and runs the suite on them.
+registers ``corral-GAMMA`` for each comma-separated discount GAMMA (or ``corral-GAMMA-FLOOR-JUDGE``
+for ``GAMMA:FLOOR:JUDGE``: trace-eb proposes with probability at least FLOOR/sqrt(1 + t/50), and
+JUDGE ``eb`` makes ``greedy()`` the bases' greedy ordering with the highest trace-eb posterior
+mean) and runs the suite on them.
 
 Each base learner learns from every episode, whichever proposed it (the tables and trace-eb read
 the trace of any ordering). The master keeps, per base, the discounted count and sum of the
@@ -33,6 +36,11 @@ class Corral(Learner):
     name = "corral"
     uses_trace = True
     gamma = 0.98
+    #: trace-eb proposes with at least this probability ÷ sqrt(1 + t/50) (0: the master alone decides)
+    floor = 0.0
+    #: greedy(): "returns" (the base whose proposals earned most) or "trace-eb" (the bases' greedy
+    #: orderings judged by trace-eb's posterior means)
+    judge = "returns"
 
     def __init__(self, n_behaviors, n_layers=None, seed=None):
         super().__init__(n_behaviors, n_layers, seed)
@@ -56,9 +64,18 @@ class Corral(Learner):
         mean, var = self._posterior()
         draws = mean + np.sqrt(var) * self.rng.standard_normal(mean.size)
         self.last = int(np.argmax(draws))
+        if self.floor and self.rng.random() < self.floor / math.sqrt(1.0 + self.episodes / 50.0):
+            self.last = len(self.bases) - 1  # trace-eb
         return proposals[self.last]
 
     def greedy(self):
+        if self.judge == "trace-eb" and self.episodes:
+            eb = self.bases[-1]
+            beta, tau2, sigma2 = eb.fit()
+            prior = beta[0] + beta[1:] @ eb._full_means()
+            post = eb._posterior(prior, eb._slots_all(), tau2, sigma2, None, evidence=eb._all_evidence(tau2, sigma2))
+            candidates = [b.greedy() for b in self.bases]
+            return max(candidates, key=lambda o: post[eb._index_of(o)])
         mean, _ = self._posterior()
         return self.bases[int(np.argmax(mean))].greedy()
 
@@ -80,11 +97,14 @@ class Corral(Learner):
 
 def main(argv):
     from benchmarks.__main__ import main as cli
-    out, gammas, rest = argv[0], argv[1].split(","), argv[2:]
+    out, variants, rest = argv[0], argv[1].split(","), argv[2:]
     names = []
-    for g in gammas:
-        name = f"corral-{g}"
-        register(name, group="trace", description=name)(type(name, (Corral,), {"name": name, "gamma": float(g)}))
+    for v in variants:  # GAMMA or GAMMA:FLOOR:JUDGE (JUDGE "r" returns, "eb" trace-eb)
+        gamma, floor, judge = (v.split(":") + ["0", "r"])[:3] if ":" in v else (v, "0", "r")
+        name = f"corral-{gamma}" if ":" not in v else f"corral-{gamma}-{floor}-{judge}"
+        attributes = {"name": name, "gamma": float(gamma), "floor": float(floor),
+                      "judge": "trace-eb" if judge == "eb" else "returns"}
+        register(name, group="trace", description=name)(type(name, (Corral,), attributes))
         names.append(name)
     return cli(["suite", "--methods", ",".join(names), "--out", out, "--no-progress", "--force", *rest])
 
